@@ -1,0 +1,66 @@
+"""The layouts of the messages sim_node publishes: the one place for topic names, the particle point
+layout and the simulated-time convention. Readers (tests, recorder, replay, analysis) import these.
+
+Particles (`sensor_msgs/msg/PointCloud2` on `particles`): one point per particle, `height = 1`,
+little-endian FLOAT32 fields `x y z vx vy vz density pressure` at offsets 0, 4, ... 28 (point_step 32,
+row_step = 32 x width). Units: m, m/s, kg/m^3, Pa. `header.frame_id` is the frame of the points.
+
+Simulated time of a particles message (exact, whether or not `/clock` is published):
+every particles message is preceded by one `sensor_msgs/msg/TimeReference` on `particles/sim_time`
+whose `header.stamp` equals the cloud's `header.stamp` to the nanosecond and whose `time_ref` is the
+simulated time of the state in the cloud. With `publish_clock: true` the cloud's stamp *is* the
+simulated time as well (so `time_ref == header.stamp`). Simulated time is carried in integer
+nanoseconds (`builtin_interfaces/Time`): `sim_time_ns = round(sim.time * 1e9)`; `source` names the
+node's time source, `"sph_ros/sim_time"`. A standard message type was chosen over a custom one so
+that recorders, `ros2 bag` and Foxglove decode it without extra packages.
+"""
+import numpy as np
+
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import PointField
+
+# Topics and services of sim_node (relative names; `~/` ones are private to the node).
+PARTICLES_TOPIC = "particles"
+SIM_TIME_TOPIC = "particles/sim_time"
+CONTAINER_TOPIC = "container"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+CLOCK_TOPIC = "/clock"
+GRAVITY_TOPIC = "gravity"
+IMU_TOPIC = "imu"
+RESET_SERVICE = "~/reset"
+PAUSE_SERVICE = "~/pause"
+
+SIM_TIME_SOURCE = "sph_ros/sim_time"
+
+PARTICLE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "density", "pressure")
+PARTICLE_DTYPE = np.dtype({
+    "names": list(PARTICLE_FIELDS),
+    "formats": ["<f4"] * len(PARTICLE_FIELDS),
+    "offsets": [4 * i for i in range(len(PARTICLE_FIELDS))],
+    "itemsize": 4 * len(PARTICLE_FIELDS),
+})
+POINT_STEP = PARTICLE_DTYPE.itemsize  # 32 bytes
+
+
+def particle_point_fields():
+    """The PointField list of the particle layout (fresh objects: messages own their fields)."""
+    return [PointField(name=name, offset=PARTICLE_DTYPE.fields[name][1], datatype=PointField.FLOAT32,
+                       count=1) for name in PARTICLE_FIELDS]
+
+
+def seconds_to_ns(seconds):
+    """Simulated seconds (float) to the integer nanoseconds every message carries."""
+    return int(round(float(seconds) * 1e9))
+
+
+def ns_to_time_msg(ns):
+    """Integer nanoseconds (>= 0) to `builtin_interfaces/Time`."""
+    ns = int(ns)
+    if ns < 0:
+        raise ValueError(f"time must be >= 0 ns, got {ns}")
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_msg_to_ns(stamp):
+    """`builtin_interfaces/Time` to integer nanoseconds (exact)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)

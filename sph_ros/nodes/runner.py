@@ -1,0 +1,221 @@
+"""The solver thread of sim_node: steps a `Simulation`, paces it against the wall clock, applies inputs
+between steps and hands out snapshots. No ROS in here: the node talks to it through thread-safe calls.
+
+Why a thread of its own (and not a timer callback in the executor):
+- A step is one call into numba kernels compiled `nogil`, ~10 ms for the default tank. Run from a
+  timer callback it would hold the executor for that long and delay subscriptions, services and
+  publishing; run here, the kernels release the GIL and the executor keeps serving callbacks while the
+  step computes.
+- Only this thread touches the `Simulation`. Everything the executor asks for (new gravity, reset,
+  pause, target real-time factor, a snapshot) is posted under a short lock (a few field assignments,
+  never held across a step) and taken up *between* steps, so an input is never applied mid-step and
+  the executor never waits for a step.
+- Snapshots (copies of the state arrays with their simulated time) are taken between steps on
+  request and passed to `on_snapshot` from this thread; the node then packs and publishes them in the
+  executor. A snapshot's time, step count and arrays therefore always belong together.
+
+Pacing: simulated time follows `anchor_sim + factor * (wall - anchor_wall)`. When the solver is ahead
+it sleeps (waking at once for requests and stop); when it falls behind by more than `MAX_LAG_S` of
+wall time it re-anchors, i.e. runs flat out without trying to catch up on the lost time, and the
+achieved factor (simulated / wall seconds over the last window) is reported. A factor of 0 means as
+fast as possible. Pausing and unpausing re-anchor too.
+"""
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..io.messages import seconds_to_ns
+
+MAX_LAG_S = 0.25          # wall seconds behind the target before the debt is dropped
+MAX_SLEEP_S = 0.05        # longest single wait while ahead or paused (requests wake it earlier)
+STATS_WINDOW_S = 1.0      # window of the achieved real-time factor and steps per second
+
+
+@dataclass
+class Snapshot:
+    """The state between two steps, with its simulated time (float s and exact integer ns)."""
+
+    time: float
+    time_ns: int
+    step_count: int
+    position: np.ndarray
+    velocity: np.ndarray
+    density: np.ndarray
+    pressure: np.ndarray
+    gravity: np.ndarray
+    paused: bool
+
+
+class SolverRunner:
+    """Runs `sim` in a thread: `start()`, `stop()`, `set_gravity()`, `request_reset()`,
+    `set_paused()`, `set_real_time_factor()`, `request_snapshot()`, `statistics()`."""
+
+    def __init__(self, sim, real_time_factor=1.0, on_snapshot=None, on_error=None,
+                 clock=time.monotonic):
+        self._sim = sim
+        self._clock = clock
+        self._on_snapshot = on_snapshot
+        self._on_error = on_error
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread = None
+        # Posted by other threads, taken by the solver thread (all under _lock).
+        self._pending_gravity = None
+        self._pending_reset = False
+        self._paused = False
+        self._factor = float(real_time_factor)
+        self._factor_changed = True
+        self._snapshot_requested = False
+        # Published by the solver thread (under _lock).
+        self._stats = {"time": 0.0, "time_ns": 0, "steps": 0, "dt": float("nan"),
+                       "achieved_real_time_factor": 0.0, "steps_per_second": 0.0,
+                       "behind": False, "paused": False, "error": None}
+        self._figures = {}
+
+    # ---- called from any thread -------------------------------------------------------------
+    def start(self):
+        self._thread = threading.Thread(target=self._run, name="sph-solver", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout=2.0):
+        """Ask the thread to end after the current step and wait up to `timeout` s; True if ended."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            return not self._thread.is_alive()
+        return True
+
+    @property
+    def running(self):
+        return self._thread is not None and self._thread.is_alive()
+
+    def set_gravity(self, vector):
+        """Body force (3,) in the container frame, applied before the next step."""
+        vector = np.array(vector, dtype=np.float64)
+        if vector.shape != (3,) or not np.all(np.isfinite(vector)):
+            raise ValueError(f"gravity must be 3 finite numbers, got {vector!r}")
+        with self._lock:
+            self._pending_gravity = vector
+
+    def request_reset(self):
+        """Back to the scene's initial particles and time 0 before the next step (the latest
+        gravity input stays in force; the pause state is kept)."""
+        with self._lock:
+            self._pending_reset = True
+        self._wake.set()
+
+    def set_paused(self, paused):
+        with self._lock:
+            self._paused = bool(paused)
+        self._wake.set()
+
+    def set_real_time_factor(self, factor):
+        with self._lock:
+            self._factor = float(factor)
+            self._factor_changed = True
+        self._wake.set()
+
+    def request_snapshot(self):
+        """Ask for one snapshot; `on_snapshot(snapshot)` is called from the solver thread after the
+        step in progress (at once when paused or waiting)."""
+        with self._lock:
+            self._snapshot_requested = True
+        self._wake.set()
+
+    def statistics(self):
+        """Pacing figures and the latest state diagnostics (a new dict)."""
+        with self._lock:
+            return {**self._figures, **self._stats}
+
+    # ---- the solver thread --------------------------------------------------------------------
+    def _run(self):
+        try:
+            self._loop()
+        except Exception as error:  # report, never die silently
+            with self._lock:
+                self._stats["error"] = f"{type(error).__name__}: {error}"
+            if self._on_error is not None:
+                self._on_error(error)
+
+    def _take_commands(self):
+        with self._lock:
+            gravity, self._pending_gravity = self._pending_gravity, None
+            reset, self._pending_reset = self._pending_reset, False
+            snapshot, self._snapshot_requested = self._snapshot_requested, False
+            factor_changed, self._factor_changed = self._factor_changed, False
+            self._wake.clear()
+            return gravity, reset, snapshot, factor_changed, self._paused, self._factor
+
+    def _loop(self):
+        sim = self._sim
+        applied_gravity = None    # the latest input; survives resets
+        anchor_wall, anchor_sim = self._clock(), sim.time
+        window_wall, window_sim, window_steps = self._clock(), 0.0, 0
+        was_paused = False
+        self._update_figures(sim)
+        while not self._stop.is_set():
+            gravity, reset, snapshot, factor_changed, paused, factor = self._take_commands()
+            if reset:
+                sim.reset()
+                if applied_gravity is not None:
+                    sim.gravity = applied_gravity
+                self._update_figures(sim)
+            if gravity is not None:
+                sim.gravity = gravity
+                applied_gravity = gravity
+            if snapshot:
+                self._snapshot(sim, paused)
+            now = self._clock()
+            if now - window_wall >= STATS_WINDOW_S:
+                self._update_stats(sim, window_sim / (now - window_wall),
+                                   window_steps / (now - window_wall), paused)
+                self._update_figures(sim)
+                window_wall, window_sim, window_steps = now, 0.0, 0
+            if paused or reset or factor_changed or was_paused:
+                anchor_wall, anchor_sim = now, sim.time
+            was_paused = paused
+            if paused:
+                self._wake.wait(MAX_SLEEP_S)
+                continue
+            if factor > 0.0:
+                target = anchor_sim + factor * (now - anchor_wall)
+                if sim.time >= target:
+                    self._wake.wait(min(MAX_SLEEP_S, (sim.time - target) / factor))
+                    continue
+                if (target - sim.time) / factor > MAX_LAG_S:
+                    anchor_wall, anchor_sim = now, sim.time
+                    with self._lock:
+                        self._stats["behind"] = True
+                else:
+                    with self._lock:
+                        self._stats["behind"] = False
+            window_sim += sim.step()
+            window_steps += 1
+            with self._lock:
+                self._stats.update(time=sim.time, time_ns=seconds_to_ns(sim.time),
+                                   steps=sim.step_count)
+
+    def _snapshot(self, sim, paused):
+        state = sim.state
+        snapshot = Snapshot(time=sim.time, time_ns=seconds_to_ns(sim.time),
+                            step_count=sim.step_count, position=state.position,
+                            velocity=state.velocity, density=state.density,
+                            pressure=state.pressure, gravity=sim.gravity, paused=paused)
+        if self._on_snapshot is not None:
+            self._on_snapshot(snapshot)
+
+    def _update_stats(self, sim, achieved, steps_per_second, paused):
+        with self._lock:
+            self._stats.update(achieved_real_time_factor=achieved,
+                               steps_per_second=steps_per_second, paused=paused)
+
+    def _update_figures(self, sim):
+        figures = dict(sim.diagnostics)
+        with self._lock:
+            self._figures = figures
+            self._stats.update(time=sim.time, time_ns=seconds_to_ns(sim.time),
+                               steps=sim.step_count, dt=float(figures.get("dt", float("nan"))))

@@ -1,0 +1,216 @@
+"""tilt: publish `gravity` (or `imu` with --imu) for sim_node, for users without `ros2 topic pub`.
+
+    tilt --roll 20                          # a fixed 20-degree roll (about x)
+    tilt --roll-amplitude 10 --period 2     # sinusoidal roll, for sloshing
+    tilt --shake-x 0.01 --frequency 2       # shake the container along world x (amplitude m, Hz)
+    tilt --imu --pitch 15                   # the same as an IMU fixed to the container would see
+
+The container's orientation in the world is R = Rz(0) Ry(pitch) Rx(roll(t)) and its position along
+world x is shake_x sin(2 pi f t) (acceleration a_w). World gravity g_w = (0, 0, -g).
+- `gravity` (Vector3Stamped in the container frame): the body force on the liquid, R^T (g_w - a_w).
+- `imu` (Imu, REP 145): specific force R^T (a_w - g_w) as linear_acceleration (+g on z at rest),
+  orientation R; angular velocity is not provided (covariance[0] = -1).
+In a terminal the arrow keys add to the tilt (left/right: roll, up/down: pitch, by --step degrees),
+space or 0 clears the offsets, q quits. Ctrl-C (SIGINT) or SIGTERM exits cleanly with status 0.
+"""
+import argparse
+import math
+import os
+import select
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from geometry_msgs.msg import Quaternion, Vector3, Vector3Stamped
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Header
+
+from ..io.messages import GRAVITY_TOPIC, IMU_TOPIC
+from .inputs import quaternion_from_rpy, quaternion_to_matrix
+
+KEYS = {"\x1b[D": ("roll", -1), "\x1b[C": ("roll", +1), "\x1b[A": ("pitch", +1),
+        "\x1b[B": ("pitch", -1)}
+
+
+def positive(text):
+    value = float(text)
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number")
+    return value
+
+
+def finite(text):
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(prog="tilt", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--roll", type=finite, default=0.0, help="fixed roll about x, degrees")
+    parser.add_argument("--pitch", type=finite, default=0.0, help="fixed pitch about y, degrees")
+    parser.add_argument("--roll-amplitude", type=finite, default=0.0,
+                        help="sinusoidal roll amplitude, degrees (with --period)")
+    parser.add_argument("--period", type=positive, default=2.0, help="roll period, s (default 2)")
+    parser.add_argument("--shake-x", type=finite, default=0.0,
+                        help="shake amplitude along world x, m (with --frequency)")
+    parser.add_argument("--frequency", type=positive, default=1.0, help="shake frequency, Hz")
+    parser.add_argument("--imu", action="store_true", help="publish sensor_msgs/Imu on imu")
+    parser.add_argument("--topic", default=None, help="topic (default gravity, or imu with --imu)")
+    parser.add_argument("--frame", default="container", help="header.frame_id (default container)")
+    parser.add_argument("--g", type=positive, default=9.81, help="gravity magnitude, m/s^2")
+    parser.add_argument("--rate", type=positive, default=50.0, help="messages per second")
+    parser.add_argument("--step", type=positive, default=2.0, help="degrees per arrow key press")
+    parser.add_argument("--duration", type=positive, default=None, help="exit after this many s")
+    parser.add_argument("--no-keys", action="store_true", help="ignore the keyboard")
+    return parser.parse_args(argv)
+
+
+class Motion:
+    """The container's prescribed motion: orientation R(t) and world acceleration a_w(t)."""
+
+    def __init__(self, args):
+        self.args = args
+        self.offset = {"roll": 0.0, "pitch": 0.0}
+
+    def angles(self, t):
+        a = self.args
+        roll = a.roll + self.offset["roll"] + a.roll_amplitude * math.sin(2 * math.pi * t / a.period)
+        return math.radians(roll), math.radians(a.pitch + self.offset["pitch"])
+
+    def at(self, t):
+        """(quaternion (x, y, z, w), R (3x3), world acceleration (3,)) at time t (s)."""
+        roll, pitch = self.angles(t)
+        q = quaternion_from_rpy(roll, pitch)
+        omega = 2 * math.pi * self.args.frequency
+        accel = np.array([-self.args.shake_x * omega * omega * math.sin(omega * t), 0.0, 0.0])
+        return q, quaternion_to_matrix(*q), accel
+
+    def body_force(self, t):
+        """The body force per mass on the liquid in the container frame."""
+        _, rotation, accel = self.at(t)
+        return rotation.T @ (np.array([0.0, 0.0, -self.args.g]) - accel)
+
+    def imu(self, t, header):
+        q, rotation, accel = self.at(t)
+        msg = Imu(header=header)
+        msg.orientation = Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+        f = rotation.T @ (accel - np.array([0.0, 0.0, -self.args.g]))
+        msg.linear_acceleration = Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
+        msg.angular_velocity_covariance[0] = -1.0
+        return msg
+
+
+class Keyboard:
+    """Arrow keys from a terminal in cbreak mode (Ctrl-C still raises SIGINT); no-op otherwise."""
+
+    def __init__(self, enabled):
+        self.fd = None
+        self.saved = None
+        if enabled and sys.stdin.isatty():
+            import termios
+            import tty
+            self.fd = sys.stdin.fileno()
+            self.saved = termios.tcgetattr(self.fd)
+            tty.setcbreak(self.fd)
+
+    def keys(self):
+        if self.fd is None:
+            return []
+        chunk = ""
+        while select.select([self.fd], [], [], 0)[0]:
+            data = os.read(self.fd, 64)
+            if not data:
+                break
+            chunk += data.decode(errors="ignore")
+        keys, i = [], 0
+        while i < len(chunk):
+            if chunk.startswith("\x1b[", i) and i + 2 < len(chunk):
+                keys.append(chunk[i:i + 3])
+                i += 3
+            else:
+                keys.append(chunk[i])
+                i += 1
+        return keys
+
+    def restore(self):
+        if self.fd is not None:
+            import termios
+            termios.tcsetattr(self.fd, termios.TCSADRAIN, self.saved)
+            self.fd = None
+
+
+class TiltNode(Node):
+    def __init__(self, args, keyboard):
+        super().__init__("tilt")
+        self.args = args
+        self.motion = Motion(args)
+        self.keyboard = keyboard
+        self.start = time.monotonic()
+        self.done = False
+        if args.imu:
+            self.pub = self.create_publisher(Imu, args.topic or IMU_TOPIC, qos_profile_sensor_data)
+        else:
+            self.pub = self.create_publisher(Vector3Stamped, args.topic or GRAVITY_TOPIC,
+                                             QoSProfile(depth=10,
+                                                        reliability=ReliabilityPolicy.RELIABLE))
+        self.create_timer(1.0 / args.rate, self.tick)
+        if keyboard.fd is not None:
+            print("arrow keys: left/right roll, up/down pitch; space clears; q quits", flush=True)
+
+    def tick(self):
+        for key in self.keyboard.keys():
+            if key in KEYS:
+                axis, sign = KEYS[key]
+                self.motion.offset[axis] += sign * self.args.step
+            elif key in (" ", "0"):
+                self.motion.offset = {"roll": 0.0, "pitch": 0.0}
+            elif key in ("q", "Q"):
+                self.done = True
+            else:
+                continue
+            print(f"\rroll {self.args.roll + self.motion.offset['roll']:+.1f} deg, pitch "
+                  f"{self.args.pitch + self.motion.offset['pitch']:+.1f} deg   ", end="", flush=True)
+        t = time.monotonic() - self.start
+        if self.args.duration is not None and t >= self.args.duration:
+            self.done = True
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.args.frame)
+        if self.args.imu:
+            self.pub.publish(self.motion.imu(t, header))
+        else:
+            g = self.motion.body_force(t)
+            self.pub.publish(Vector3Stamped(header=header,
+                                            vector=Vector3(x=float(g[0]), y=float(g[1]),
+                                                           z=float(g[2]))))
+
+
+def main(argv=None):
+    argv = sys.argv if argv is None else argv
+    ros_args = rclpy.utilities.remove_ros_args(argv)
+    args = parse_args(ros_args[1:])
+    rclpy.init(args=argv)
+    keyboard = Keyboard(enabled=not args.no_keys)
+    node = None
+    try:
+        node = TiltNode(args, keyboard)
+        while rclpy.ok() and not node.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        keyboard.restore()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,234 @@
+"""Shared fixtures for tests that start ROS: the environment rules, a colcon build of the package in a
+temporary workspace, `ros2 run`-style executable resolution, node subprocesses and a test-side rclpy
+node that collects messages in a background executor.
+
+Every ROS process here runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID chosen
+by its test module (60..101, one per module), and an AMENT_PREFIX_PATH that holds the venv prefix.
+"""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+VENV_PREFIX = Path(sys.prefix)
+WAIT_S = 120.0  # generous: a loaded 2-core machine, first-run numba compilation, DDS discovery
+
+# This process (the test-side nodes) keeps DDS traffic on the loopback as well.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+if str(VENV_PREFIX) not in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        p for p in (os.environ.get("AMENT_PREFIX_PATH"), str(VENV_PREFIX)) if p)
+
+
+def ros_environment(domain_id, base=None, **extra):
+    """The environment of a ROS subprocess on `domain_id` (a copy of `base` or os.environ)."""
+    assert 1 <= domain_id <= 101, domain_id
+    env = dict(os.environ if base is None else base)
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id),
+               PYTHONUNBUFFERED="1")
+    prefixes = env.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+    if str(VENV_PREFIX) not in prefixes:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([p for p in prefixes if p] + [str(VENV_PREFIX)])
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def wait_for(predicate, timeout=WAIT_S, interval=0.05, what="condition"):
+    """Poll `predicate` until it returns a truthy value (returned) or fail after `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(interval)
+
+
+# ---- colcon workspace and `ros2 run` resolution ----------------------------------------------
+class Workspace:
+    def __init__(self, root, env, listing):
+        self.root = root
+        self.env = env            # the environment after sourcing install/setup.sh
+        self.listing = listing    # `colcon list` output
+
+    def executable(self, package, name):
+        """The path `ros2 run package name` runs (ros2pkg get_executable_paths / ros2run):
+        the ament index prefix of the package, then the executable file of that basename under
+        prefix/lib/package (dot-folders skipped); exactly one match."""
+        prefix = None
+        for entry in self.env["AMENT_PREFIX_PATH"].split(os.pathsep):
+            marker = Path(entry, "share", "ament_index", "resource_index", "packages", package)
+            if entry and marker.is_file():
+                prefix = Path(entry)
+                break
+        if prefix is None:
+            raise LookupError(f"package {package!r} not found in the ament index")
+        matches = []
+        for dirpath, dirnames, filenames in os.walk(prefix / "lib" / package):
+            dirnames[:] = [d for d in dirnames if not d.startswith(".")]
+            for filename in filenames:
+                path = Path(dirpath, filename)
+                if filename == name and os.access(path, os.X_OK):
+                    matches.append(path)
+        if len(matches) != 1:
+            raise LookupError(f"{len(matches)} executables {name!r} in {prefix / 'lib' / package}")
+        return matches[0]
+
+
+@pytest.fixture(scope="session")
+def colcon_workspace(tmp_path_factory):
+    """`colcon build` of this package into a temporary workspace, sourced like install/setup.sh."""
+    root = tmp_path_factory.mktemp("colcon_ws")
+    colcon = VENV_PREFIX / "bin" / "colcon"
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV_PREFIX))
+    env.pop("PYTHONPATH", None)
+    build = subprocess.run(
+        [str(colcon), "build", "--base-paths", str(REPO), "--build-base", str(root / "build"),
+         "--install-base", str(root / "install"), "--event-handlers", "console_direct-"],
+        cwd=root, env=env, capture_output=True, text=True, timeout=600)
+    assert build.returncode == 0, build.stdout + build.stderr
+    listing = subprocess.run([str(colcon), "list", "--base-paths", str(REPO)], cwd=root, env=env,
+                             capture_output=True, text=True, timeout=120)
+    assert listing.returncode == 0, listing.stderr
+    sourced = subprocess.run(
+        ["bash", "-c", f". '{root / 'install' / 'setup.sh'}' && env -0"], cwd=root, env=env,
+        capture_output=True, timeout=120)
+    assert sourced.returncode == 0, sourced.stderr
+    ws_env = dict(item.split("=", 1) for item in sourced.stdout.decode().split("\0") if "=" in item)
+    return Workspace(root, ws_env, listing.stdout)
+
+
+# ---- processes ---------------------------------------------------------------------------------
+class NodeProcess:
+    """A subprocess (its own session) with stdout/stderr in files, so pipes never fill up."""
+
+    def __init__(self, argv, env, log_dir, name="node"):
+        self.argv = [str(a) for a in argv]
+        self.out_path = Path(log_dir, f"{name}.out")
+        self.err_path = Path(log_dir, f"{name}.err")
+        self._out = open(self.out_path, "wb")
+        self._err = open(self.err_path, "wb")
+        self.proc = subprocess.Popen(self.argv, env=env, stdout=self._out, stderr=self._err,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def output(self):
+        self._out.flush()
+        self._err.flush()
+        return self.out_path.read_text(errors="replace") + self.err_path.read_text(errors="replace")
+
+    def alive(self):
+        return self.proc.poll() is None
+
+    def signal(self, sig):
+        self.proc.send_signal(sig)
+
+    def wait(self, timeout):
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            if self.proc.poll() is not None:
+                self._out.close()
+                self._err.close()
+
+    def kill(self):
+        """Last resort cleanup: SIGKILL this process's own group (it has a session of its own)."""
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(10)
+        self._out.close()
+        self._err.close()
+
+
+# ---- the test-side ROS node ------------------------------------------------------------------
+class Collector:
+    """Messages received on one subscription, in arrival order."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.messages = []
+
+    def __call__(self, msg):
+        with self.lock:
+            self.messages.append(msg)
+
+    def all(self):
+        with self.lock:
+            return list(self.messages)
+
+    def count(self):
+        with self.lock:
+            return len(self.messages)
+
+    def last(self):
+        with self.lock:
+            return self.messages[-1] if self.messages else None
+
+    def clear(self):
+        with self.lock:
+            self.messages.clear()
+
+    def wait_count(self, count, timeout=WAIT_S, what="messages"):
+        wait_for(lambda: self.count() >= count, timeout, what=f"{count} {what}")
+        return self.all()
+
+
+class RosProbe:
+    """An rclpy node in its own context on `domain_id`, spun by a background executor thread."""
+
+    def __init__(self, domain_id, name="test_probe"):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        from rclpy.executors import ExternalShutdownException
+        try:
+            while not self._stop and self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except (ExternalShutdownException, Exception):
+            pass
+
+    def subscribe(self, msg_type, topic, qos=10):
+        collector = Collector()
+        self.node.create_subscription(msg_type, topic, collector, qos)
+        return collector
+
+    def publisher(self, msg_type, topic, qos=10, wait_subscribers=True):
+        pub = self.node.create_publisher(msg_type, topic, qos)
+        if wait_subscribers:
+            wait_for(lambda: pub.get_subscription_count() > 0, what=f"a subscriber on {topic}")
+        return pub
+
+    def call(self, srv_type, name, request, timeout=WAIT_S):
+        client = self.node.create_client(srv_type, name)
+        try:
+            assert client.wait_for_service(timeout_sec=timeout), f"service {name} not available"
+            future = client.call_async(request)
+            wait_for(future.done, timeout, what=f"the response of {name}")
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self):
+        self._stop = True
+        self.thread.join(10)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()

@@ -1,0 +1,112 @@
+"""PointCloud2 packing of particles: the declared layout, exact values, rotation, is_dense, checks."""
+import numpy as np
+import pytest
+
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
+
+from sph_ros.io.messages import PARTICLE_DTYPE, PARTICLE_FIELDS, POINT_STEP, ns_to_time_msg, \
+    seconds_to_ns, time_msg_to_ns
+from sph_ros.io.pointcloud import build_time, pack_particles, unpack_particles
+from sph_ros.nodes.inputs import quaternion_from_rpy, quaternion_to_matrix
+
+
+def particles(count, seed=1):
+    rng = np.random.default_rng(seed)
+    return (rng.normal(size=(count, 3)), rng.normal(size=(count, 3)),
+            1000.0 + rng.random(count), rng.normal(size=count) * 100.0)
+
+
+def test_layout_is_the_declared_one():
+    position, velocity, density, pressure = particles(57)
+    cloud = pack_particles(position, velocity, density, pressure,
+                           Header(frame_id="container", stamp=ns_to_time_msg(1_500_000_001)))
+    assert [f.name for f in cloud.fields] == list(PARTICLE_FIELDS)
+    assert [f.offset for f in cloud.fields] == [0, 4, 8, 12, 16, 20, 24, 28]
+    assert all(f.datatype == PointField.FLOAT32 and f.count == 1 for f in cloud.fields)
+    assert (cloud.height, cloud.width, cloud.point_step, cloud.row_step) == (1, 57, 32, 32 * 57)
+    assert POINT_STEP == 32 and not cloud.is_bigendian and cloud.is_dense
+    assert len(cloud.data) == cloud.row_step
+    assert cloud.header.frame_id == "container"
+    assert time_msg_to_ns(cloud.header.stamp) == 1_500_000_001
+
+
+def test_values_round_trip_through_serialisation():
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    position, velocity, density, pressure = particles(1000)
+    cloud = pack_particles(position, velocity, density, pressure, Header(frame_id="c"))
+    decoded = unpack_particles(deserialize_message(serialize_message(cloud), PointCloud2))
+    # Independent decoding from the raw bytes: little-endian float32, 8 per point.
+    raw = np.frombuffer(bytes(cloud.data), dtype="<f4").reshape(1000, 8)
+    expected = np.column_stack([position, velocity, density, pressure]).astype(np.float32)
+    np.testing.assert_array_equal(raw, expected)
+    for i, name in enumerate(PARTICLE_FIELDS):
+        np.testing.assert_array_equal(decoded[name], expected[:, i])
+
+
+def test_rotation_turns_positions_and_velocities_only():
+    position, velocity, density, pressure = particles(200)
+    rotation = quaternion_to_matrix(*quaternion_from_rpy(np.radians(20.0), np.radians(-5.0), 0.3))
+    cloud = unpack_particles(pack_particles(position, velocity, density, pressure, Header(),
+                                            rotation))
+    xyz = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
+    vxyz = np.column_stack([cloud["vx"], cloud["vy"], cloud["vz"]])
+    np.testing.assert_allclose(xyz, position @ rotation.T, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(vxyz, velocity @ rotation.T, rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(cloud["density"], density.astype(np.float32))
+
+
+def test_is_dense_false_with_a_non_finite_value():
+    position, velocity, density, pressure = particles(10)
+    pressure[3] = np.nan
+    assert not pack_particles(position, velocity, density, pressure, Header()).is_dense
+    position[0, 0] = np.inf
+    pressure[3] = 0.0
+    assert not pack_particles(position, velocity, density, pressure, Header()).is_dense
+
+
+def test_empty_cloud():
+    cloud = pack_particles(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0), Header())
+    assert (cloud.width, cloud.row_step, len(cloud.data)) == (0, 0, 0)
+    assert len(unpack_particles(cloud)) == 0
+
+
+def test_bad_shapes_are_refused():
+    position, velocity, density, pressure = particles(10)
+    with pytest.raises(ValueError, match="position and velocity"):
+        pack_particles(position[:, :2], velocity, density, pressure, Header())
+    with pytest.raises(ValueError, match="density and pressure"):
+        pack_particles(position, velocity, density[:5], pressure, Header())
+
+
+def test_unpack_refuses_other_layouts():
+    position, velocity, density, pressure = particles(4)
+    cloud = pack_particles(position, velocity, density, pressure, Header())
+    cloud.fields[6].offset = 28
+    with pytest.raises(ValueError, match="fields"):
+        unpack_particles(cloud)
+    cloud = pack_particles(position, velocity, density, pressure, Header())
+    cloud.row_step = 100
+    with pytest.raises(ValueError, match="row_step"):
+        unpack_particles(cloud)
+    cloud = pack_particles(position, velocity, density, pressure, Header())
+    cloud.data = cloud.data[:-1]
+    with pytest.raises(ValueError, match="data has"):
+        unpack_particles(cloud)
+
+
+def test_sim_time_ns_round_trip():
+    for seconds in (0.0, 1e-9, 0.123456789, 1.0, 3600.000000001, 12345.678901234):
+        ns = seconds_to_ns(seconds)
+        assert ns == round(seconds * 1e9)
+        assert time_msg_to_ns(ns_to_time_msg(ns)) == ns
+    with pytest.raises(ValueError):
+        ns_to_time_msg(-1)
+
+
+def test_build_time_measures_a_real_build():
+    # A figure, not a timed assertion: it must be a positive, finite duration.
+    seconds = build_time(1000, repeats=3)
+    assert 0.0 < seconds < float("inf")
+    assert PARTICLE_DTYPE.itemsize == 32
