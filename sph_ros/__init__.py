@@ -1,0 +1,1 @@
+"""sph_ros: a live SPH fluid for ROS 2."""

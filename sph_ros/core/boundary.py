@@ -1,0 +1,143 @@
+"""The seed's wall rule, generalised to any closed container by a signed distance field (SDF).
+
+The field `phi` lives on a grid (node (i,j,k) at origin + (i,j,k) * cell_size, metres): positive on the
+fluid side, negative in wall material; outside the grid counts as wall. A particle with phi(x) < 0 is
+behind the wall: it is projected back along the wall normal n = grad phi / |grad phi| (the seed's
+x' = x - (n.(x - x_s)) n, with n.(x - x_s) = -phi), and if it moves into the wall its velocity is
+reflected with restitution e_wall and friction mu_fric (the seed's
+v' = (1 - mu_fric)(v - (1 + e_wall)(n.v) n)). The cost does not depend on the facet count.
+"""
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(inline="always", cache=True)
+def sample_distance(phi, origin, inverse_cell_size, x, y, z):
+    """Trilinear phi at (x, y, z) and its gradient (the exact derivative of the trilinear form).
+    Points outside the grid are sampled at the nearest border cell (extrapolated linearly)."""
+    nx, ny, nz = phi.shape
+    gx = (x - origin[0]) * inverse_cell_size
+    gy = (y - origin[1]) * inverse_cell_size
+    gz = (z - origin[2]) * inverse_cell_size
+    i = min(max(int(math.floor(gx)), 0), nx - 2)
+    j = min(max(int(math.floor(gy)), 0), ny - 2)
+    k = min(max(int(math.floor(gz)), 0), nz - 2)
+    fx = gx - i
+    fy = gy - j
+    fz = gz - k
+    c000 = phi[i, j, k]
+    c100 = phi[i + 1, j, k]
+    c010 = phi[i, j + 1, k]
+    c110 = phi[i + 1, j + 1, k]
+    c001 = phi[i, j, k + 1]
+    c101 = phi[i + 1, j, k + 1]
+    c011 = phi[i, j + 1, k + 1]
+    c111 = phi[i + 1, j + 1, k + 1]
+    c00 = c000 + (c100 - c000) * fx
+    c10 = c010 + (c110 - c010) * fx
+    c01 = c001 + (c101 - c001) * fx
+    c11 = c011 + (c111 - c011) * fx
+    c0 = c00 + (c10 - c00) * fy
+    c1 = c01 + (c11 - c01) * fy
+    value = c0 + (c1 - c0) * fz
+    dx0 = (c100 - c000) + ((c110 - c010) - (c100 - c000)) * fy
+    dx1 = (c101 - c001) + ((c111 - c011) - (c101 - c001)) * fy
+    grad_x = (dx0 + (dx1 - dx0) * fz) * inverse_cell_size
+    grad_y = ((c10 - c00) + ((c11 - c01) - (c10 - c00)) * fz) * inverse_cell_size
+    grad_z = (c1 - c0) * inverse_cell_size
+    return value, grad_x, grad_y, grad_z
+
+
+@nb.njit(inline="always", cache=True)
+def reflect(vx, vy, vz, nx, ny, nz, restitution, friction):
+    """The seed's wall response for a particle moving into the wall (n.v < 0); n is unit, into the fluid."""
+    vn = vx * nx + vy * ny + vz * nz
+    if vn >= 0.0:
+        return vx, vy, vz
+    keep = 1.0 - friction
+    push = (1.0 + restitution) * vn
+    return keep * (vx - push * nx), keep * (vy - push * ny), keep * (vz - push * nz)
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def collide(position, velocity, phi, origin, cell_size, restitution, friction):
+    """Apply the wall rule to every particle (position, velocity: (3, N), in place)."""
+    inverse_cell_size = 1.0 / cell_size
+    upper_x = origin[0] + (phi.shape[0] - 1) * cell_size
+    upper_y = origin[1] + (phi.shape[1] - 1) * cell_size
+    upper_z = origin[2] + (phi.shape[2] - 1) * cell_size
+    lower_x, lower_y, lower_z = origin[0], origin[1], origin[2]
+    for i in nb.prange(position.shape[1]):
+        x = position[0, i]
+        y = position[1, i]
+        z = position[2, i]
+        vx = velocity[0, i]
+        vy = velocity[1, i]
+        vz = velocity[2, i]
+        # the grid's faces are walls too
+        if x < lower_x:
+            x = lower_x
+            vx, vy, vz = reflect(vx, vy, vz, 1.0, 0.0, 0.0, restitution, friction)
+        elif x > upper_x:
+            x = upper_x
+            vx, vy, vz = reflect(vx, vy, vz, -1.0, 0.0, 0.0, restitution, friction)
+        if y < lower_y:
+            y = lower_y
+            vx, vy, vz = reflect(vx, vy, vz, 0.0, 1.0, 0.0, restitution, friction)
+        elif y > upper_y:
+            y = upper_y
+            vx, vy, vz = reflect(vx, vy, vz, 0.0, -1.0, 0.0, restitution, friction)
+        if z < lower_z:
+            z = lower_z
+            vx, vy, vz = reflect(vx, vy, vz, 0.0, 0.0, 1.0, restitution, friction)
+        elif z > upper_z:
+            z = upper_z
+            vx, vy, vz = reflect(vx, vy, vz, 0.0, 0.0, -1.0, restitution, friction)
+        d, gx, gy, gz = sample_distance(phi, origin, inverse_cell_size, x, y, z)
+        if d < 0.0:
+            g = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if g > 1e-12:
+                nx = gx / g
+                ny = gy / g
+                nz = gz / g
+                depth = -d / g
+                x += depth * nx
+                y += depth * ny
+                z += depth * nz
+                vx, vy, vz = reflect(vx, vy, vz, nx, ny, nz, restitution, friction)
+        position[0, i] = x
+        position[1, i] = y
+        position[2, i] = z
+        velocity[0, i] = vx
+        velocity[1, i] = vy
+        velocity[2, i] = vz
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def count_outside(position, phi, inside, origin, cell_size):
+    """Particles in wall material (phi < -0.1 cell) or off the container's interior, or off the grid.
+
+    Near a wall (0 <= phi < cell diagonal) the nearest node may lie in the wall, so there the particle
+    counts as inside; further out the nearest node tells cavity from exterior unambiguously."""
+    inverse_cell_size = 1.0 / cell_size
+    nx, ny, nz = phi.shape
+    near = 0.8660254037844386 * cell_size
+    total = 0
+    for i in nb.prange(position.shape[1]):
+        x = position[0, i]
+        y = position[1, i]
+        z = position[2, i]
+        gx = (x - origin[0]) * inverse_cell_size
+        gy = (y - origin[1]) * inverse_cell_size
+        gz = (z - origin[2]) * inverse_cell_size
+        if not (gx >= 0.0 and gy >= 0.0 and gz >= 0.0 and gx <= nx - 1 and gy <= ny - 1 and gz <= nz - 1):
+            total += 1
+            continue
+        d, _, _, _ = sample_distance(phi, origin, inverse_cell_size, x, y, z)
+        if d < -0.1 * cell_size:
+            total += 1
+        elif d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0:
+            total += 1
+    return total

@@ -1,0 +1,179 @@
+"""The seed's model: Müller, Charypar & Gross 2003, "Particle-Based Fluid Simulation for Interactive
+Applications" (SCA), with symplectic Euler as in the seed.
+
+Per step (`Muller2003.step`): sort by cell -> density and pressure -> accelerations -> integrate ->
+walls. All arrays are (3, N) or (N,), SI units; kernels are nogil so ROS callbacks run meanwhile.
+"""
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .. import kernels
+from ..boundary import collide
+from ..grid import cell_coordinates, row_range
+
+
+@dataclass(frozen=True)
+class Muller2003Parameters:
+    """Physical settings of the seed's model, SI units."""
+
+    rest_density: float  # rho_0, kg/m^3
+    gas_constant: float  # C in p = C (rho - rho_0), m^2/s^2
+    viscosity: float  # kinematic viscosity nu, m^2/s
+    effective_radius: float  # kernel support h (the seed's R_eff), m
+    particle_mass: float  # m, kg
+    time_step: float  # dt, s
+    restitution: float = 0.0  # e_wall, 0..1
+    friction: float = 0.0  # mu_fric, 0..1
+    clamp_negative_pressure: bool = False
+    pressure_gradient: str = "muller2003"  # "muller2003" (eq. 10) or "monaghan"
+    pressure_enabled: bool = True
+    viscosity_enabled: bool = True
+
+
+@nb.njit(inline="always", cache=True)
+def gas_equation_of_state(density, rest_density, gas_constant, clamp_negative):
+    """p = C (rho - rho_0): Müller 2003 eq. (12); optionally p >= 0."""
+    p = gas_constant * (density - rest_density)
+    if clamp_negative and p < 0.0:
+        return 0.0
+    return p
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def density_and_pressure(position, cell, cell_start, dims, mass, h, rest_density, gas_constant,
+                         clamp_negative, density, pressure):
+    """rho_i = sum_j m_j W_poly6(x_i - x_j, h) (Müller 2003 eq. 3), self included; then the EOS."""
+    coefficient = kernels.poly6_coefficient(h)
+    h2 = h * h
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        total = 0.0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    total += kernels.poly6(rx * rx + ry * ry + rz * rz, h2, coefficient)
+        rho = mass * total
+        density[i] = rho
+        pressure[i] = gas_equation_of_state(rho, rest_density, gas_constant, clamp_negative)
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def internal_accelerations(position, velocity, density, pressure, cell, cell_start, dims, mass, h,
+                           viscosity, rest_density, pressure_enabled, viscosity_enabled,
+                           monaghan_pressure, acceleration):
+    """Pressure and viscous acceleration per particle (force per mass, m/s^2).
+
+    Pressure, Müller 2003 eq. (10) divided by rho_i:  -sum_j m_j (p_i + p_j)/(2 rho_i rho_j) grad W_spiky.
+    In the bulk sum_j m_j/rho_j grad W = 0, so this is grad p / (2 rho): a resting column holds
+    p = 2 rho g (H - z). With `monaghan_pressure` the form is Monaghan's (1992)
+    -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W, which is grad p / rho (hydrostatic p = rho g (H - z)).
+    Both are antisymmetric in i, j and conserve momentum.
+    Viscosity, eq. (14) divided by rho_i with mu = rho_0 nu:
+        rho_0 nu sum_j m_j (v_j - v_i)/(rho_i rho_j) lap W_visc,
+    which equals the seed's nu sum_j m_j (v_j - v_i)/rho_j lap W at rho_i = rho_0 and, being symmetric
+    in i and j, conserves momentum exactly."""
+    gradient_coefficient = kernels.spiky_gradient_coefficient(h)
+    laplacian_coefficient = kernels.viscosity_laplacian_coefficient(h)
+    h2 = h * h
+    mu = rest_density * viscosity
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        vxi = velocity[0, i]
+        vyi = velocity[1, i]
+        vzi = velocity[2, i]
+        pi = pressure[i]
+        inverse_rho_i = 1.0 / density[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2 or j == i:
+                        continue
+                    r = math.sqrt(r2)
+                    inverse_rho_j = 1.0 / density[j]
+                    if pressure_enabled:
+                        g = kernels.spiky_gradient_over_r(r, h, gradient_coefficient)
+                        if monaghan_pressure:
+                            s = -mass * (pi * inverse_rho_i * inverse_rho_i
+                                         + pressure[j] * inverse_rho_j * inverse_rho_j) * g
+                        else:
+                            s = -mass * (pi + pressure[j]) * 0.5 * inverse_rho_i * inverse_rho_j * g
+                        ax += s * rx
+                        ay += s * ry
+                        az += s * rz
+                    if viscosity_enabled:
+                        lap = kernels.viscosity_laplacian(r, h, laplacian_coefficient)
+                        s = mu * mass * inverse_rho_i * inverse_rho_j * lap
+                        ax += s * (velocity[0, j] - vxi)
+                        ay += s * (velocity[1, j] - vyi)
+                        az += s * (velocity[2, j] - vzi)
+        acceleration[0, i] = ax
+        acceleration[1, i] = ay
+        acceleration[2, i] = az
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def symplectic_euler(position, velocity, acceleration, body_acceleration, dt):
+    """The seed's integrator: v += (a + g) dt; x += v dt (velocity first)."""
+    gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
+    for i in nb.prange(position.shape[1]):
+        velocity[0, i] += (acceleration[0, i] + gx) * dt
+        velocity[1, i] += (acceleration[1, i] + gy) * dt
+        velocity[2, i] += (acceleration[2, i] + gz) * dt
+        position[0, i] += velocity[0, i] * dt
+        position[1, i] += velocity[1, i] * dt
+        position[2, i] += velocity[2, i] * dt
+
+
+class Muller2003:
+    """Steps a `ParticleState` with the seed's model against a container's distance field."""
+
+    name = "muller2003"
+
+    def __init__(self, parameters, distance_field):
+        self.parameters = parameters
+        self.distance_field = distance_field
+
+    def time_step(self, state):
+        """The fixed step of the seed (s)."""
+        return self.parameters.time_step
+
+    def step(self, state, body_acceleration):
+        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
+        p = self.parameters
+        dt = p.time_step
+        state.sort_by_cell()
+        grid = state.sorter
+        density_and_pressure(state.position, grid.sorted_cell, grid.cell_start, grid.grid.dims,
+                             p.particle_mass, p.effective_radius, p.rest_density, p.gas_constant,
+                             p.clamp_negative_pressure, state.density, state.pressure)
+        internal_accelerations(state.position, state.velocity, state.density, state.pressure,
+                               grid.sorted_cell, grid.cell_start, grid.grid.dims, p.particle_mass,
+                               p.effective_radius, p.viscosity, p.rest_density, p.pressure_enabled,
+                               p.viscosity_enabled, p.pressure_gradient == "monaghan",
+                               state.acceleration)
+        symplectic_euler(state.position, state.velocity, state.acceleration, body_acceleration, dt)
+        field = self.distance_field
+        collide(state.position, state.velocity, field.phi, field.origin, field.cell_size,
+                p.restitution, p.friction)
+        return dt

@@ -1,0 +1,49 @@
+"""Particle state as contiguous structure-of-arrays: vectors (3, N), scalars (N,), SI units."""
+import numpy as np
+
+from .grid import CellSorter, gather, gather_columns
+
+
+class ParticleState:
+    """position (m), velocity (m/s), acceleration (internal force per mass, m/s^2), density (kg/m^3),
+    pressure (Pa), and particle_id: the index each particle had at the start, since the arrays are
+    kept sorted by grid cell."""
+
+    def __init__(self, position, velocity, grid):
+        position = np.asarray(position, dtype=np.float64)
+        n = position.shape[0]
+        self.position = np.ascontiguousarray(position.T)
+        self.velocity = np.ascontiguousarray(np.asarray(velocity, dtype=np.float64).T)
+        self.acceleration = np.zeros((3, n))
+        self.density = np.zeros(n)
+        self.pressure = np.zeros(n)
+        self.particle_id = np.arange(n, dtype=np.int64)
+        self.sorter = CellSorter(grid, n)
+        self._vector_scratch = np.empty((3, n))
+        self._id_scratch = np.empty(n, dtype=np.int64)
+
+    @property
+    def count(self):
+        return self.position.shape[1]
+
+    def sort_by_cell(self):
+        """Reorder position, velocity and particle_id by grid cell (stable, deterministic)."""
+        self.sorter.sort(self.position)
+        order = self.sorter.order
+        for name in ("position", "velocity"):
+            gather_columns(getattr(self, name), order, self._vector_scratch)
+            self._vector_scratch, swapped = getattr(self, name), self._vector_scratch
+            setattr(self, name, swapped)
+        gather(self.particle_id, order, self._id_scratch)
+        self.particle_id, self._id_scratch = self._id_scratch, self.particle_id
+
+    def in_id_order(self):
+        """Copies of the per-particle arrays ordered by particle_id: position/velocity (N, 3)."""
+        rank = np.empty_like(self.particle_id)
+        rank[self.particle_id] = np.arange(self.count)
+        return {
+            "position": self.position[:, rank].T.copy(),
+            "velocity": self.velocity[:, rank].T.copy(),
+            "density": self.density[rank],
+            "pressure": self.pressure[rank],
+        }
