@@ -1,0 +1,148 @@
+"""From a scene file to the arrays the simulation starts from.
+
+    scene = build_scene("tank")            # or a YAML path, or a mapping; overrides as in load_scene
+    scene.positions                        # (N, 3) float64, m, container frame
+    scene.distance_field                   # core.geometry.DistanceField of the container
+    scene.container_vertices, scene.container_faces   # the container mesh (for RViz markers)
+    scene.to_yaml()                        # the resolved scene, every key explicit
+"""
+import dataclasses
+from typing import Optional
+
+import numpy as np
+import yaml
+
+from ..core.geometry import DistanceField, container_distance_field, container_grid
+from .containers import MeshProblem, container_mesh, load_mesh
+from .fill import Lattice, Region, estimate_count, fill
+from .loader import resolve
+
+# The distance field may have at most this many nodes (8 bytes of phi and 1 of mask each).
+MAX_FIELD_NODES = 50_000_000
+# Grid margin around the container, cells.
+MARGIN_CELLS = 2
+# Before the field is computed, a scene whose regions' lattice (clipped to the field's bounds) holds
+# more than this many times max_particles points is refused on the estimate alone.
+ESTIMATE_FACTOR = 8
+
+
+@dataclasses.dataclass
+class Scene:
+    """A built scene: the resolved config, the container and its distance field, the initial particles."""
+
+    name: str
+    path: Optional[str]
+    config: dict
+    container_vertices: np.ndarray
+    container_faces: np.ndarray
+    distance_field: DistanceField
+    positions: np.ndarray
+    region_counts: tuple = ()
+
+    @property
+    def particle_count(self):
+        return int(self.positions.shape[0])
+
+    def to_yaml(self):
+        """The resolved scene as YAML (every key explicit; mesh paths absolute): build_scene of the
+        parsed text (yaml.safe_load) gives the same scene."""
+        header = f"# sph_ros scene '{self.name}'"
+        if self.path:
+            header += f", resolved from {self.path}"
+        body = yaml.safe_dump(self.config, sort_keys=False, default_flow_style=None, width=100)
+        return header + "\n" + body
+
+    def summary(self):
+        """One line for logs."""
+        nx, ny, nz = self.distance_field.dims
+        return (f"scene '{self.name}': {self.particle_count} particles (spacing "
+                f"{self.config['particle_spacing']:g} m), container {self.config['container']['shape']} "
+                f"({len(self.container_faces)} triangles), distance field {nx}x{ny}x{nz} "
+                f"(cell {self.distance_field.cell_size:g} m)")
+
+
+def _fluid_regions(config, ctx):
+    regions = []
+    for index, region in enumerate(config["fluid"]):
+        (kind, params), = region.items()
+        mesh = None
+        if kind == "mesh":
+            try:
+                loaded = load_mesh(params["file"], params["scale"], params["translation"])
+            except MeshProblem as error:
+                ctx.fail(("fluid", index, "mesh", "file"), str(error))
+            mesh = (np.ascontiguousarray(loaded.vertices, dtype=np.float64),
+                    np.ascontiguousarray(loaded.faces, dtype=np.int64), float(loaded.volume))
+        regions.append(Region.from_config(region, mesh))
+    return regions
+
+
+def build_scene(source, overrides=None):
+    """The `Scene` of a preset name, YAML path or mapping, with dotted-key `overrides` on top.
+
+    Raises SceneError (naming the file and key) for every problem, before any large allocation."""
+    loaded = resolve(source, overrides)
+    config, ctx = loaded.config, loaded.ctx
+    container = config["container"]
+    try:
+        mesh = container_mesh(container)
+    except MeshProblem as error:
+        ctx.fail(("container", "file"), str(error))
+    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    lower, upper = vertices.min(axis=0), vertices.max(axis=0)
+    if container["headroom"] is None:
+        container["headroom"] = 0.5 * float(upper[2] - lower[2])
+    cell = container["sdf_cell_size"]
+    spacing = config["particle_spacing"]
+    fluid_side = container.get("fluid_side", "outside")
+
+    origin, dims = container_grid(lower, upper, cell, MARGIN_CELLS, container["headroom"])
+    nodes = int(np.prod(dims, dtype=np.int64))
+    if nodes > MAX_FIELD_NODES:
+        ctx.fail(("container", "sdf_cell_size"),
+                 f"the distance field would have {nodes:,} nodes ({dims[0]}x{dims[1]}x{dims[2]}), "
+                 f"more than {MAX_FIELD_NODES:,}; use a larger container.sdf_cell_size (now "
+                 f"{cell:g} m) or particle_spacing")
+
+    regions = _fluid_regions(config, ctx)
+    grid_upper = origin + (np.asarray(dims) - 1) * cell
+    lattice = Lattice(regions, spacing, origin, grid_upper)
+    limit = config["max_particles"]
+    estimate = estimate_count(regions)
+    if estimate > ESTIMATE_FACTOR * limit:
+        ctx.fail(("max_particles",),
+                 f"the fluid regions would hold about {estimate:,} particles (estimated from their "
+                 f"volumes within the container's bounds), more than max_particles = {limit:,}; use "
+                 "a larger particle_spacing, smaller regions or a larger max_particles")
+
+    # exact distance wherever the solver's kernels reach (h) and at least 3 cells
+    band = max(3.0 * cell, config["effective_radius"] + cell, spacing)
+    field = container_distance_field(vertices, faces, cell, fluid_side, container["headroom"],
+                                     MARGIN_CELLS, band)
+    if not field.inside.any():
+        ctx.fail(("container",), "has no interior: no node of its distance field lies in a cavity "
+                                 "that is closed at the sides and bottom (are the walls thinner than "
+                                 "container.sdf_cell_size, or is fluid_side wrong?)")
+
+    positions, kept, total = fill(regions, lattice, field, limit)
+    if positions is None:
+        ctx.fail(("max_particles",),
+                 f"the scene makes {total:,} particles, more than max_particles = {limit:,}; use a "
+                 "larger particle_spacing, smaller regions or a larger max_particles")
+    for index, count in enumerate(kept):
+        if count == 0:
+            ctx.fail(("fluid", index),
+                     "the region keeps no particle: it lies outside the container (or in its walls) "
+                     f"or is smaller than particle_spacing ({spacing:g} m); lattice points are kept "
+                     "inside the container at least particle_spacing/2 from every wall")
+    return Scene(
+        name=config["name"],
+        path=str(loaded.path) if loaded.path is not None else None,
+        config=config,
+        container_vertices=vertices,
+        container_faces=faces,
+        distance_field=field,
+        positions=positions,
+        region_counts=tuple(kept),
+    )

@@ -1,0 +1,18 @@
+"""The one exception of the scene room."""
+
+
+class SceneError(ValueError):
+    """A scene that cannot be built; the message names the file, the key and what is allowed.
+
+    Attributes: `source` (file path or label such as '<overrides>'), `key` (dotted key, or None),
+    `reason` (what is wrong and what is allowed), `line` (1-based line in the file, or None)."""
+
+    def __init__(self, source, key, reason, line=None):
+        self.source = str(source)
+        self.key = key
+        self.reason = reason
+        self.line = line
+        text = f"{self.source}: {reason}" if key is None else f"{self.source}: key '{key}': {reason}"
+        if line is not None:
+            text += f" (line {line})"
+        super().__init__(text)

@@ -1,0 +1,213 @@
+"""The initial fluid: one cubic lattice over all fluid regions, clipped to the container's interior.
+
+Lattice points sit at anchor + spacing * (i + 1/2, j + 1/2, k + 1/2), with the anchor at the lowest
+corner of all regions' bounds, so a single region is filled from region_min + spacing/2 and
+overlapping regions share points (each point is kept once). A point is kept when it lies in a region,
+inside the container (`sample_inside`) and at least spacing/2 from every wall (trilinear phi >=
+spacing/2, as the solver samples it, less a relative 1e-6 for round-off).
+"""
+import math
+
+import numba as nb
+import numpy as np
+
+from ..core.boundary import sample_distance
+from ..core.geometry import mesh_inside_grid
+
+# relative slack of the "phi >= spacing / 2" test, for points exactly spacing/2 from a flat wall
+PHI_SLACK = 1e-6
+# lattice points handled at once
+CHUNK_POINTS = 1 << 20
+
+
+@nb.njit(inline="always", cache=True)
+def _inside_at(phi, inside, gx, gy, gz):
+    """Interior flag at grid coordinates (gx, gy, gz): that of the enclosing cell's most fluid-side
+    corner (so a point beside a wall is judged by the node on its own side of the wall)."""
+    nx, ny, nz = phi.shape
+    i = min(max(int(math.floor(gx)), 0), nx - 2)
+    j = min(max(int(math.floor(gy)), 0), ny - 2)
+    k = min(max(int(math.floor(gz)), 0), nz - 2)
+    best = -np.inf
+    flag = 0
+    for a in range(2):
+        for b in range(2):
+            for c in range(2):
+                value = phi[i + a, j + b, k + c]
+                if value > best:
+                    best = value
+                    flag = inside[i + a, j + b, k + c]
+    return flag
+
+
+@nb.njit(parallel=True, cache=True)
+def _sample(points, phi, inside, origin, cell_size):
+    """(phi, inside) at each point; phi = -inf and inside = 0 off the grid."""
+    n = points.shape[0]
+    values = np.empty(n)
+    flags = np.zeros(n, np.uint8)
+    inverse = 1.0 / cell_size
+    nx, ny, nz = phi.shape
+    for p in nb.prange(n):
+        gx = (points[p, 0] - origin[0]) * inverse
+        gy = (points[p, 1] - origin[1]) * inverse
+        gz = (points[p, 2] - origin[2]) * inverse
+        if not (gx >= 0.0 and gy >= 0.0 and gz >= 0.0
+                and gx <= nx - 1 and gy <= ny - 1 and gz <= nz - 1):
+            values[p] = -np.inf
+            continue
+        value, _, _, _ = sample_distance(phi, origin, inverse, points[p, 0], points[p, 1], points[p, 2])
+        values[p] = value
+        flags[p] = _inside_at(phi, inside, gx, gy, gz)
+    return values, flags
+
+
+def sample_phi(field, points):
+    """Trilinear phi (m) of a DistanceField at points (N, 3); -inf off the grid."""
+    points = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
+    return _sample(points, field.phi, field.inside, field.origin, field.cell_size)[0]
+
+
+def sample_inside(field, points):
+    """True where points (N, 3) lie inside the container: on the grid, phi > 0, and the most
+    fluid-side corner of the enclosing cell is an interior node."""
+    points = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
+    values, flags = _sample(points, field.phi, field.inside, field.origin, field.cell_size)
+    return (values > 0.0) & (flags == 1)
+
+
+class Region:
+    """One fluid region: its kind, bounds and membership test of lattice points."""
+
+    def __init__(self, kind, params, lower, upper, mesh=None):
+        self.kind = kind
+        self.params = params
+        self.lower = np.asarray(lower, dtype=np.float64)
+        self.upper = np.asarray(upper, dtype=np.float64)
+        self.mesh = mesh  # (vertices, faces, volume) for a mesh region
+        self.block = None  # lattice index range [lo, hi) of the region, set by `Lattice.block`
+        self.mask = None  # mesh regions: inside flags of the block's lattice points
+
+    @classmethod
+    def from_config(cls, region, mesh=None):
+        (kind, p), = region.items()
+        if kind == "box":
+            return cls(kind, p, p["min"], p["max"])
+        if kind == "cylinder":
+            cx, cy = p["center"]
+            r = p["radius"]
+            return cls(kind, p, [cx - r, cy - r, p["z_min"]], [cx + r, cy + r, p["z_max"]])
+        if kind == "mesh":
+            vertices, faces, volume = mesh
+            return cls(kind, p, vertices.min(axis=0), vertices.max(axis=0), mesh)
+        raise ValueError(f"unknown fluid region kind {kind!r}")
+
+    def volume_fraction(self):
+        """Share of the bounding box the region fills (for estimates)."""
+        if self.kind == "cylinder":
+            return math.pi / 4.0
+        if self.kind == "mesh":
+            return min(1.0, self.mesh[2] / max(float(np.prod(self.upper - self.lower)), 1e-300))
+        return 1.0
+
+    def contains(self, points, index):
+        """Membership of lattice points (N, 3) with lattice indices `index` (N, 3)."""
+        if self.kind == "box":
+            return np.all((points >= self.lower) & (points <= self.upper), axis=1)
+        if self.kind == "cylinder":
+            cx, cy = self.params["center"]
+            r = self.params["radius"]
+            return (((points[:, 0] - cx) ** 2 + (points[:, 1] - cy) ** 2 <= r * r)
+                    & (points[:, 2] >= self.params["z_min"]) & (points[:, 2] <= self.params["z_max"]))
+        lo, hi = self.block
+        rel = index - lo
+        valid = np.all((rel >= 0) & (rel < hi - lo), axis=1)
+        out = np.zeros(len(points), dtype=bool)
+        out[valid] = self.mask[rel[valid, 0], rel[valid, 1], rel[valid, 2]] == 1
+        return out
+
+
+class Lattice:
+    """The common lattice: anchor + spacing * (index + 1/2), restricted to the grid's bounds."""
+
+    def __init__(self, regions, spacing, grid_lower, grid_upper):
+        self.spacing = float(spacing)
+        self.anchor = np.min([r.lower for r in regions], axis=0)
+        self.grid_lower = np.asarray(grid_lower, dtype=np.float64)
+        self.grid_upper = np.asarray(grid_upper, dtype=np.float64)
+        for region in regions:
+            region.block = self.block(region.lower, region.upper)
+
+    def block(self, lower, upper):
+        """Index range [lo, hi) of the lattice points within [lower, upper] and the grid."""
+        lower = np.maximum(lower, self.grid_lower)
+        upper = np.minimum(upper, self.grid_upper)
+        lo = np.ceil((lower - self.anchor) / self.spacing - 0.5 - 1e-9).astype(np.int64)
+        hi = np.floor((upper - self.anchor) / self.spacing - 0.5 + 1e-9).astype(np.int64) + 1
+        return lo, np.maximum(hi, lo)
+
+    def points(self, index):
+        return self.anchor + self.spacing * (index + 0.5)
+
+
+def block_size(region):
+    lo, hi = region.block
+    return int(np.prod(hi - lo))
+
+
+def estimate_count(regions):
+    """Particles the regions would hold before clipping to the container (overlaps counted twice)."""
+    return int(sum(block_size(r) * r.volume_fraction() for r in regions))
+
+
+def _block_chunks(lo, hi):
+    """Lattice indices of block [lo, hi) in chunks of whole z layers (k slowest, then j, then i)."""
+    nx, ny, nz = (int(n) for n in hi - lo)
+    layer = max(nx * ny, 1)
+    layers = max(1, CHUNK_POINTS // layer)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
+    plane = np.stack([i.ravel(), j.ravel()], axis=1)
+    for k0 in range(0, nz, layers):
+        ks = np.arange(k0, min(nz, k0 + layers))
+        index = np.empty((len(ks) * len(plane), 3), dtype=np.int64)
+        index[:, :2] = np.tile(plane, (len(ks), 1))
+        index[:, 2] = np.repeat(ks, len(plane))
+        yield index + lo
+
+
+def fill(regions, lattice, field, max_particles):
+    """(positions or None, kept per region, total): the lattice points kept, counted before storing.
+
+    `positions` is None when `total` exceeds `max_particles` (nothing large is allocated then)."""
+    spacing = lattice.spacing
+    min_phi = 0.5 * spacing * (1.0 - PHI_SLACK)
+    for region in regions:
+        if region.kind == "mesh" and block_size(region) > 0:
+            lo, hi = region.block
+            vertices, faces, _ = region.mesh
+            region.mask = mesh_inside_grid(vertices, faces, lattice.points(lo), spacing, hi - lo)
+    kept = [0] * len(regions)
+    total = 0
+    parts = []
+    for r, region in enumerate(regions):
+        if block_size(region) == 0:
+            continue
+        lo, hi = region.block
+        for index in _block_chunks(lo, hi):
+            points = lattice.points(index)
+            member = region.contains(points, index)
+            if not member.any():
+                continue
+            index, points = index[member], points[member]
+            values, flags = _sample(points, field.phi, field.inside, field.origin, field.cell_size)
+            ok = (values >= min_phi) & (flags == 1)
+            kept[r] += int(ok.sum())
+            for earlier in regions[:r]:  # a point of an earlier region is already kept there
+                ok &= ~earlier.contains(points, index)
+            total += int(ok.sum())
+            if total <= max_particles:
+                parts.append(points[ok])
+    if total > max_particles:
+        return None, kept, total
+    positions = np.concatenate(parts) if parts else np.empty((0, 3))
+    return np.ascontiguousarray(positions, dtype=np.float64), kept, total

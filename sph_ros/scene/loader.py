@@ -1,0 +1,431 @@
+"""Scene files: find them (presets), read them (YAML, with line numbers), apply overrides, check every
+key against `schema.SCHEMA` and fill the defaults.
+
+    config = load_scene("tank")                                # preset: config/scenes/tank.yaml
+    config = load_scene("my_scene.yaml", {"particle_spacing": 0.02, "container.headroom": 0.1})
+
+Every problem raises `SceneError` naming the file and the key. `load_scene` does not read mesh files
+beyond checking that they exist; `build_scene` (builder.py) reads them.
+"""
+import copy
+import difflib
+import os
+import re
+from pathlib import Path
+
+import yaml
+
+from .errors import SceneError
+from .schema import (COMPUTED, FLUID_KINDS, REQUIRED, SCHEMA, TERMS, TOP_LEVEL,
+                     Invalid, children, container_keys)
+
+PRESET_FOLDER = "scenes"
+
+
+# ---- where the presets live ----------------------------------------------------------------------
+
+def config_dir():
+    """The package's config/ folder: the source tree's when this package is used from its source
+    (editable install, tests), else the installed share folder (colcon: share/sph_ros/config)."""
+    source_tree = Path(__file__).resolve().parents[2]
+    candidate = source_tree / "config"
+    if (candidate / PRESET_FOLDER).is_dir() and (source_tree / "sph_ros").is_dir():
+        return candidate
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("sph_ros")) / "config"
+    except Exception as error:  # ImportError, PackageNotFoundError, a missing AMENT_PREFIX_PATH
+        raise SceneError("<presets>", None,
+                         f"cannot find the scene presets: no {candidate / PRESET_FOLDER} and no "
+                         f"installed share folder of sph_ros ({error})") from None
+
+
+def presets_dir():
+    return config_dir() / PRESET_FOLDER
+
+
+def list_presets():
+    """Names of the shipped scenes (config/scenes/*.yaml without the suffix)."""
+    return sorted(path.stem for path in presets_dir().glob("*.yaml"))
+
+
+def _shown_path(path):
+    """A path as error messages show it: relative to the working folder when it lies below it."""
+    path = Path(path)
+    try:
+        relative = os.path.relpath(path.resolve(), Path.cwd())
+    except ValueError:  # another drive (Windows)
+        return str(path)
+    return str(path.resolve()) if relative.startswith("..") else relative
+
+
+def _is_preset_name(source):
+    return not any(sep in source for sep in ("/", "\\")) and not source.endswith((".yaml", ".yml"))
+
+
+# ---- YAML with line numbers ---------------------------------------------------------------------
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads 1e-3 and 5E+4 as numbers (YAML 1.1 wants a dot in a float)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def _node_lines(node, path, lines, label):
+    """Record the line of every key (and list item) below `node`; reject keys given twice."""
+    if isinstance(node, yaml.MappingNode):
+        seen = set()
+        for key_node, value_node in node.value:
+            key = key_node.value
+            if key in seen:
+                raise SceneError(label, _shown_key(path + (key,)), "given twice in the same mapping",
+                                 line=key_node.start_mark.line + 1)
+            seen.add(key)
+            lines[path + (key,)] = key_node.start_mark.line + 1
+            _node_lines(value_node, path + (key,), lines, label)
+    elif isinstance(node, yaml.SequenceNode):
+        for index, item in enumerate(node.value):
+            lines[path + (index,)] = item.start_mark.line + 1
+            _node_lines(item, path + (index,), lines, label)
+
+
+def read_yaml(path, label):
+    """(data, lines): the parsed YAML file and {key path: 1-based line}."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise SceneError(label, None, f"cannot read the scene file ({error})") from None
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            raise SceneError(label, None, "the scene file is empty")
+        lines = {}
+        _node_lines(node, (), lines, label)
+        data = loader.construct_document(node)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        reason = "bad YAML syntax: " + " ".join(
+            str(part) for part in (error.context, error.problem) if part)
+        raise SceneError(label, None, reason, line=mark.line + 1 if mark else None) from None
+    except yaml.YAMLError as error:
+        raise SceneError(label, None, f"bad YAML: {error}") from None
+    finally:
+        loader.dispose()
+    return data, lines
+
+
+# ---- key paths ------------------------------------------------------------------------------------
+
+def _shown_key(path):
+    """('fluid', 0, 'box', 'min') -> 'fluid[0].box.min'."""
+    text = ""
+    for part in path:
+        if isinstance(part, int):
+            text += f"[{part}]"
+        else:
+            text += ("." if text else "") + str(part)
+    return text
+
+
+def _schema_name(path):
+    return ".".join(str(part) for part in path if not isinstance(part, int))
+
+
+def _parse_dotted(dotted):
+    """'fluid[0].box.max' or 'fluid.0.box.max' -> ('fluid', 0, 'box', 'max')."""
+    parts = re.findall(r"[^.\[\]]+", str(dotted))
+    return tuple(int(part) if part.isdigit() else part for part in parts)
+
+
+def _plain(value):
+    """Overrides may come from numpy or ROS: make them plain Python (lists, floats, ...)."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return [_plain(item) for item in value]
+    if isinstance(value, list):
+        return [_plain(item) for item in value]
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    return value
+
+
+def parse_override(text):
+    """'key=value' (value in YAML, e.g. 'gravity=[0, 0, -5]') -> (key, value), for command lines."""
+    key, sep, value = str(text).partition("=")
+    if not sep or not key.strip():
+        raise SceneError("<overrides>", None, f"an override must look like key=value, got {text!r}")
+    return key.strip(), yaml.load(value, Loader=_Loader)
+
+
+# ---- the checking context --------------------------------------------------------------------------
+
+class Context:
+    """Where a scene came from, to name the file, key and line in every error."""
+
+    def __init__(self, label, lines=None, base_dir=None, overridden=()):
+        self.label = label
+        self.lines = lines or {}
+        self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
+        self.overridden = set(overridden)
+
+    def fail(self, path, reason):
+        path = tuple(path)
+        from_override = any(path[:n] in self.overridden for n in range(len(path) + 1))
+        if from_override:
+            raise SceneError(f"{self.label} (overrides)", _shown_key(path) or None, reason)
+        line = None
+        for n in range(len(path), 0, -1):
+            if path[:n] in self.lines:
+                line = self.lines[path[:n]]
+                break
+        raise SceneError(self.label, _shown_key(path) or None, reason, line=line)
+
+    def check(self, path, value):
+        try:
+            return SCHEMA[_schema_name(path)].check(value)
+        except Invalid as error:
+            self.fail(path, str(error))
+
+    def known_keys(self, path, mapping, allowed):
+        for key in mapping:
+            if key not in allowed:
+                close = difflib.get_close_matches(str(key), [str(a) for a in allowed], n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                self.fail(path + (key,), f"unknown key{hint}; allowed here: {', '.join(allowed)}")
+
+    def missing(self, path):
+        key = SCHEMA[_schema_name(path)]
+        self.fail(path, f"missing; give {key.rule_text()}: {key.description}")
+
+    def file(self, path, value):
+        """The absolute path of a mesh file named in the scene; it must exist."""
+        resolved = Path(value).expanduser()
+        if not resolved.is_absolute():
+            resolved = self.base_dir / resolved
+        resolved = resolved.resolve()
+        if not resolved.is_file():
+            self.fail(path, f"file not found: {resolved}")
+        return str(resolved)
+
+
+# ---- validation -----------------------------------------------------------------------------------
+
+def _value(ctx, raw, path, default_ok=True):
+    """The checked value of key `path` in mapping `raw`, or its plain default (None for COMPUTED)."""
+    key = SCHEMA[_schema_name(path)]
+    name = path[-1]
+    if name in raw and raw[name] is not None:
+        return ctx.check(path, raw[name])
+    if key.default is REQUIRED or not default_ok:
+        ctx.missing(path)
+    if key.default is COMPUTED:
+        return None
+    return copy.deepcopy(key.default)
+
+
+def _container(ctx, raw):
+    path = ("container",)
+    raw = ctx.check(path, raw)
+    if "shape" not in raw or raw["shape"] is None:
+        ctx.missing(path + ("shape",))
+    shape = ctx.check(path + ("shape",), raw["shape"])
+    allowed = container_keys(shape)
+    for key in raw:
+        if key not in allowed and f"container.{key}" in SCHEMA:
+            owners = "/".join(SCHEMA[f"container.{key}"].shapes)
+            ctx.fail(path + (key,), f"does not apply to shape '{shape}' (it belongs to {owners}); "
+                                    f"keys of a {shape} container: {', '.join(allowed)}")
+    ctx.known_keys(path, raw, allowed)
+    out = {"shape": shape}
+    for name in allowed[1:]:
+        key = SCHEMA[f"container.{name}"]
+        out[name] = _value(ctx, raw, path + (name,), default_ok=shape not in key.required_for)
+    if shape == "mesh":
+        out["file"] = ctx.file(path + ("file",), out["file"])
+        if out["fluid_side"] == "inside" and out["headroom"] is None:
+            out["headroom"] = 0.0
+    if shape == "box":
+        if out["headroom"] is None:
+            out["headroom"] = 0.5 * (out["size"][2] + out["wall_thickness"])
+    if shape == "glass":
+        if out["base_thickness"] is None:
+            out["base_thickness"] = out["wall_thickness"]
+        if out["headroom"] is None:
+            out["headroom"] = 0.5 * (out["inner_height"] + out["base_thickness"])
+    return out
+
+
+def _fluid(ctx, raw):
+    path = ("fluid",)
+    regions = ctx.check(path, raw)
+    if not regions:
+        ctx.fail(path, "must list at least one region ({box: ...}, {cylinder: ...} or {mesh: ...})")
+    out = []
+    for index, region in enumerate(regions):
+        here = path + (index,)
+        if not isinstance(region, dict) or len(region) != 1:
+            ctx.fail(here, "each fluid region must be a mapping with exactly one of the keys "
+                           f"{', '.join(FLUID_KINDS)}, got {region!r}")
+        (kind, body), = region.items()
+        ctx.known_keys(here, region, FLUID_KINDS)
+        body = ctx.check(here + (kind,), body)
+        ctx.known_keys(here + (kind,), body, children(f"fluid.{kind}"))
+        values = {name: _value(ctx, body, here + (kind, name)) for name in children(f"fluid.{kind}")}
+        if kind == "box":
+            if any(hi <= lo for lo, hi in zip(values["min"], values["max"])):
+                ctx.fail(here + (kind, "max"), f"must exceed min {values['min']} on every axis, "
+                                               f"got {values['max']}")
+        elif kind == "cylinder":
+            if values["z_max"] <= values["z_min"]:
+                ctx.fail(here + (kind, "z_max"), f"must exceed z_min ({values['z_min']:g} m), "
+                                                 f"got {values['z_max']:g}")
+        elif kind == "mesh":
+            values["file"] = ctx.file(here + (kind, "file"), values["file"])
+        out.append({kind: values})
+    return out
+
+
+def validate(raw, ctx, stem="scene"):
+    """The fully checked scene with defaults filled (except those that need the container's mesh)."""
+    if not isinstance(raw, dict):
+        ctx.fail((), "a scene must be a mapping of keys (particle_spacing: 0.01, ...), got "
+                     f"{type(raw).__name__}")
+    ctx.known_keys((), raw, TOP_LEVEL)
+    config = {}
+    for name in TOP_LEVEL:
+        if name == "container":
+            config[name] = _container(ctx, raw.get(name) if raw.get(name) is not None else
+                                      ctx.missing((name,)))
+        elif name == "fluid":
+            config[name] = _fluid(ctx, raw.get(name) if raw.get(name) is not None else
+                                  ctx.missing((name,)))
+        elif name == "terms":
+            terms = ctx.check((name,), raw[name] if raw.get(name) is not None else {})
+            ctx.known_keys((name,), terms, TERMS)
+            config[name] = {term: _value(ctx, terms, (name, term)) for term in TERMS}
+        else:
+            config[name] = _value(ctx, raw, (name,))
+    spacing = config["particle_spacing"]
+    if config["name"] is None:
+        config["name"] = stem
+    if config["effective_radius"] is None:
+        config["effective_radius"] = 2.0 * spacing
+    elif config["effective_radius"] <= spacing:
+        ctx.fail(("effective_radius",), f"must exceed particle_spacing ({spacing:g} m), "
+                                        f"got {config['effective_radius']:g}")
+    if config["particle_mass"] is None:
+        config["particle_mass"] = config["rest_density"] * spacing ** 3
+    _cell_size(ctx, config)
+    return config
+
+
+def _cell_size(ctx, config):
+    """Default container.sdf_cell_size, and a check that it resolves the walls."""
+    container = config["container"]
+    walls = [(name, container.get(name)) for name in ("wall_thickness", "base_thickness")
+             if container.get(name) is not None]
+    cell = container["sdf_cell_size"]
+    if cell is None:
+        container["sdf_cell_size"] = min([0.5 * config["particle_spacing"]]
+                                         + [0.5 * thickness for _, thickness in walls])
+        return
+    for name, thickness in walls:
+        if cell >= thickness:
+            ctx.fail(("container", "sdf_cell_size"),
+                     f"must be smaller than container.{name} ({thickness:g} m), or the field "
+                     f"cannot resolve the wall and fluid leaks through it; got {cell:g}")
+
+
+# ---- overrides and sources ------------------------------------------------------------------------
+
+def apply_overrides(raw, overrides, label):
+    """Set dotted keys (`{'container.headroom': 0.1}`) in `raw` (changed in place); their paths."""
+    paths = set()
+    for dotted, value in (overrides or {}).items():
+        path = _parse_dotted(dotted)
+        if not path:
+            raise SceneError(f"{label} (overrides)", str(dotted), "empty key")
+        node = raw
+        for depth, part in enumerate(path[:-1]):
+            shown = _shown_key(path[:depth + 1])
+            if isinstance(part, int):
+                if not isinstance(node, list) or part >= len(node):
+                    raise SceneError(f"{label} (overrides)", _shown_key(path),
+                                     f"'{shown}' is not an item of a list in this scene")
+                node = node[part]
+            else:
+                if not isinstance(node, dict):
+                    raise SceneError(f"{label} (overrides)", _shown_key(path),
+                                     f"'{shown}' lies inside a value that is not a mapping")
+                if not isinstance(node.get(part), (dict, list)):
+                    node[part] = {}
+                node = node[part]
+        last = path[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or last >= len(node):
+                raise SceneError(f"{label} (overrides)", _shown_key(path), "no such list item")
+        elif not isinstance(node, dict):
+            raise SceneError(f"{label} (overrides)", _shown_key(path),
+                             "lies inside a value that is not a mapping")
+        node[last] = _plain(value)
+        paths.add(path)
+    return paths
+
+
+class Loaded:
+    """A checked scene and where it came from (for errors raised while building it)."""
+
+    def __init__(self, config, path, ctx):
+        self.config = config
+        self.path = path
+        self.ctx = ctx
+
+
+def resolve(source, overrides=None):
+    """`Loaded` for a preset name, a YAML path or a mapping (a scene already parsed)."""
+    if isinstance(source, dict):
+        raw = copy.deepcopy(_plain(source))
+        path = None
+        label = "<scene>"
+        lines = {}
+        base_dir = Path.cwd()
+        stem = "scene"
+    else:
+        text = os.fspath(source)
+        if _is_preset_name(text):
+            path = presets_dir() / f"{text}.yaml"
+            if not path.is_file():
+                names = list_presets()
+                close = difflib.get_close_matches(text, names, n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                raise SceneError(text, None, f"unknown scene preset '{text}'{hint}; presets: "
+                                             f"{', '.join(names)}; or give the path of a .yaml file")
+        else:
+            path = Path(text)
+            if not path.is_file():
+                raise SceneError(_shown_path(path), None, "scene file not found")
+        label = _shown_path(path)
+        raw, lines = read_yaml(path, label)
+        base_dir = path.resolve().parent
+        stem = path.stem
+    overridden = apply_overrides(raw, overrides, label) if isinstance(raw, dict) else set()
+    ctx = Context(label, lines, base_dir, overridden)
+    return Loaded(validate(raw, ctx, stem), path, ctx)
+
+
+def load_scene(source, overrides=None):
+    """The checked scene as a plain dict with every key present and defaults filled.
+
+    `source`: a preset name ('tank' -> config/scenes/tank.yaml), a path to a YAML file, or a mapping.
+    `overrides`: {dotted key: value} applied on top ('particle_spacing', 'container.headroom',
+    'fluid[0].box.max'). For a mesh container, `container.headroom` stays None until `build_scene`
+    has read the mesh (its default depends on the mesh's height)."""
+    return resolve(source, overrides).config
+
+
