@@ -15,3 +15,6 @@ time_step: 0.0005
 gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
+# The seed's pressure force carries half the pressure gradient (a resting column holds 2 rho g H);
+# Monaghan's form gives the hydrostatic pressure rho g H that a pressure sensor would read.
+pressure_gradient: monaghan

@@ -116,8 +116,9 @@ def build_scene(source, overrides=None):
                  f"volumes within the container's bounds), more than max_particles = {limit:,}; use "
                  "a larger particle_spacing, smaller regions or a larger max_particles")
 
-    # exact distance wherever the solver's kernels reach (h) and at least 3 cells
-    band = max(3.0 * cell, config["effective_radius"] + cell, spacing)
+    # exact distance wherever the solver's kernels reach (h), at least 3 cells, and past the fill's
+    # spacing/2 test and its sqrt(3)-cell margin
+    band = max(3.0 * cell, config["effective_radius"] + cell, 0.5 * spacing + 2.0 * cell)
     field = container_distance_field(vertices, faces, cell, fluid_side, container["headroom"],
                                      MARGIN_CELLS, band)
     if not field.inside.any():
@@ -125,7 +126,7 @@ def build_scene(source, overrides=None):
                                  "that is closed at the sides and bottom (are the walls thinner than "
                                  "container.sdf_cell_size, or is fluid_side wrong?)")
 
-    positions, kept, total = fill(regions, lattice, field, limit)
+    positions, kept, total = fill(regions, lattice, field, (vertices, faces, fluid_side), limit)
     if positions is None:
         ctx.fail(("max_particles",),
                  f"the scene makes {total:,} particles, more than max_particles = {limit:,}; use a "

@@ -3,8 +3,12 @@
 Lattice points sit at anchor + spacing * (i + 1/2, j + 1/2, k + 1/2), with the anchor at the lowest
 corner of all regions' bounds, so a single region is filled from region_min + spacing/2 and
 overlapping regions share points (each point is kept once). A point is kept when it lies in a region,
-inside the container (`sample_inside`) and at least spacing/2 from every wall (trilinear phi >=
-spacing/2, as the solver samples it, less a relative 1e-6 for round-off).
+inside the container (`sample_inside`) and at least spacing/2 from every wall, less a relative 1e-6
+for round-off. The distance test uses the field's trilinear phi (as the solver samples it) where that
+decides it (trilinear phi is within sqrt(3) cells of the true distance), and the exact distance to the
+container mesh for the points within sqrt(3) cells of the threshold: trilinear phi under-estimates
+the distance at concave edges (floor meets wall), and would otherwise drop the lattice rows along
+every such edge whenever the grid's nodes do not line up with the lattice.
 """
 import math
 
@@ -12,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from ..core.boundary import sample_distance
-from ..core.geometry import mesh_inside_grid
+from ..core.geometry import mesh_inside_grid, mesh_signed_distance
 
 # relative slack of the "phi >= spacing / 2" test, for points exactly spacing/2 from a flat wall
 PHI_SLACK = 1e-6
@@ -175,10 +179,28 @@ def _block_chunks(lo, hi):
         yield index + lo
 
 
-def fill(regions, lattice, field, max_particles):
+def wall_clear(field, container, points, min_phi):
+    """True where the points lie on the fluid side at least `min_phi` from every wall.
+
+    `container` = (vertices, faces, fluid_side) of the mesh the field was made from."""
+    values = sample_phi(field, points)
+    error = math.sqrt(3.0) * field.cell_size  # |trilinear phi - true phi| < sqrt(3) cells
+    clear = values >= min_phi + error
+    unsure = ~clear & (values > min_phi - error) & (values > -error)
+    if unsure.any():
+        vertices, faces, fluid_side = container
+        exact = mesh_signed_distance(vertices, faces, points[unsure])
+        if fluid_side == "inside":
+            exact = -exact
+        clear[unsure] = exact >= min_phi
+    return clear
+
+
+def fill(regions, lattice, field, container, max_particles):
     """(positions or None, kept per region, total): the lattice points kept, counted before storing.
 
-    `positions` is None when `total` exceeds `max_particles` (nothing large is allocated then)."""
+    `container` = (vertices, faces, fluid_side) of the container mesh. `positions` is None when
+    `total` exceeds `max_particles` (nothing large is allocated then)."""
     spacing = lattice.spacing
     min_phi = 0.5 * spacing * (1.0 - PHI_SLACK)
     for region in regions:
@@ -199,8 +221,8 @@ def fill(regions, lattice, field, max_particles):
             if not member.any():
                 continue
             index, points = index[member], points[member]
-            values, flags = _sample(points, field.phi, field.inside, field.origin, field.cell_size)
-            ok = (values >= min_phi) & (flags == 1)
+            ok = sample_inside(field, points)
+            ok[ok] = wall_clear(field, container, points[ok], min_phi)
             kept[r] += int(ok.sum())
             for earlier in regions[:r]:  # a point of an earlier region is already kept there
                 ok &= ~earlier.contains(points, index)

@@ -294,6 +294,11 @@ _ALL = (
         description="Wall friction mu_fric of the seed's wall rule (0: free slip)."),
     Key("clamp_negative_pressure", "bool", False,
         description="Clamp negative pressure to 0 (off by default, so the seed's model is reproduced)."),
+    Key("pressure_gradient", "str", "muller2003", choices=("muller2003", "monaghan"),
+        description="Pressure force form: 'muller2003' is the seed's (p_i+p_j)/(2 rho_i rho_j) grad W "
+                    "(Müller 2003 eq. 10), which is grad p/(2 rho) in the bulk, so a resting column "
+                    "holds twice rho g H; 'monaghan' is (p_i/rho_i^2 + p_j/rho_j^2) grad W "
+                    "(Monaghan 1992), which is grad p/rho."),
     Key("terms", "mapping", COMPUTED, default_text="all true",
         description="Which terms of the model are computed."),
     Key("terms.pressure", "bool", True, description="Compute the pressure term."),
