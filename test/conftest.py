@@ -5,6 +5,7 @@ node that collects messages in a background executor.
 Every ROS process here runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID chosen
 by its test module (60..101, one per module), and an AMENT_PREFIX_PATH that holds the venv prefix.
 """
+import collections
 import os
 import signal
 import subprocess
@@ -120,8 +121,9 @@ class NodeProcess:
                                      stdin=subprocess.DEVNULL, start_new_session=True)
 
     def output(self):
-        self._out.flush()
-        self._err.flush()
+        for stream in (self._out, self._err):
+            if not stream.closed:
+                stream.flush()
         return self.out_path.read_text(errors="replace") + self.err_path.read_text(errors="replace")
 
     def alive(self):
@@ -149,31 +151,36 @@ class NodeProcess:
 
 # ---- the test-side ROS node ------------------------------------------------------------------
 class Collector:
-    """Messages received on one subscription, in arrival order."""
+    """Messages received on one subscription, in arrival order; the latest `keep` are kept, and
+    `count()` is the total ever received (an absolute index for `since`)."""
 
-    def __init__(self):
+    def __init__(self, keep=400):
         self.lock = threading.Lock()
-        self.messages = []
+        self.messages = collections.deque(maxlen=keep)
+        self.total = 0
 
     def __call__(self, msg):
         with self.lock:
             self.messages.append(msg)
+            self.total += 1
 
     def all(self):
         with self.lock:
             return list(self.messages)
 
+    def since(self, start):
+        """The kept messages with absolute index >= start."""
+        with self.lock:
+            first = self.total - len(self.messages)
+            return list(self.messages)[max(0, start - first):]
+
     def count(self):
         with self.lock:
-            return len(self.messages)
+            return self.total
 
     def last(self):
         with self.lock:
             return self.messages[-1] if self.messages else None
-
-    def clear(self):
-        with self.lock:
-            self.messages.clear()
 
     def wait_count(self, count, timeout=WAIT_S, what="messages"):
         wait_for(lambda: self.count() >= count, timeout, what=f"{count} {what}")
@@ -205,8 +212,8 @@ class RosProbe:
         except (ExternalShutdownException, Exception):
             pass
 
-    def subscribe(self, msg_type, topic, qos=10):
-        collector = Collector()
+    def subscribe(self, msg_type, topic, qos=10, keep=400):
+        collector = Collector(keep)
         self.node.create_subscription(msg_type, topic, collector, qos)
         return collector
 
@@ -232,3 +239,96 @@ class RosProbe:
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
+
+
+# ---- sim_node helpers --------------------------------------------------------------------------
+# A coarse tank keeps node tests quick on 2 cores; one numba thread leaves a core to the test side.
+FAST_SCENE = ("-p", "scene_overrides.particle_spacing:=0.02", "-p", "scene_overrides.time_step:=0.001")
+
+
+def start_sim_node(workspace, log_dir, domain_id, *ros_args, name="sim_node"):
+    """`ros2 run sph_ros sim_node --ros-args <ros_args>` against the colcon workspace."""
+    exe = workspace.executable("sph_ros", "sim_node")
+    env = ros_environment(domain_id, workspace.env, NUMBA_NUM_THREADS=1)
+    argv = [exe] + (["--ros-args", *ros_args] if ros_args else [])
+    return NodeProcess(argv, env, log_dir, name)
+
+
+def diagnostics_values(array_msg):
+    """The key/value dict of sim_node's status in a DiagnosticArray (None if absent)."""
+    for status in array_msg.status:
+        if status.name.endswith(": simulation"):
+            return {kv.key: kv.value for kv in status.values}
+    return None
+
+
+class SimProbe(RosProbe):
+    """A RosProbe subscribed to everything sim_node publishes, pairing clouds with their
+    particles/sim_time message by stamp."""
+
+    def __init__(self, domain_id, reliable=True, name="sim_probe"):
+        super().__init__(domain_id, name)
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import PointCloud2, TimeReference
+
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE if reliable
+                         else ReliabilityPolicy.BEST_EFFORT)
+        self.clouds = self.subscribe(PointCloud2, "particles", qos)
+        self.sim_times = self.subscribe(TimeReference, "particles/sim_time", qos, keep=5000)
+        self.diagnostics = self.subscribe(DiagnosticArray, "/diagnostics", 10)
+
+    def timed_clouds(self, start=0):
+        """[(simulated time ns, cloud)] for the received clouds (from index `start`) whose
+        particles/sim_time message has arrived."""
+        from sph_ros.io.messages import time_msg_to_ns
+
+        refs = {}
+        for ref in self.sim_times.all():
+            refs.setdefault(time_msg_to_ns(ref.header.stamp), []).append(ref)
+        out = []
+        for cloud in self.clouds.since(start):
+            matches = refs.get(time_msg_to_ns(cloud.header.stamp), [])
+            if matches:
+                out.append((time_msg_to_ns(matches[-1].time_ref), cloud))
+        return out
+
+    def wait_cloud(self, predicate=lambda t, cloud: True, timeout=WAIT_S, what="a cloud"):
+        """The first (sim time ns, cloud) received *after this call* that satisfies predicate."""
+        start = self.clouds.count()
+
+        def find():
+            for t, cloud in self.timed_clouds(start):
+                if predicate(t, cloud):
+                    return (t, cloud)
+            return None
+        return wait_for(find, timeout, what=what)
+
+    def wait_diagnostics(self, predicate=lambda values: True, timeout=WAIT_S, what="diagnostics"):
+        start = self.diagnostics.count()
+
+        def find():
+            for msg in self.diagnostics.since(start):
+                values = diagnostics_values(msg)
+                if values is not None and predicate(values):
+                    return values
+            return None
+        return wait_for(find, timeout, what=what)
+
+    def set_parameters(self, node_name, **values):
+        """SetParameters on `node_name`: [(successful, reason)] per parameter."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
+        response = self.call(SetParameters, f"/{node_name}/set_parameters", request)
+        return [(r.successful, r.reason) for r in response.results]
+
+    def get_parameters(self, node_name, *names):
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        response = self.call(GetParameters, f"/{node_name}/get_parameters",
+                             GetParameters.Request(names=list(names)))
+        return [parameter_value_to_python(v) for v in response.values]

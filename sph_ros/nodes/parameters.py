@@ -10,7 +10,7 @@ Scene keys are exposed as `scene_overrides.<dotted key>` (not set = the scene fi
 scalar keys of the scene schema; their description and range come from the schema itself.
 """
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
@@ -31,10 +31,12 @@ class NodeParameter:
     read_only: bool = False
     unit: str = ""
     frame_name: bool = False  # must be a valid frame id (non-empty, no spaces, no leading '/')
-    extra: dict = field(default_factory=dict)
+    schema_key: object = None  # a scene schema Key: its own check and words are used
 
     def allowed(self):
         """What is allowed, in words."""
+        if self.schema_key is not None:
+            return self.schema_key.rule_text() + "; not set: the scene file's value"
         if self.choices:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         text = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}[self.kind]
@@ -88,6 +90,14 @@ def check_value(spec, value):
     def refuse(why):
         return ValueError(f"parameter {spec.name}: {value!r} {why}; allowed: {spec.allowed()}")
 
+    if spec.schema_key is not None:
+        if spec.kind is list and not isinstance(value, (str, bytes)) and hasattr(value, "__len__"):
+            value = list(value)  # rclpy hands arrays over as array.array
+        try:
+            return spec.schema_key.check(value)
+        except ValueError as error:
+            raise ValueError(f"parameter {spec.name}: {error}; allowed: {spec.allowed()}") from None
+
     if spec.kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise refuse(f"is a {_type_name(value)}")
@@ -122,9 +132,10 @@ def descriptor(spec):
     d.read_only = spec.read_only
     d.dynamic_typing = True
     d.type = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
-              bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}[spec.kind]
+              bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
+              list: ParameterType.PARAMETER_DOUBLE_ARRAY}[spec.kind]
     d.additional_constraints = "allowed: " + spec.allowed()
-    if spec.kind is float and (spec.minimum is not None or spec.maximum is not None):
+    if spec.kind in (float, list) and (spec.minimum is not None or spec.maximum is not None):
         d.floating_point_range = [FloatingPointRange(
             from_value=float(spec.minimum if spec.minimum is not None else -1e308),
             to_value=float(spec.maximum if spec.maximum is not None else 1e308), step=0.0)]
@@ -151,3 +162,21 @@ def scene_override_specs():
     except ImportError:
         return ()
     return tuple(_override_spec(key, entry) for key, entry in _schema_scalars(schema))
+
+
+# Schema types exposed as parameters, and their ROS types. Lists of regions (`fluid`) and mappings
+# are not: a scene file describes those.
+_OVERRIDE_TYPES = {"float": float, "int": int, "bool": bool, "str": str, "path": str, "vec3": list}
+
+
+def _schema_scalars(schema):
+    for name, key in schema.SCHEMA.items():
+        if key.type in _OVERRIDE_TYPES and not name.startswith("fluid.") and name != "name":
+            yield name, key
+
+
+def _override_spec(name, key):
+    text = key.description.rstrip(".") + f". Scene key {name}: {key.rule_text()}, " \
+        f"{key.default_words()}; not set: the scene file's value. Read at start."
+    return NodeParameter(OVERRIDE_PREFIX + name, _OVERRIDE_TYPES[key.type], None, text,
+                         minimum=key.minimum, maximum=key.maximum, read_only=True, schema_key=key)

@@ -1,0 +1,18 @@
+# Parameters of sim_node:  sim_node --ros-args --params-file config/sim_node.yaml
+# (also installed as share/sph_ros/config/sim_node.yaml). Every value below is the default;
+# `ros2 param describe /sim_node <name>` (or the descriptors) give each one's range.
+/**:
+  ros__parameters:
+    scene: tank                  # preset name (tank, dam_break, glass) or a scene YAML path
+    publish_rate: 30.0           # Hz, particles + particles/sim_time (+ /clock)
+    real_time_factor: 1.0        # simulated s per wall s; 0 = as fast as possible
+    frame_id: container          # the container frame
+    output_frame: container      # container | world (points rotated by the IMU orientation)
+    world_frame: world
+    reliability: reliable        # reliable (RViz default) | best_effort
+    max_acceleration: 100.0      # m/s^2, longer gravity/IMU vectors are rejected
+    publish_clock: false         # true: /clock + simulated-time stamps (use_sim_time graphs)
+    # Scene keys may be overridden (not set = the scene file's value), e.g.:
+    # scene_overrides:
+    #   particle_spacing: 0.02
+    #   gravity: [0.0, 0.0, -9.81]
