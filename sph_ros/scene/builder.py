@@ -22,8 +22,10 @@ MAX_FIELD_NODES = 50_000_000
 # Grid margin around the container, cells.
 MARGIN_CELLS = 2
 # Before the field is computed, a scene whose regions' lattice (clipped to the field's bounds) holds
-# more than this many times max_particles points is refused on the estimate alone.
+# more than ESTIMATE_FACTOR x max_particles and more than ESTIMATE_FLOOR points is refused on the
+# estimate alone (below that, the exact count is cheap and is what the error reports).
 ESTIMATE_FACTOR = 8
+ESTIMATE_FLOOR = 20_000_000
 
 
 @dataclasses.dataclass
@@ -98,23 +100,23 @@ def build_scene(source, overrides=None):
     fluid_side = container.get("fluid_side", "outside")
 
     origin, dims = container_grid(lower, upper, cell, MARGIN_CELLS, container["headroom"])
-    nodes = int(np.prod(dims, dtype=np.int64))
-    if nodes > MAX_FIELD_NODES:
-        ctx.fail(("container", "sdf_cell_size"),
-                 f"the distance field would have {nodes:,} nodes ({dims[0]}x{dims[1]}x{dims[2]}), "
-                 f"more than {MAX_FIELD_NODES:,}; use a larger container.sdf_cell_size (now "
-                 f"{cell:g} m) or particle_spacing")
 
     regions = _fluid_regions(config, ctx)
     grid_upper = origin + (np.asarray(dims) - 1) * cell
     lattice = Lattice(regions, spacing, origin, grid_upper)
     limit = config["max_particles"]
     estimate = estimate_count(regions)
-    if estimate > ESTIMATE_FACTOR * limit:
+    if estimate > max(ESTIMATE_FACTOR * limit, ESTIMATE_FLOOR):
         ctx.fail(("max_particles",),
                  f"the fluid regions would hold about {estimate:,} particles (estimated from their "
                  f"volumes within the container's bounds), more than max_particles = {limit:,}; use "
                  "a larger particle_spacing, smaller regions or a larger max_particles")
+    nodes = int(np.prod(dims, dtype=np.int64))
+    if nodes > MAX_FIELD_NODES:
+        ctx.fail(("container", "sdf_cell_size"),
+                 f"the distance field would have {nodes:,} nodes ({dims[0]}x{dims[1]}x{dims[2]}), "
+                 f"more than {MAX_FIELD_NODES:,}; use a larger container.sdf_cell_size (now "
+                 f"{cell:g} m) or particle_spacing")
 
     # exact distance wherever the solver's kernels reach (h), at least 3 cells, and past the fill's
     # spacing/2 test and its sqrt(3)-cell margin

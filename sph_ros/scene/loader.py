@@ -176,7 +176,9 @@ class Context:
 
     def fail(self, path, reason):
         path = tuple(path)
-        from_override = any(path[:n] in self.overridden for n in range(len(path) + 1))
+        # a key set by an override, inside one, or holding one (a region whose min was overridden)
+        from_override = bool(path) and any(path[:len(changed)] == changed or changed[:len(path)] == path
+                                           for changed in self.overridden)
         if from_override:
             raise SceneError(f"{self.label} (overrides)", _shown_key(path) or None, reason)
         line = None

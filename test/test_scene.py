@@ -1,0 +1,241 @@
+"""Scene presets, the schema, the fill and the resolved YAML (sph_ros/scene)."""
+import time
+
+import numpy as np
+import pytest
+import trimesh
+import yaml
+
+from sph_ros.core import geometry
+from sph_ros.core.boundary import count_outside
+from sph_ros.scene import SCHEMA, Scene, build_scene, describe, list_presets, load_scene
+from sph_ros.scene.fill import sample_inside, sample_phi
+from sph_ros.scene.schema import COMPUTED, REQUIRED, SOLVERS, TOP_LEVEL, container_keys
+
+PRESETS = ["tank", "dam_break", "glass", "l_tank"]
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    built = {}
+    for name in PRESETS:
+        start = time.perf_counter()
+        built[name] = build_scene(name)
+        print(f"build_scene({name!r}): {time.perf_counter() - start:.3f} s, "
+              f"{built[name].summary()}")
+    return built
+
+
+def _exact_signed(scene, points):
+    """Signed distance to the container's walls, positive on the fluid side (exact, brute force)."""
+    d = geometry.mesh_signed_distance(scene.container_vertices, scene.container_faces, points)
+    return -d if scene.config["container"].get("fluid_side") == "inside" else d
+
+
+def test_presets_listed():
+    assert set(PRESETS) <= set(list_presets())
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_builds_with_particles_inside(name, scenes):
+    scene = scenes[name]
+    assert isinstance(scene, Scene) and scene.name == name and scene.path.endswith(f"{name}.yaml")
+    s = scene.config["particle_spacing"]
+    p = scene.positions
+    assert p.dtype == np.float64 and p.ndim == 2 and p.shape[1] == 3 and p.flags.c_contiguous
+    assert len(np.unique(np.round(p / s, 6), axis=0)) == len(p)  # no duplicates
+    mesh = trimesh.Trimesh(scene.container_vertices, scene.container_faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert scene.container_faces.dtype == np.int64 and scene.container_vertices.dtype == np.float64
+    field = scene.distance_field
+    assert sample_inside(field, p).all()
+    assert np.all(sample_phi(field, p) > 0.0)
+    assert np.all(_exact_signed(scene, p) >= 0.5 * s * (1 - 1e-6))
+    assert count_outside(np.ascontiguousarray(p.T), field.phi, field.inside, field.origin,
+                         field.cell_size) == 0
+    # the field covers the container with 2 cells of margin and the headroom above
+    lo, hi = scene.container_vertices.min(axis=0), scene.container_vertices.max(axis=0)
+    c = field.cell_size
+    assert np.all(field.origin <= lo - 2 * c + 1e-12)
+    assert np.all(field.upper >= hi + 2 * c + [0, 0, scene.config["container"]["headroom"]] - 1e-12)
+
+
+@pytest.mark.parametrize("name, count", [("tank", 12000), ("dam_break", 16 * 4 * 16),
+                                         ("l_tank", 1500)])
+def test_preset_particle_counts(name, count, scenes):
+    assert scenes[name].positions.shape == (count, 3)
+
+
+def test_tank_fills_the_floor_half_full(scenes):
+    p = scenes["tank"].positions
+    np.testing.assert_allclose(p.min(axis=0), [-0.195, -0.095, 0.005], atol=1e-12)
+    np.testing.assert_allclose(p.max(axis=0), [0.195, 0.095, 0.145], atol=1e-12)
+    assert scenes["tank"].config["particle_mass"] == pytest.approx(1000 * 0.01 ** 3)
+    assert scenes["tank"].config["effective_radius"] == pytest.approx(0.02)
+
+
+def test_dam_break_column(scenes):
+    scene = scenes["dam_break"]
+    a = 0.05715
+    s = a / 16
+    p = scene.positions
+    assert scene.config["particle_spacing"] == pytest.approx(s)
+    np.testing.assert_allclose(p.min(axis=0), [-3 * a + s / 2, -1.5 * s, s / 2], atol=1e-12)
+    np.testing.assert_allclose(p.max(axis=0), [-2 * a - s / 2, 1.5 * s, a - s / 2], atol=1e-12)
+    assert scene.config["container"]["size"] == pytest.approx([6 * a, 4 * s, 2 * a])
+    assert scene.config["restitution"] == 0 and scene.config["friction"] == 0
+
+
+def test_glass_fill_is_every_lattice_point_in_the_cavity(scenes):
+    """The glass's particles are exactly the lattice points of the cylinder region that lie in the
+    cavity at least spacing/2 from the walls (exact distance to the mesh, brute force)."""
+    scene = scenes["glass"]
+    s = 0.004
+    axis = -0.035 + s * (np.arange(18) + 0.5)
+    zs = s * (np.arange(19) + 0.5)
+    lattice = np.array(np.meshgrid(axis, axis, zs, indexing="ij")).reshape(3, -1).T
+    r = np.hypot(lattice[:, 0], lattice[:, 1])
+    candidates = lattice[(r <= 0.035) & (lattice[:, 2] <= 0.11 * 2 / 3) & (r < 0.035)]
+    clear = _exact_signed(scene, candidates) >= 0.5 * s * (1 - 1e-6)
+    expected = candidates[clear]
+    assert len(expected) > 3000
+    got = scene.positions
+    key = lambda q: set(map(tuple, np.round(q / s * 2).astype(np.int64)))  # noqa: E731
+    assert key(got) == key(expected) and len(got) == len(expected)
+    assert got[:, 2].max() <= 0.11 * 2 / 3
+
+
+def test_glass_inside_mask(scenes):
+    field = scenes["glass"].distance_field
+    points = np.array([
+        [0.0, 0.0, 0.05],     # in the cavity
+        [0.037, 0.0, 0.05],   # in the wall
+        [0.042, 0.0, 0.05],   # beside the glass, outside its outer radius
+        [0.0, 0.0, 0.13],     # above the opening
+        [0.0, 0.0, -0.005],   # in the base
+        [0.042, 0.0, 0.13],   # above, but beside the glass
+    ])
+    inside = sample_inside(field, points)
+    phi = sample_phi(field, points)
+    assert inside.tolist() == [True, False, False, True, False, False]
+    assert phi[1] < 0 and phi[4] < 0
+    assert phi[2] > 0  # fluid side, yet not inside the container
+
+
+def test_l_tank_notch_is_outside(scenes):
+    """The L-shaped cavity: its missing quadrant (x > 0, y > 0) is outside the container."""
+    field = scenes["l_tank"].distance_field
+    assert sample_inside(field, [[0.07, 0.07, 0.03]]).tolist() == [False]
+    assert sample_inside(field, [[-0.07, 0.07, 0.03], [0.07, -0.07, 0.03]]).tolist() == [True, True]
+    p = scenes["l_tank"].positions
+    assert not np.any((p[:, 0] > 0) & (p[:, 1] > 0))
+
+
+def test_resolved_config_has_every_key(scenes):
+    config = scenes["tank"].config
+    assert set(config) == set(TOP_LEVEL)
+    assert set(config["container"]) == set(container_keys("box"))
+    assert set(config["terms"]) == {"pressure", "viscosity", "gravity"}
+    assert all(v is not None for v in config.values())
+    assert all(v is not None for k, v in config["container"].items())
+    assert config["solver"] == "muller2003" and config["max_particles"] == 2_000_000
+    assert config["clamp_negative_pressure"] is False
+    assert config["container"]["sdf_cell_size"] == pytest.approx(0.005)
+    assert config["container"]["headroom"] == pytest.approx(0.5 * 0.31)
+    glass = scenes["glass"].config["container"]
+    assert set(glass) == set(container_keys("glass")) and glass["sdf_cell_size"] == 0.002
+    l_tank = scenes["l_tank"].config["container"]
+    assert l_tank["headroom"] == pytest.approx(0.5 * (0.125 + 1 / 64))  # from the mesh's height
+
+
+def test_to_yaml_round_trip(scenes, tmp_path):
+    scene = scenes["glass"]
+    text = scene.to_yaml()
+    assert text.startswith("# sph_ros scene 'glass'")
+    again = build_scene(yaml.safe_load(text))
+    assert again.config == scene.config
+    assert np.array_equal(again.positions, scene.positions)
+    path = tmp_path / "resolved.yaml"
+    path.write_text(text)
+    assert build_scene(str(path)).positions.shape == scene.positions.shape
+
+
+def test_overrides():
+    scene = build_scene("tank", {"particle_spacing": 0.02, "terms.viscosity": False,
+                                 "fluid[0].box.max": [0.2, 0.1, 0.1]})
+    assert scene.positions.shape == (20 * 10 * 5, 3)
+    assert scene.config["effective_radius"] == pytest.approx(0.04)
+    assert scene.config["particle_mass"] == pytest.approx(1000 * 0.02 ** 3)
+    assert scene.config["terms"] == {"pressure": True, "viscosity": False, "gravity": True}
+    assert load_scene("tank", {"container.headroom": 0.05})["container"]["headroom"] == 0.05
+
+
+def test_overlapping_regions_fill_once(tmp_path):
+    config = load_scene("tank")
+    config["fluid"] = [{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.0, 0.1, 0.1]}},
+                       {"box": {"min": [-0.1, -0.1, 0.0], "max": [0.2, 0.1, 0.05]}}]
+    scene = build_scene(config)
+    # union: 20 x 20 x 10 plus the 20 x 20 x 5 part of the second box right of x = 0
+    assert scene.positions.shape == (20 * 20 * 10 + 20 * 20 * 5, 3)
+    assert len(np.unique(np.round(scene.positions, 9), axis=0)) == len(scene.positions)
+    assert scene.region_counts == (4000, 30 * 20 * 5)
+
+
+def test_cylinder_and_mesh_regions(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.06)
+    sphere.export(str(tmp_path / "blob.stl"))
+    (tmp_path / "scene.yaml").write_text(yaml.safe_dump({
+        "container": {"shape": "box", "size": [0.4, 0.2, 0.3], "wall_thickness": 0.01},
+        "fluid": [{"mesh": {"file": "blob.stl", "translation": [-0.1, 0.0, 0.15]}},
+                  {"cylinder": {"center": [0.1, 0.0], "radius": 0.05, "z_min": 0.0, "z_max": 0.1}}],
+        "particle_spacing": 0.01, "gas_constant": 50.0, "viscosity": 0.001, "time_step": 0.0005,
+    }))
+    scene = build_scene(str(tmp_path / "scene.yaml"))
+    p = scene.positions
+    blob = p[:, 0] < 0
+    assert np.all(np.linalg.norm(p[blob] - [-0.1, 0.0, 0.15], axis=1) <= 0.06)
+    assert abs(blob.sum() - sphere.volume / 0.01 ** 3) < 0.1 * sphere.volume / 0.01 ** 3
+    cyl = p[~blob]
+    assert np.all(np.hypot(cyl[:, 0] - 0.1, cyl[:, 1]) <= 0.05)
+    assert abs(len(cyl) - np.pi * 0.05 ** 2 * 0.1 / 0.01 ** 3) < 0.1 * len(cyl)
+    assert scene.config["name"] == "scene"
+    assert scene.config["fluid"][0]["mesh"]["file"] == str(tmp_path / "blob.stl")
+
+
+def test_mesh_container_with_fluid_inside(tmp_path):
+    """The seed's case: a closed mesh that encloses the fluid domain."""
+    box = trimesh.creation.box(extents=[0.2, 0.1, 0.2])
+    box.apply_translation([0.0, 0.0, 0.1])
+    box.export(str(tmp_path / "domain.obj"))
+    scene = build_scene({
+        "container": {"shape": "mesh", "file": str(tmp_path / "domain.obj"), "fluid_side": "inside"},
+        "fluid": [{"box": {"min": [-0.2, -0.2, 0.0], "max": [0.2, 0.2, 0.1]}}],
+        "particle_spacing": 0.01, "gas_constant": 50.0, "viscosity": 0.001, "time_step": 0.0005,
+    })
+    field = scene.distance_field
+    assert np.array_equal(field.inside == 1, field.phi > 0)
+    assert scene.config["container"]["headroom"] == 0.0
+    assert scene.positions.shape == (20 * 10 * 10, 3)  # clipped to the domain
+
+
+def test_schema_table():
+    for name, key in SCHEMA.items():
+        assert key.name == name and key.description, name
+        text = describe(name)
+        assert text.startswith(name + ": ") and key.rule_text() in text
+    assert SCHEMA["particle_spacing"].default is REQUIRED
+    assert SCHEMA["effective_radius"].default is COMPUTED
+    assert SCHEMA["solver"].choices == SOLVERS == ("muller2003",)
+    assert "wall" in SCHEMA["container.sdf_cell_size"].description
+    assert describe("restitution").endswith("[a number in [0, 1]; default 0]")
+    assert "> 0 (m)" in describe("particle_spacing")
+
+
+def test_build_times(scenes):
+    """The presets build quickly once compiled (timings printed with -s)."""
+    for name in ("tank", "glass"):
+        start = time.perf_counter()
+        build_scene(name)
+        elapsed = time.perf_counter() - start
+        print(f"build_scene({name!r}) again: {elapsed:.3f} s")
+        assert elapsed < 5.0
