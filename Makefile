@@ -24,8 +24,9 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# The live node; extra ROS arguments in ROS_ARGS, e.g. ROS_ARGS="-p output_frame:=world".
 run: $(STAMP)
-	$(BIN)/sim_headless --scene $(SCENE)
+	$(BIN)/sim_node --ros-args -p scene:=$(SCENE) $(ROS_ARGS)
 
 test: $(STAMP)
 	ROS_DOMAIN_ID=43 $(BIN)/python -m pytest -q $(PYTEST_ARGS)

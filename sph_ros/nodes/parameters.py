@@ -68,8 +68,8 @@ NODE_PARAMETERS = (
     NodeParameter("world_frame", str, "world", "Name of the fixed world frame (gravity inputs in it "
                   "are rotated into the container; world output is stamped with it).",
                   frame_name=True),
-    NodeParameter("reliability", str, "reliable", "QoS reliability of particles, "
-                  "particles/sim_time and container: 'reliable' (RViz's default) or 'best_effort' "
+    NodeParameter("reliability", str, "reliable", "QoS reliability of particles and "
+                  "particles/sim_time: 'reliable' (RViz's default) or 'best_effort' "
                   "(REP 2003 sensor data). Read at start.", choices=("reliable", "best_effort"),
                   read_only=True),
     NodeParameter("max_acceleration", float, 100.0, "Largest accepted |gravity| or |IMU specific "
@@ -135,14 +135,15 @@ def descriptor(spec):
               bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
               list: ParameterType.PARAMETER_DOUBLE_ARRAY}[spec.kind]
     d.additional_constraints = "allowed: " + spec.allowed()
-    if spec.kind in (float, list) and (spec.minimum is not None or spec.maximum is not None):
-        d.floating_point_range = [FloatingPointRange(
-            from_value=float(spec.minimum if spec.minimum is not None else -1e308),
-            to_value=float(spec.maximum if spec.maximum is not None else 1e308), step=0.0)]
-    if spec.kind is int and (spec.minimum is not None or spec.maximum is not None):
-        d.integer_range = [IntegerRange(
-            from_value=int(spec.minimum if spec.minimum is not None else -(2**63)),
-            to_value=int(spec.maximum if spec.maximum is not None else 2**63 - 1), step=1)]
+    # A range goes into the descriptor where both ends are finite (rclpy then enforces it too);
+    # half-open rules (> 0, >= 8) are stated in additional_constraints and checked here.
+    if spec.minimum is not None and spec.maximum is not None:
+        if spec.kind in (float, list):
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
+                                                         to_value=float(spec.maximum), step=0.0)]
+        elif spec.kind is int:
+            d.integer_range = [IntegerRange(from_value=int(spec.minimum),
+                                            to_value=int(spec.maximum), step=1)]
     return d
 
 

@@ -7,10 +7,12 @@ Topics (names in `sph_ros.io.messages`):
   published just before each cloud, same stamp, `time_ref` = the cloud's simulated time) at
   `publish_rate`; `container` (visualization_msgs/Marker TRIANGLE_LIST, transient local);
   `/diagnostics` (1 Hz); `/clock` when `publish_clock` is true.
-- QoS: particles, particles/sim_time and container use `reliability` (default reliable, which RViz's
-  PointCloud2 display expects; best_effort for sensor-data graphs), history depth 2 (a late cloud is
-  worth less than the next one); container is transient local so late subscribers get the vessel;
-  /diagnostics and /clock are reliable, depth 10.
+- QoS: particles and particles/sim_time use `reliability` (default reliable, which RViz's PointCloud2
+  display expects; best_effort for sensor-data graphs), history depth 2 (a late cloud is worth less
+  than the next one). container is reliable and transient local (depth 1) whatever `reliability`
+  says, since DDS replays a latched sample to a late subscriber only over a reliable link;
+  /diagnostics and /clock are reliable, depth 10 (reliable publishers also serve best-effort
+  subscribers, such as rclpy's own /clock subscription).
 Services: `~/reset` (std_srvs/Trigger), `~/pause` (std_srvs/SetBool).
 
 Threading: the solver runs in `SolverRunner`'s own thread (see `sph_ros.nodes.runner` for why);
@@ -112,7 +114,9 @@ class SimNode(Node):
                        else ReliabilityPolicy.BEST_EFFORT)
         output_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
                                 reliability=reliability, durability=DurabilityPolicy.VOLATILE)
-        latched_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=reliability,
+        # Always reliable: DDS hands a latched sample to late subscribers only over a reliable link.
+        latched_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
         status_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                 reliability=ReliabilityPolicy.RELIABLE)
