@@ -186,6 +186,21 @@ def _edge_sign(vertices, u, v, qy, qz):
 
 
 @nb.njit(cache=True)
+def _sorted(values, n):
+    """values[:n] in increasing order (insertion sort: a row crosses a mesh a few times; and numba's
+    np.sort costs seconds of compile time)."""
+    out = values[:n].copy()
+    for a in range(1, n):
+        x = out[a]
+        b = a - 1
+        while b >= 0 and out[b] > x:
+            out[b + 1] = out[b]
+            b -= 1
+        out[b + 1] = x
+    return out
+
+
+@nb.njit(cache=True)
 def _bin_faces_by_row(vertices, faces, origin_z, cell_size, nz):
     """CSR lists: for each row height k, the faces whose z-range covers z_k (+ jitter)."""
     nf = faces.shape[0]
@@ -212,11 +227,11 @@ def _bin_faces_by_row(vertices, faces, origin_z, cell_size, nz):
     return counts, members
 
 
-@nb.njit(parallel=True, cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def _inside_grid_parity(vertices, faces, origin, cell_size, nx, ny, nz):
     start, members = _bin_faces_by_row(vertices, faces, origin[2], cell_size, nz)
     inside = np.zeros((nx, ny, nz), np.uint8)
-    for row in nb.prange(ny * nz):
+    for row in range(ny * nz):
         j = row // nz
         k = row % nz
         qy = origin[1] + j * cell_size + _RAY_JITTER_Y * cell_size
@@ -252,7 +267,7 @@ def _inside_grid_parity(vertices, faces, origin, cell_size, nx, ny, nz):
             nh += 1
         if nh == 0:
             continue
-        crossings = np.sort(hits[:nh])
+        crossings = _sorted(hits, nh)
         c = 0
         for i in range(nx):
             x = origin[0] + i * cell_size

@@ -44,7 +44,7 @@ def _inside_at(phi, inside, gx, gy, gz):
     return flag
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(cache=True)  # serial: a few ms for 1e5 points, and seconds less to compile
 def _sample(points, phi, inside, origin, cell_size):
     """(phi, inside) at each point; phi = -inf and inside = 0 off the grid."""
     n = points.shape[0]
@@ -52,7 +52,7 @@ def _sample(points, phi, inside, origin, cell_size):
     flags = np.zeros(n, np.uint8)
     inverse = 1.0 / cell_size
     nx, ny, nz = phi.shape
-    for p in nb.prange(n):
+    for p in range(n):
         gx = (points[p, 0] - origin[0]) * inverse
         gy = (points[p, 1] - origin[1]) * inverse
         gz = (points[p, 2] - origin[2]) * inverse
