@@ -8,7 +8,7 @@ import yaml
 
 from sph_ros.core import geometry
 from sph_ros.core.boundary import count_outside
-from sph_ros.scene import SCHEMA, Scene, build_scene, describe, list_presets, load_scene
+from sph_ros.scene import SCHEMA, Scene, build_scene, describe, list_presets, load_scene, presets_dir
 from sph_ros.scene.fill import sample_inside, sample_phi
 from sph_ros.scene.schema import COMPUTED, REQUIRED, SOLVERS, TOP_LEVEL, container_keys
 
@@ -239,3 +239,42 @@ def test_build_times(scenes):
         elapsed = time.perf_counter() - start
         print(f"build_scene({name!r}) again: {elapsed:.3f} s")
         assert elapsed < 5.0
+
+
+def test_config_dir_source_tree_then_share(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    import ament_index_python.packages as ament
+
+    from sph_ros.scene import loader
+
+    repo = Path(loader.__file__).resolve().parents[2]
+    assert loader.config_dir() == repo / "config"
+    assert (loader.presets_dir() / "tank.yaml").is_file()
+    # no source tree: the colcon install's share folder
+    share = tmp_path / "install" / "share" / "sph_ros"
+    (share / "config" / "scenes").mkdir(parents=True)
+    monkeypatch.setattr(ament, "get_package_share_directory",
+                        lambda name: str(share) if name == "sph_ros" else None)
+    assert loader.find_config_dir(tmp_path / "site-packages") == share / "config"
+
+    def missing(name):
+        raise ament.PackageNotFoundError(name)
+
+    monkeypatch.setattr(ament, "get_package_share_directory", missing)
+    with pytest.raises(loader.SceneError, match="cannot find the scene presets"):
+        loader.find_config_dir(tmp_path / "site-packages")
+
+
+def test_yaml_exponent_floats_and_parse_override(tmp_path):
+    from sph_ros.scene import parse_override
+
+    text = tmp_path / "s.yaml"
+    scene = yaml.safe_load((presets_dir() / "tank.yaml").read_text())
+    raw = yaml.safe_dump(scene, sort_keys=False).replace("time_step: 0.0005", "time_step: 5e-4")
+    assert "5e-4" in raw
+    text.write_text(raw)
+    assert load_scene(str(text))["time_step"] == 5e-4
+    assert parse_override("gravity=[0, 0, -5]") == ("gravity", [0, 0, -5])
+    assert parse_override("time_step=1e-4") == ("time_step", 1e-4)
+    assert load_scene("tank", dict([parse_override("particle_spacing=0.02")]))["particle_spacing"] == 0.02

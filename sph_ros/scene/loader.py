@@ -27,7 +27,13 @@ PRESET_FOLDER = "scenes"
 def config_dir():
     """The package's config/ folder: the source tree's when this package is used from its source
     (editable install, tests), else the installed share folder (colcon: share/sph_ros/config)."""
-    source_tree = Path(__file__).resolve().parents[2]
+    return find_config_dir(Path(__file__).resolve().parents[2])
+
+
+def find_config_dir(source_tree):
+    """config/ next to the sph_ros package in `source_tree` if there is one, else the share folder
+    that ament_index_python knows for sph_ros."""
+    source_tree = Path(source_tree)
     candidate = source_tree / "config"
     if (candidate / PRESET_FOLDER).is_dir() and (source_tree / "sph_ros").is_dir():
         return candidate
