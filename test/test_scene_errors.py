@@ -233,3 +233,10 @@ def test_override_errors_name_the_overrides():
 def test_nothing_is_built_from_a_bad_dict():
     with pytest.raises(SceneError, match="<scene>: key 'container': missing"):
         build_scene({"particle_spacing": 0.01, "fluid": []})
+
+
+def test_vessel_without_cavity(tmp_path):
+    """A closed solid given as an open vessel (fluid_side outside) has no interior to fill."""
+    trimesh.creation.box(extents=[0.5, 0.3, 0.3]).export(str(tmp_path / "solid.stl"))
+    _, message = _error(tmp_path, _mesh_scene("solid.stl"))
+    assert "key 'container': has no interior" in message and "fluid_side" in message
