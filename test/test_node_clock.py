@@ -57,7 +57,7 @@ def test_stamps_are_the_simulated_time_and_clock_carries_them(probe):
         assert sim_time in clock_values                          # /clock published it first
     assert timed[-1][0] > timed[0][0]
     # Other outputs are stamped with simulated time as well (far from the wall clock's 1.7e18 ns).
-    diagnostics = probe.diagnostics.last()
+    diagnostics = probe.diagnostics.wait_count(1, what="diagnostics")[-1]
     assert time_msg_to_ns(diagnostics.header.stamp) < 10**12
     markers = probe.subscribe(Marker, "container", QoSProfile(
         depth=1, reliability=ReliabilityPolicy.RELIABLE,

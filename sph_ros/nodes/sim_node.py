@@ -27,6 +27,7 @@ simulated time of each cloud (see `sph_ros.io.messages`).
 """
 import sys
 import threading
+import time
 
 import numpy as np
 import rclpy
@@ -99,9 +100,11 @@ class SimNode(Node):
             self.sim = Simulation.from_scene(v["scene"], overrides or None)
         except (ValueError, OSError) as error:
             raise StartupError(f"parameter scene {v['scene']!r}: {error}") from error
+        warm_up_s = self._warm_up()
         self.get_logger().info(
             f"scene {self.sim.scene.name!r}: {self.sim.particle_count} particles"
-            + (f", overrides {overrides}" if overrides else ""))
+            + (f", overrides {overrides}" if overrides else "")
+            + f"; solver ready in {warm_up_s:.1f} s")
 
         self._orientation = np.eye(3)          # container -> world, from the IMU
         self._marker_orientation = None        # orientation of the last published world marker
@@ -146,6 +149,17 @@ class SimNode(Node):
         self.runner = SolverRunner(self.sim, v["real_time_factor"], on_snapshot=self._on_snapshot,
                                    on_error=self._on_solver_error)
         self._publish_container()
+
+    def _warm_up(self):
+        """One step, the diagnostics and a reset before going live, so that numba's compilation
+        (seconds on a cold cache, holding the GIL) is over before the node serves ROS: a live node
+        then answers signals and callbacks promptly."""
+        start = time.monotonic()
+        self.sim.step()
+        self.sim.diagnostics
+        self.sim.state
+        self.sim.reset()
+        return time.monotonic() - start
 
     # ---- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self):
