@@ -87,3 +87,46 @@ def test_bad_arguments_exit_with_the_reason(colcon_workspace, tmp_path):
     process = start_tilt(colcon_workspace, tmp_path, "--period", "-1")
     assert process.wait(60) == 2
     assert "--period" in process.output() and "not a positive number" in process.output()
+
+
+def test_arrow_keys_in_a_terminal_change_the_tilt_and_q_quits(colcon_workspace, probe, tmp_path):
+    import os
+    import pty
+    import subprocess
+
+    from sph_ros.nodes.inputs import quaternion_from_rpy
+
+    received = probe.subscribe(Vector3Stamped, "gravity")
+    master, slave = pty.openpty()
+    exe = colcon_workspace.executable("sph_ros", "tilt")
+    proc = subprocess.Popen([str(exe), "--rate", "20", "--step", "5"], stdin=slave, stdout=slave,
+                            stderr=slave, env=ros_environment(DOMAIN, colcon_workspace.env),
+                            start_new_session=True)
+    os.close(slave)
+
+    def expected(roll_deg, pitch_deg):
+        q = quaternion_from_rpy(math.radians(roll_deg), math.radians(pitch_deg))
+        return quaternion_to_matrix(*q).T @ np.array([0.0, 0.0, -9.81])
+
+    def wait_vector(vector):
+        def seen():
+            return any(np.allclose([m.vector.x, m.vector.y, m.vector.z], vector, atol=1e-9)
+                       for m in received.all()[-5:])
+        from conftest import wait_for
+        wait_for(seen, what=f"gravity {vector}")
+
+    try:
+        wait_vector(expected(0.0, 0.0))
+        os.write(master, b"\x1b[C")            # right arrow: roll +5 degrees
+        wait_vector(expected(5.0, 0.0))
+        os.write(master, b"\x1b[A\x1b[A")      # up arrow twice: pitch +10 degrees
+        wait_vector(expected(5.0, 10.0))
+        os.write(master, b" ")                 # space clears the offsets
+        wait_vector(expected(0.0, 0.0))
+        os.write(master, b"q")
+        assert proc.wait(30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        os.close(master)

@@ -34,6 +34,17 @@ STATS_WINDOW_S = 1.0      # window of the achieved real-time factor and steps pe
 
 
 @dataclass
+class Applied:
+    """An input or command that took effect between two steps: `kind` 'gravity' or 'reset', at
+    simulated time `time_ns` (after the reset, for a reset) before step `step_count` + 1."""
+
+    kind: str
+    time_ns: int
+    step_count: int
+    gravity: np.ndarray
+
+
+@dataclass
 class Snapshot:
     """The state between two steps, with its simulated time (float s and exact integer ns)."""
 
@@ -52,11 +63,15 @@ class SolverRunner:
     """Runs `sim` in a thread: `start()`, `stop()`, `set_gravity()`, `request_reset()`,
     `set_paused()`, `set_real_time_factor()`, `request_snapshot()`, `statistics()`."""
 
-    def __init__(self, sim, real_time_factor=1.0, on_snapshot=None, on_error=None,
+    def __init__(self, sim, real_time_factor=1.0, on_snapshot=None, on_error=None, on_applied=None,
                  clock=time.monotonic):
+        """`on_snapshot(Snapshot)`, `on_applied(Applied)` (for recorders: the exact simulated time
+        and step at which each input took effect) and `on_error(exception)` are called from the
+        solver thread."""
         self._sim = sim
         self._clock = clock
         self._on_snapshot = on_snapshot
+        self._on_applied = on_applied
         self._on_error = on_error
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -164,9 +179,11 @@ class SolverRunner:
                 if applied_gravity is not None:
                     sim.gravity = applied_gravity
                 self._update_figures(sim)
+                self._applied("reset", sim)
             if gravity is not None:
                 sim.gravity = gravity
                 applied_gravity = gravity
+                self._applied("gravity", sim)
             if snapshot:
                 self._snapshot(sim, paused)
             now = self._clock()
@@ -198,6 +215,10 @@ class SolverRunner:
             with self._lock:
                 self._stats.update(time=sim.time, time_ns=seconds_to_ns(sim.time),
                                    steps=sim.step_count)
+
+    def _applied(self, kind, sim):
+        if self._on_applied is not None:
+            self._on_applied(Applied(kind, seconds_to_ns(sim.time), sim.step_count, sim.gravity))
 
     def _snapshot(self, sim, paused):
         state = sim.state

@@ -1,0 +1,110 @@
+"""The solver thread without ROS, on a real (coarse) tank: inputs and commands take effect between
+steps, pause stops simulated time, reset returns to the initial state, snapshots are consistent,
+stop ends the thread."""
+import threading
+
+import numpy as np
+import pytest
+
+from conftest import wait_for
+from sph_ros.nodes.runner import SolverRunner
+from sph_ros.simulation import Simulation
+
+
+class Recorder:
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.snapshots, self.applied, self.errors = [], [], []
+
+    def snapshot(self, s):
+        with self.lock:
+            self.snapshots.append(s)
+
+    def event(self, e):
+        with self.lock:
+            self.applied.append(e)
+
+    def error(self, e):
+        self.errors.append(e)
+
+
+@pytest.fixture
+def run():
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001})
+    initial = sim.state
+    rec = Recorder()
+    runner = SolverRunner(sim, real_time_factor=0.0, on_snapshot=rec.snapshot,
+                          on_applied=rec.event, on_error=rec.error)
+    runner.start()
+    yield runner, rec, initial
+    assert runner.stop(5.0)
+    assert not rec.errors
+
+
+def snapshot(runner, rec):
+    count = len(rec.snapshots)
+    runner.request_snapshot()
+    wait_for(lambda: len(rec.snapshots) > count, what="a snapshot")
+    return rec.snapshots[count]
+
+
+def test_gravity_takes_effect_between_steps_and_is_reported(run):
+    runner, rec, _ = run
+    wait_for(lambda: runner.statistics()["steps"] > 5, what="steps")
+    runner.set_gravity([0.0, -3.0, -9.0])
+    event = wait_for(lambda: next((e for e in rec.applied if e.kind == "gravity"), None),
+                     what="the gravity applied")
+    np.testing.assert_array_equal(event.gravity, [0.0, -3.0, -9.0])
+    later = wait_for(lambda: (s := snapshot(runner, rec)).step_count > event.step_count and s,
+                     what="a later snapshot")
+    np.testing.assert_array_equal(later.gravity, [0.0, -3.0, -9.0])
+    assert event.time_ns > 0 and event.step_count > 5
+    with pytest.raises(ValueError):
+        runner.set_gravity([np.nan, 0.0, -9.81])
+
+
+def test_pause_stops_time_and_reset_restores_the_initial_state(run):
+    runner, rec, initial = run
+    runner.set_gravity([0.0, -3.0, -9.0])
+    wait_for(lambda: runner.statistics()["steps"] > 10, what="steps")
+    runner.set_paused(True)
+    a = snapshot(runner, rec)
+    b = snapshot(runner, rec)
+    assert a.paused and (a.time_ns, a.step_count) == (b.time_ns, b.step_count)
+    np.testing.assert_array_equal(a.position, b.position)
+    assert a.time_ns > 0
+    runner.request_reset()
+    reset = wait_for(lambda: next((e for e in rec.applied if e.kind == "reset"), None),
+                     what="the reset")
+    assert (reset.time_ns, reset.step_count) == (0, 0)
+    c = snapshot(runner, rec)
+    assert (c.time_ns, c.step_count) == (0, 0)
+    np.testing.assert_array_equal(c.position, initial.position)
+    np.testing.assert_array_equal(c.velocity, 0.0)
+    np.testing.assert_array_equal(c.gravity, [0.0, -3.0, -9.0])   # the input stays in force
+    runner.set_paused(False)
+    wait_for(lambda: snapshot(runner, rec).step_count > 0, what="steps after unpausing")
+
+
+def test_snapshots_hold_time_and_arrays_of_the_same_step(run):
+    runner, rec, _ = run
+    shots = [snapshot(runner, rec) for _ in range(3)]
+    for s in shots:
+        assert s.time_ns == round(s.time * 1e9)
+        assert s.position.shape == (1600, 3) and s.density.shape == (1600,)
+    steps = [s.step_count for s in shots]
+    assert steps == sorted(steps)
+
+
+def test_statistics_report_the_state():
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001})
+    runner = SolverRunner(sim, real_time_factor=0.0)
+    runner.start()
+    try:
+        stats = wait_for(lambda: (s := runner.statistics())["steps_per_second"] > 0 and s,
+                         what="a statistics window")
+        assert stats["achieved_real_time_factor"] > 0 and stats["particles"] == 1600
+        assert stats["dt"] == 0.001 and stats["error"] is None
+    finally:
+        assert runner.stop(5.0)
+    assert not runner.running
