@@ -57,8 +57,12 @@ def positions(cloud):
 
 
 def pause(probe, paused):
+    """~/pause; when pausing, also wait until the node reports it paused, so that every cloud
+    received afterwards shows the paused state (the service only posts the request)."""
     response = probe.call(SetBool, "/sim_node/pause", SetBool.Request(data=paused))
     assert response.success
+    if paused:
+        probe.wait_diagnostics(lambda v: v["paused"] == "true", what="the node paused")
 
 
 def reset(probe):
@@ -119,22 +123,27 @@ def test_clouds_decode_with_the_declared_layout(probe):
 
 def test_every_cloud_carries_its_exact_simulated_time(probe):
     start = probe.clouds.count()
-    probe.clouds.wait_count(start + 5, what="clouds")
-    refs = {time_msg_to_ns(r.header.stamp): r for r in probe.sim_times.all()}
-    clouds = probe.clouds.since(start)
-    for cloud in clouds:   # one particles/sim_time message per cloud, same stamp
-        ref = refs[time_msg_to_ns(cloud.header.stamp)]
+    clouds = probe.clouds.wait_count(start + 5, what="clouds")[-5:]
+    stamps = [time_msg_to_ns(c.header.stamp) for c in clouds]
+    assert len(set(stamps)) == 5
+    # One particles/sim_time message per cloud, with the same stamp (the two topics may arrive
+    # in either order, so wait for all five).
+    refs = wait_for(lambda: (r := {time_msg_to_ns(m.header.stamp): m
+                                   for m in probe.sim_times.all()}) and
+                    all(s in r for s in stamps) and r, what="the clouds' sim_time messages")
+    for cloud, stamp in zip(clouds, stamps):
+        ref = refs[stamp]
         assert ref.source == SIM_TIME_SOURCE and ref.header.frame_id == cloud.header.frame_id
-    times = [time_msg_to_ns(refs[time_msg_to_ns(c.header.stamp)].time_ref) for c in clouds]
+    times = [time_msg_to_ns(refs[s].time_ref) for s in stamps]
     assert times == sorted(times) and times[-1] > times[0]
     # With publish_clock false the stamp is the node clock, not the simulated time ...
-    assert time_msg_to_ns(clouds[-1].header.stamp) > 10**18
+    assert min(stamps) > 10**18 and all(s != t for s, t in zip(stamps, times))
     # ... and while paused, the clouds' simulated time is exactly what the node reports.
     pause(probe, True)
-    t_paused, cloud = probe.wait_cloud(lambda t, c: True)
-    later = probe.wait_cloud(lambda t, c: True)
-    assert later[0] == t_paused  # paused after the first of the two
-    values = probe.wait_diagnostics(lambda v: v["paused"] == "true")
+    t_paused, _ = probe.wait_cloud()
+    assert probe.wait_cloud()[0] == t_paused
+    values = probe.wait_diagnostics()
+    assert values["paused"] == "true"
     assert int(values["simulated_time_ns"]) == t_paused
     assert round(float(values["simulated_time_s"]) * 1e9) == t_paused
     pause(probe, False)
@@ -203,8 +212,6 @@ def test_world_output_rotates_the_points_by_the_imu_orientation(probe):
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     pause(probe, True)
     try:
-        # Wait until the IMU has been applied: the paused cloud then is the state it rotates.
-        probe.wait_diagnostics()
         t, container_cloud = probe.wait_cloud(lambda t, c: c.header.frame_id == "container")
         assert probe.set_parameters("sim_node", output_frame="world") == [(True, "")]
         t_world, world_cloud = probe.wait_cloud(lambda t, c: c.header.frame_id == "world",
