@@ -91,7 +91,7 @@ def test_glass_fill_is_every_lattice_point_in_the_cavity(scenes):
     cavity at least spacing/2 from the walls (exact distance to the mesh, brute force)."""
     scene = scenes["glass"]
     s = 0.004
-    axis = -0.035 + s * (np.arange(18) + 0.5)
+    axis = s * (np.arange(17) - 8)  # the lattice is symmetric about the glass's axis
     zs = s * (np.arange(19) + 0.5)
     lattice = np.array(np.meshgrid(axis, axis, zs, indexing="ij")).reshape(3, -1).T
     r = np.hypot(lattice[:, 0], lattice[:, 1])
@@ -103,6 +103,7 @@ def test_glass_fill_is_every_lattice_point_in_the_cavity(scenes):
     key = lambda q: set(map(tuple, np.round(q / s * 2).astype(np.int64)))  # noqa: E731
     assert key(got) == key(expected) and len(got) == len(expected)
     assert got[:, 2].max() <= 0.11 * 2 / 3
+    np.testing.assert_allclose(got[:, :2].mean(axis=0), [0.0, 0.0], atol=1e-12)
 
 
 def test_glass_inside_mask(scenes):

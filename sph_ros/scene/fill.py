@@ -1,8 +1,9 @@
 """The initial fluid: one cubic lattice over all fluid regions, clipped to the container's interior.
 
-Lattice points sit at anchor + spacing * (i + 1/2, j + 1/2, k + 1/2), with the anchor at the lowest
-corner of all regions' bounds, so a single region is filled from region_min + spacing/2 and
-overlapping regions share points (each point is kept once). A point is kept when it lies in a region,
+Lattice points sit at anchor + spacing * (i + 1/2, j + 1/2, k + 1/2), one lattice for all regions, so
+overlapping regions share points (each point is kept once). The first region sets the anchor: a box
+or mesh region its lower corner (so it is filled from region_min + spacing/2), a cylinder the lattice
+symmetric about its axis in x and y and its z_min in z. A point is kept when it lies in a region,
 inside the container (`sample_inside`) and at least spacing/2 from every wall, less a relative 1e-6
 for round-off. The distance test uses the field's trilinear phi (as the solver samples it) where that
 decides it (trilinear phi is within sqrt(3) cells of the true distance), and the exact distance to the
@@ -106,6 +107,14 @@ class Region:
             return cls(kind, p, vertices.min(axis=0), vertices.max(axis=0), mesh)
         raise ValueError(f"unknown fluid region kind {kind!r}")
 
+    def anchor(self, spacing):
+        """The lattice origin this region would choose for itself."""
+        if self.kind == "cylinder":
+            cx, cy = self.params["center"]
+            n = math.floor(2.0 * self.params["radius"] / spacing + 1e-9)
+            return np.array([cx - 0.5 * n * spacing, cy - 0.5 * n * spacing, self.params["z_min"]])
+        return self.lower.copy()
+
     def volume_fraction(self):
         """Share of the bounding box the region fills (for estimates)."""
         if self.kind == "cylinder":
@@ -136,7 +145,7 @@ class Lattice:
 
     def __init__(self, regions, spacing, grid_lower, grid_upper):
         self.spacing = float(spacing)
-        self.anchor = np.min([r.lower for r in regions], axis=0)
+        self.anchor = regions[0].anchor(self.spacing)
         self.grid_lower = np.asarray(grid_lower, dtype=np.float64)
         self.grid_upper = np.asarray(grid_upper, dtype=np.float64)
         for region in regions:
