@@ -76,9 +76,9 @@ def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):
 
 
 def test_seed_pressure_form_doubles_the_hydrostatic_gradient():
-    """The seed's own form, kept reproducible: a resting column has d p/dz = -2 rho g (to 10%)."""
-    sim = Simulation.from_scene("tank", {"pressure_gradient": "muller2003", "particle_spacing": 0.015,
-                                         "time_step": 0.0008})
+    """The seed's own form, kept reproducible: a resting column has d p/dz = -2 rho g (to 10%; the
+    bulk needs the default resolution, at 1.5 cm spacing the fit over two layers gives 1.74)."""
+    sim = Simulation.from_scene("tank", {"pressure_gradient": "muller2003"})
     sim.advance(3.0)
     config = sim.scene.config
     lx, ly = config["container"]["size"][:2]
