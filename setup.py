@@ -39,6 +39,7 @@ setup(
             "bench = sph_ros.bench.cli:main",
             "sim_node = sph_ros.nodes.sim_node:main",
             "tilt = sph_ros.nodes.tilt:main",
+            "replay = sph_ros.nodes.replay:main",
         ],
     },
 )

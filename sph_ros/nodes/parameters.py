@@ -77,6 +77,16 @@ NODE_PARAMETERS = (
     NodeParameter("publish_clock", bool, False, "Publish rosgraph_msgs/Clock on /clock with the "
                   "simulated time and stamp every output with it (for use_sim_time graphs); false "
                   "stamps outputs with the node clock. Read at start.", read_only=True),
+    NodeParameter("record", str, "", "Bag directory to record into (rosbag2 layout, MCAP); empty: "
+                  "not recording. An existing directory is never overwritten: -2, -3, ... is "
+                  "appended. Setting it at run time starts (or, empty, stops) a recording; service "
+                  "~/record starts/stops one too."),
+    NodeParameter("record_rate", float, 0.0, "Particle frames recorded per second of simulated "
+                  "time (the first published cloud at or after each 1/record_rate); 0: the value "
+                  "of publish_rate.", minimum=0.0, maximum=1000.0, unit="Hz"),
+    NodeParameter("record_flush_s", float, 1.0, "Longest time recorded data waits before it is "
+                  "flushed to the disk (fsync), i.e. what a killed process can lose.",
+                  minimum=0.05, maximum=60.0, unit="s"),
 )
 
 

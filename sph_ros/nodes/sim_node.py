@@ -13,12 +13,20 @@ Topics (names in `sph_ros.io.messages`):
   says, since DDS replays a latched sample to a late subscriber only over a reliable link;
   /diagnostics and /clock are reliable, depth 10 (reliable publishers also serve best-effort
   subscribers, such as rclpy's own /clock subscription).
-Services: `~/reset` (std_srvs/Trigger), `~/pause` (std_srvs/SetBool).
+Services: `~/reset` (std_srvs/Trigger), `~/pause` (std_srvs/SetBool), `~/record` (std_srvs/SetBool:
+true starts recording into the `record` parameter's path, or `sph_ros_<date>-<time>` when it is
+empty; false closes the bag).
+
+Recording (`record`, `record_rate`, `record_flush_s`; what a bag holds: `sph_ros.io.recorder`): the
+node hands every message it publishes or receives to a `Recorder`, whose own thread serialises,
+compresses and writes; a recording that fails (unwritable path, disk full) is logged, reported in
+/diagnostics (status "<node>: recorder") and stopped, and the simulation goes on.
 
 Threading: the solver runs in `SolverRunner`'s own thread (see `sph_ros.nodes.runner` for why);
 every ROS callback here runs in a single-threaded executor and only posts requests to the runner, so
-none of them waits for a step. Snapshots come back from the solver thread through a guard condition
-and are packed and published in the executor.
+none of them waits for a step. Snapshots and applied inputs come back from the solver thread, in the
+order the solver produced them, through one hand-over list and a guard condition, and are published
+(and recorded) in the executor in that order.
 
 Stamps: with `publish_clock` false every output is stamped with the node clock at publish time; with
 true, with the simulated time (the ROS simulator convention for `use_sim_time` graphs), and `/clock`
@@ -39,7 +47,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Quaternion, Vector3Stamped
+from geometry_msgs.msg import Point, Quaternion, Vector3, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, PointCloud2, TimeReference
@@ -48,12 +56,17 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
 from ..io import messages as layout
+from ..io.msgdefs import type_name_of
 from ..io.pointcloud import pack_particles
+from ..io.recorder import (APPLIED_GRAVITY_TOPIC, APPLIED_RESET_TOPIC, RecordError, Recorder,
+                           describe_run)
 from .inputs import InputRejected, parse_gravity, parse_imu
 from .parameters import NODE_PARAMETERS, check_value, cross_check, descriptor, scene_override_specs
-from .runner import SolverRunner
+from .runner import Applied, SolverRunner
 
 NODE_NAME = "sim_node"
+RECORD_SERVICE = "~/record"
+RECORDER_STOP_TIMEOUT_S = 10.0
 OUTPUT_DEPTH = 2
 WARN_THROTTLE_S = 2.0
 
@@ -110,8 +123,12 @@ class SimNode(Node):
         self._marker_orientation = None        # orientation of the last published world marker
         self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0}
         self._snapshot_lock = threading.Lock()
-        self._snapshot = None
+        self._handoff = []                     # Snapshot / Applied from the solver thread, in order
+        self._applied_history = []             # Applied since the last reset (executor thread)
         self._solver_error = None
+        self._recorder = None
+        self._record_error = None
+        self._last_marker = None
 
         reliability = (ReliabilityPolicy.RELIABLE if v["reliability"] == "reliable"
                        else ReliabilityPolicy.BEST_EFFORT)
@@ -131,24 +148,32 @@ class SimNode(Node):
         self._clock_pub = (self.create_publisher(Clock, layout.CLOCK_TOPIC, status_qos)
                            if v["publish_clock"] else None)
 
-        self.create_subscription(Vector3Stamped, layout.GRAVITY_TOPIC, self._on_gravity,
-                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(Imu, layout.IMU_TOPIC, self._on_imu, qos_profile_sensor_data)
+        self._qos = {self._particles_pub: output_qos, self._sim_time_pub: output_qos,
+                     self._container_pub: latched_qos, self._diagnostics_pub: status_qos}
+        self._status_qos = status_qos
+        self._gravity_sub = self.create_subscription(
+            Vector3Stamped, layout.GRAVITY_TOPIC, self._on_gravity,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._imu_sub = self.create_subscription(Imu, layout.IMU_TOPIC, self._on_imu,
+                                                 qos_profile_sensor_data)
         self.create_service(Trigger, layout.RESET_SERVICE, self._on_reset)
         self.create_service(SetBool, layout.PAUSE_SERVICE, self._on_pause)
+        self.create_service(SetBool, RECORD_SERVICE, self._on_record)
 
         self._marker_points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
                                for p in self.sim.scene.container_vertices[
                                    self.sim.scene.container_faces.reshape(-1)]]
-        self._snapshot_ready = self.create_guard_condition(self._publish_snapshot)
+        self._snapshot_ready = self.create_guard_condition(self._drain_handoff)
         self._publish_timer = self.create_timer(1.0 / v["publish_rate"],
                                                 self._request_snapshot)
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self.runner = SolverRunner(self.sim, v["real_time_factor"], on_snapshot=self._on_snapshot,
-                                   on_error=self._on_solver_error)
+                                   on_error=self._on_solver_error, on_applied=self._on_applied)
         self._publish_container()
+        if v["record"]:
+            self._start_recording(v["record"])
 
     def _warm_up(self):
         """One step, the diagnostics and a reset before going live, so that numba's compilation
@@ -213,6 +238,16 @@ class SimNode(Node):
         if names & {"frame_id", "output_frame", "world_frame"}:
             self._marker_orientation = None
             self._publish_container()
+        if self._recorder is not None:
+            if names & {"record_rate", "publish_rate"}:
+                self._recorder.set_record_rate(self._record_rate())
+            if "record_flush_s" in names:
+                self._recorder.set_flush_s(self._values["record_flush_s"])
+        if "record" in names:
+            if self._values["record"]:
+                self._start_recording(self._values["record"])
+            else:
+                self._stop_recording()
 
     # ---- lifecycle ----------------------------------------------------------------------------
     def start(self):
@@ -223,6 +258,8 @@ class SimNode(Node):
         stopped = self.runner.stop(timeout)
         if not stopped:
             self.get_logger().error(f"solver thread did not stop within {timeout} s")
+        self._drain_handoff(publish=False)
+        self._stop_recording()
         self.destroy_node()
         return stopped
 
@@ -243,6 +280,7 @@ class SimNode(Node):
                                   throttle_duration_sec=WARN_THROTTLE_S)
 
     def _on_gravity(self, msg):
+        self._record_input(self._gravity_sub.topic_name, msg)
         v = self._values
         try:
             gravity = parse_gravity(msg, v["frame_id"], v["world_frame"], v["max_acceleration"])
@@ -252,6 +290,7 @@ class SimNode(Node):
         self.runner.set_gravity(gravity.in_container(self._orientation))
 
     def _on_imu(self, msg):
+        self._record_input(self._imu_sub.topic_name, msg)
         v = self._values
         try:
             force, orientation = parse_imu(msg, v["frame_id"], v["max_acceleration"])
@@ -280,9 +319,24 @@ class SimNode(Node):
         self.runner.request_snapshot()
 
     def _on_snapshot(self, snapshot):  # solver thread: hand over, wake the executor
-        with self._snapshot_lock:
-            self._snapshot = snapshot
+        with self._snapshot_lock:   # only the latest snapshot waits; applied inputs all do
+            self._handoff = [item for item in self._handoff if isinstance(item, Applied)]
+            self._handoff.append(snapshot)
         self._snapshot_ready.trigger()
+
+    def _on_applied(self, applied):  # solver thread: an input or reset took effect
+        with self._snapshot_lock:
+            self._handoff.append(applied)
+        self._snapshot_ready.trigger()
+
+    def _drain_handoff(self, publish=True):
+        with self._snapshot_lock:
+            items, self._handoff = self._handoff, []
+        for item in items:
+            if isinstance(item, Applied):
+                self._note_applied(item)
+            elif publish:
+                self._publish_snapshot(item)
 
     def _stamp(self, time_ns=None):
         if self._values["publish_clock"]:
@@ -296,22 +350,24 @@ class SimNode(Node):
         return (v["world_frame"], self._orientation) if v["output_frame"] == "world" \
             else (v["frame_id"], None)
 
-    def _publish_snapshot(self):
-        with self._snapshot_lock:
-            snapshot, self._snapshot = self._snapshot, None
-        if snapshot is None:
-            return
+    def _publish_snapshot(self, snapshot):
         frame, rotation = self._output_frame()
         stamp = self._stamp(snapshot.time_ns)
         header = Header(stamp=stamp, frame_id=frame)
         if self._clock_pub is not None:
             self._clock_pub.publish(Clock(clock=stamp))
-        self._sim_time_pub.publish(TimeReference(
-            header=header, time_ref=layout.ns_to_time_msg(snapshot.time_ns),
-            source=layout.SIM_TIME_SOURCE))
-        self._particles_pub.publish(pack_particles(snapshot.position, snapshot.velocity,
-                                                   snapshot.density, snapshot.pressure, header,
-                                                   rotation))
+        sim_time = TimeReference(header=header, time_ref=layout.ns_to_time_msg(snapshot.time_ns),
+                                 source=layout.SIM_TIME_SOURCE)
+        self._sim_time_pub.publish(sim_time)
+        cloud = pack_particles(snapshot.position, snapshot.velocity, snapshot.density,
+                               snapshot.pressure, header, rotation)
+        self._particles_pub.publish(cloud)
+        recorder = self._recorder
+        if recorder is not None:
+            recorder.message(self._clock_topic(),
+                             Clock(clock=layout.ns_to_time_msg(snapshot.time_ns)))
+            recorder.frame(snapshot.time_ns, [(self._sim_time_pub.topic_name, sim_time),
+                                              (self._particles_pub.topic_name, cloud)])
         if rotation is not None and (self._marker_orientation is None
                                      or not np.array_equal(self._marker_orientation, rotation)):
             self._publish_container(stamp)
@@ -330,6 +386,9 @@ class SimNode(Node):
         marker.color = ColorRGBA(r=0.6, g=0.8, b=1.0, a=0.25)
         marker.points = self._marker_points
         self._container_pub.publish(marker)
+        self._last_marker = marker
+        if self._recorder is not None:
+            self._recorder.message(self._container_pub.topic_name, marker)
         self._marker_orientation = None if rotation is None else rotation.copy()
 
     def _publish_diagnostics(self):
@@ -371,8 +430,159 @@ class SimNode(Node):
         status = DiagnosticStatus(level=level, name=f"{self.get_name()}: simulation",
                                   message=summary, hardware_id=f"sph_ros/{self.sim.scene.name}",
                                   values=[KeyValue(key=k, value=val) for k, val in values.items()])
-        self._diagnostics_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp()),
-                                                      status=[status]))
+        array = DiagnosticArray(header=Header(stamp=self._stamp()),
+                                status=[status, self._recorder_status()])
+        self._diagnostics_pub.publish(array)
+        if self._recorder is not None:
+            self._recorder.message(self._diagnostics_pub.topic_name, array)
+
+    # ---- recording ------------------------------------------------------------------------------
+    def _record_rate(self):
+        return self._values["record_rate"] or self._values["publish_rate"]
+
+    def _clock_topic(self):
+        return self.resolve_topic_name(layout.CLOCK_TOPIC)
+
+    def _offered_qos(self, publisher):
+        """The QoS our publisher offers, as the graph reports it (what rosbag2 records)."""
+        infos = [i.qos_profile for i in self.get_publishers_info_by_topic(publisher.topic_name)
+                 if i.node_name == self.get_name() and i.node_namespace == self.get_namespace()]
+        return infos[:1] or [self._qos[publisher]]
+
+    def _applied_message(self, applied):
+        x, y, z = (float(c) for c in applied.gravity)
+        return Vector3Stamped(header=Header(stamp=layout.ns_to_time_msg(applied.time_ns),
+                                            frame_id=self._values["frame_id"]),
+                              vector=Vector3(x=x, y=y, z=z))
+
+    def _applied_topic(self, applied):
+        return self.resolve_topic_name(APPLIED_RESET_TOPIC if applied.kind == "reset"
+                                       else APPLIED_GRAVITY_TOPIC)
+
+    def _note_applied(self, applied):
+        """Keep the inputs since the last reset (a recording started later replays them first)
+        and record the change."""
+        if applied.kind == "reset":
+            self._applied_history = [applied]
+        else:
+            self._applied_history.append(applied)
+        if self._recorder is not None:
+            self._recorder.message(self._applied_topic(applied), self._applied_message(applied))
+
+    def _record_input(self, topic, msg):
+        recorder = self._recorder
+        if recorder is None or not recorder.active:
+            return
+        if not recorder.declared(topic):
+            recorder.topic(topic, type_name_of(msg),
+                           [i.qos_profile for i in self.get_publishers_info_by_topic(topic)])
+        recorder.message(topic, msg)
+
+    def _start_recording(self, path):
+        """Start a recording into `path` (a new directory); (success, message)."""
+        self._stop_recording()
+        v = self._values
+        recorder = Recorder(path, flush_s=v["record_flush_s"], record_rate=self._record_rate(),
+                            on_error=self._on_record_error,
+                            frame_topics=(self._particles_pub.topic_name,),
+                            custom_data={"sph_ros.scene": self.sim.scene.name})
+        try:
+            bag_dir = recorder.start()
+        except RecordError as error:
+            self._record_error = f"cannot record: {error}"
+            self.get_logger().error(f"{self._record_error}; the simulation goes on without "
+                                    "recording")
+            return False, self._record_error
+        for publisher, type_name in ((self._particles_pub, "sensor_msgs/msg/PointCloud2"),
+                                     (self._sim_time_pub, "sensor_msgs/msg/TimeReference"),
+                                     (self._container_pub, "visualization_msgs/msg/Marker"),
+                                     (self._diagnostics_pub, "diagnostic_msgs/msg/DiagnosticArray")):
+            recorder.topic(publisher.topic_name, type_name, self._offered_qos(publisher))
+        clock_qos = ([i.qos_profile for i in self.get_publishers_info_by_topic(self._clock_topic())
+                      if i.node_name == self.get_name()] if self._clock_pub is not None else [])
+        recorder.topic(self._clock_topic(), "rosgraph_msgs/msg/Clock",
+                       clock_qos[:1] or [self._status_qos])
+        applied_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        applied_topics = [self.resolve_topic_name(t) for t in (APPLIED_GRAVITY_TOPIC,
+                                                               APPLIED_RESET_TOPIC)]
+        for topic in applied_topics:
+            recorder.topic(topic, "geometry_msgs/msg/Vector3Stamped", [applied_qos])
+        describe_run(recorder, self.sim.scene, v, self.get_fully_qualified_name(), applied_topics)
+        for applied in self._applied_history:
+            recorder.message(self._applied_topic(applied), self._applied_message(applied))
+        if self._last_marker is not None:
+            recorder.message(self._container_pub.topic_name, self._last_marker)
+        self._recorder = recorder
+        self._record_error = None
+        self.get_logger().info(f"recording to {bag_dir}")
+        return True, f"recording to {bag_dir}"
+
+    def _stop_recording(self):
+        """Close the current recording, if any; (success, message)."""
+        recorder, self._recorder = self._recorder, None
+        if recorder is None:
+            return True, "not recording"
+        finished = recorder.stop(RECORDER_STOP_TIMEOUT_S)
+        status = recorder.status()
+        if status["error"]:
+            return False, status["error"]
+        if not finished:
+            message = f"bag {status['path']} did not close within {RECORDER_STOP_TIMEOUT_S:g} s"
+            self.get_logger().error(message)
+            return False, message
+        message = (f"bag {status['path']} closed: {status['messages']} messages, "
+                   f"{status['bytes'] / 1e6:.1f} MB of message data")
+        self._log_info(message)
+        return True, message
+
+    def _log_info(self, message):
+        """Log, also while shutting down (rclpy's logger then cannot reach /rosout)."""
+        if self.context.ok():
+            self.get_logger().info(message)
+        else:
+            print(f"[INFO] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
+
+    def _on_record_error(self, message):  # recorder thread
+        self._record_error = message
+        self.get_logger().error(f"{message}; the simulation goes on without recording")
+
+    def _on_record(self, request, response):
+        if request.data:
+            if self._recorder is not None and self._recorder.active:
+                response.success = True
+                response.message = f"already recording to {self._recorder.path}"
+                return response
+            path = self._values["record"] or time.strftime("sph_ros_%Y%m%d-%H%M%S")
+            response.success, response.message = self._start_recording(path)
+        else:
+            response.success, response.message = self._stop_recording()
+        return response
+
+    def _recorder_status(self):
+        recorder = self._recorder
+        status = recorder.status() if recorder is not None else None
+        error = (status or {}).get("error") or self._record_error
+        if error:
+            level, summary = DiagnosticStatus.ERROR, error
+        elif status is not None:
+            level, summary = DiagnosticStatus.OK, f"recording to {status['path']}"
+        else:
+            level, summary = DiagnosticStatus.OK, "not recording"
+        status = status or {}
+        values = {
+            "recording": str(bool(status.get("active"))).lower(),
+            "path": str(status.get("path", "")),
+            "messages": str(status.get("messages", 0)),
+            "message_bytes": str(status.get("bytes", 0)),
+            "messages_on_disk": str(status.get("on_disk_messages", 0)),
+            "flushes": str(status.get("flushes", 0)),
+            "dropped_frames": str(status.get("dropped", 0)),
+            "record_rate_hz": repr(float(self._record_rate())),
+            "error": error or "",
+        }
+        return DiagnosticStatus(level=level, name=f"{self.get_name()}: recorder", message=summary,
+                                hardware_id=f"sph_ros/{self.sim.scene.name}",
+                                values=[KeyValue(key=k, value=val) for k, val in values.items()])
 
 
 def main(args=None):
