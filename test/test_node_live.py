@@ -214,10 +214,19 @@ def test_world_output_rotates_the_points_by_the_imu_orientation(probe):
     try:
         t, container_cloud = probe.wait_cloud(lambda t, c: c.header.frame_id == "container")
         assert probe.set_parameters("sim_node", output_frame="world") == [(True, "")]
-        t_world, world_cloud = probe.wait_cloud(lambda t, c: c.header.frame_id == "world",
-                                                what="a cloud in the world frame")
-        assert t_world == t  # paused: the same state, in another frame
         expected = positions(container_cloud) @ rotation.T
+
+        def rotated_cloud():
+            # imu is best effort: on a loaded machine a sample may be lost, so send it again until
+            # a world cloud shows it (the comparison itself stays exact)
+            imu.publish(msg)
+            t_world, cloud = probe.wait_cloud(lambda t, c: c.header.frame_id == "world",
+                                              what="a cloud in the world frame")
+            assert t_world == t  # paused: the same state, in another frame
+            close = np.allclose(positions(cloud), expected, rtol=0, atol=2e-6)
+            return cloud if close else None
+
+        world_cloud = wait_for(rotated_cloud, what="a world cloud rotated by the IMU orientation")
         np.testing.assert_allclose(positions(world_cloud), expected, rtol=0, atol=2e-6)
         p_c, p_w = unpack_particles(container_cloud), unpack_particles(world_cloud)
         np.testing.assert_array_equal(p_w["density"], p_c["density"])

@@ -11,7 +11,7 @@ rest_density: 1000.0
 gas_constant: 50.0
 # An artificially high kinematic viscosity (water: 1e-6 m^2/s) for a stable, calm interactive fluid.
 viscosity: 0.002
-time_step: 0.0005
+time_step: 0.001               # CFL: 0.4 h / sqrt(C) = 1.1 ms
 gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
