@@ -235,7 +235,7 @@ class Player:
 
 def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
 
     try:
         reader = BagReader(arguments.bag)
@@ -244,12 +244,10 @@ def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
         return 2
     for problem in reader.problems():
         print(f"replay: note: {problem}; reading it sequentially", file=err, flush=True)
+    # The node only publishes (discovery and matching run in the middleware's own threads), so it
+    # is never spun: nothing can hold the playback loop.
     rclpy.init(args=ros_args)
     node = rclpy.create_node(NODE_NAME)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
-    spinner.start()
     stop = threading.Event()
     player = Player(node, reader, arguments, out, err)
     code = 0
@@ -291,18 +289,9 @@ def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
                 print(f"  {name}{' -> ' + output if output != name else ''}: {count}", file=out,
                       flush=True)
         reader.close()
-        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return code
-
-
-def _spin(executor):
-    from rclpy.executors import ExternalShutdownException
-    try:
-        executor.spin()
-    except (ExternalShutdownException, Exception):
-        pass
 
 
 def main(argv=None):
