@@ -28,6 +28,7 @@ from ..io.bag import BagError, BagReader, BagReadError
 
 NODE_NAME = "replay"
 WAIT_FOR_SUBSCRIBERS_TIMEOUT_S = 30.0
+ACK_TIMEOUT_S = 2.0
 
 
 def _topic_name(name):
@@ -178,6 +179,21 @@ class Player:
         self.warn(f"no subscriber after {timeout:g} s on: {', '.join(waiting)}; playing anyway")
         return False
 
+    def wait_for_acks(self, timeout=ACK_TIMEOUT_S):
+        """Before exiting: give reliable subscribers up to `timeout` s to acknowledge what was
+        published last (a process that exits at once can take undelivered samples with it)."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + timeout
+        for publisher, _, _ in self.publishers.values():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            try:
+                publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9)))
+            except Exception:
+                pass
+
     def _publishable(self, message):
         entry = self.publishers.get(message.topic)
         if entry is None:
@@ -288,21 +304,40 @@ def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
                 output = player.publishers.get(name, (None, None, name))[2]
                 print(f"  {name}{' -> ' + output if output != name else ''}: {count}", file=out,
                       flush=True)
+        player.wait_for_acks()
         reader.close()
         node.destroy_node()
         rclpy.try_shutdown()
     return code
 
 
-def main(argv=None):
-    from rclpy.utilities import remove_ros_args
+def split_ros_args(argv):
+    """(own arguments, ROS arguments): every `--ros-args ... [--]` block goes to ROS. (rclpy's
+    remove_ros_args would also take our `--remap OLD:=NEW` values for old-style remap rules.)"""
+    own, ros = [], []
+    inside = False
+    for item in argv:
+        if item == "--ros-args":
+            inside = True
+            ros.append(item)
+        elif inside and item == "--":
+            inside = False
+            ros.append(item)
+        elif inside:
+            ros.append(item)
+        else:
+            own.append(item)
+    return own, ros
 
-    full = list(sys.argv if argv is None else ["replay"] + list(argv))
-    arguments = parse_arguments(remove_ros_args(full)[1:])
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    own, ros = split_ros_args(argv)
+    arguments = parse_arguments(own)
     if arguments.resimulate:
         from .resimulate import resimulate
         return resimulate(arguments)
-    return play(arguments, ros_args=full)
+    return play(arguments, ros_args=["replay"] + ros)
 
 
 if __name__ == "__main__":
