@@ -344,7 +344,6 @@ class _McapFile:
     """One MCAP file: header check, summary (if the file was closed) and message iteration."""
 
     def __init__(self, path):
-        from mcap.exceptions import McapError
         from mcap.reader import SeekingReader
 
         self.path = Path(path)
@@ -356,7 +355,7 @@ class _McapFile:
         try:
             self._reader = SeekingReader(self._handle, validate_crcs=True)
             self.header = self._reader.get_header()
-        except (McapError, ValueError, EOFError, OSError, AssertionError) as error:
+        except Exception as error:  # McapError, struct.error, ...: whatever the bytes provoke
             self.close()
             raise BagError(f"{self.path} is not an MCAP file ({type(error).__name__}: {error})") \
                 from None
