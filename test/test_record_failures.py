@@ -10,11 +10,16 @@ import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
+from sensor_msgs.msg import Imu
+from rclpy.qos import QoSProfile
+
 from conftest import NodeProcess, SimProbe, ros_environment, wait_for
-from sph_ros.io.bag import BagReader, BagReadError
-from test_record_node import recorder_values, sim_node_argv
+from sph_ros.io.bag import BagReader, BagReadError, load_particles
+from sph_ros.nodes.inputs import quaternion_from_rpy, quaternion_to_matrix
+from test_record_node import TILT, recorder_values, resting_imu, sim_node_argv
 
 KILL_DOMAIN = 71
 FAIL_DOMAIN = 72
@@ -66,9 +71,11 @@ def read_streaming(mcap_path):
 
 
 def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
+    """Also: a world-frame recording (IMU orientation) re-simulates exactly, up to the damage."""
     bag = tmp_path / "killed"
     node = NodeProcess(sim_node_argv("-p", f"record:={bag}", "-p", "record_flush_s:=0.3",
-                                     "-p", "record_rate:=1000.0", "-p", "publish_rate:=20.0"),
+                                     "-p", "record_rate:=1000.0", "-p", "publish_rate:=20.0",
+                                     "-p", "output_frame:=world"),
                        ros_environment(KILL_DOMAIN, NUMBA_NUM_THREADS=1), tmp_path, "sim_node")
     probe = SimProbe(KILL_DOMAIN)
     try:
@@ -76,6 +83,7 @@ def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
             probe.wait_cloud(timeout=300, what="the first cloud")
         except AssertionError:
             raise AssertionError("no cloud from sim_node; its output:\n" + node.output())
+        probe.publisher(Imu, "imu", QoSProfile(depth=10)).publish(resting_imu(TILT))
         status = wait_for(lambda: (v := recorder_values(probe)) and int(v["flushes"]) >= 3 and v,
                           what="three flushes reported in /diagnostics")
         on_disk = int(status["messages_on_disk"])
@@ -114,6 +122,19 @@ def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
     assert f"stopped: {mcap_path}: stopped at byte" in result.stderr
     assert "truncated" in result.stderr
     assert f"played {count} messages" in result.stdout
+    # re-simulation of what is readable: exact, in the world frame, then exit 1 for the damage
+    result = subprocess.run([sys.executable, "-m", "sph_ros.nodes.replay", str(bag),
+                             "--resimulate", "--tolerance", "0"], env=ros_environment(KILL_DOMAIN),
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "(identical)" in result.stdout and f"stopped: {mcap_path}" in result.stderr
+    frames = load_particles(bag)
+    assert set(frames.frame_id) == {"world"} and len(frames) == clouds
+    # the last frame is rolled by the IMU's 20 degrees: in the container frame the fluid rests on
+    # the floor (z >= 0), in the world frame the tank's low side dips below it
+    rotation = quaternion_to_matrix(*quaternion_from_rpy(TILT, 0.0))
+    world = frames.position[-1].astype(np.float64)
+    assert (world @ rotation)[:, 2].min() > -0.005 and world[:, 2].min() < -0.02
 
 
 def test_unwritable_path_and_full_disk_are_reported_and_the_node_keeps_simulating(tmp_path):

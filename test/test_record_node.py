@@ -299,6 +299,30 @@ def test_resimulation_reproduces_the_recorded_particles(run, which):
     assert len(frames) >= 5 and all("max 0.000e+00 m" in line for line in frames)
 
 
+def test_resimulation_with_another_time_step_writes_a_new_bag(run):
+    from sph_ros.io.bag import BagReader, load_particles
+
+    output = run["folder"] / "finer"
+    result = subprocess.run([sys.executable, "-m", "sph_ros.nodes.replay", str(run["bag"]),
+                             "--resimulate", "--set", "time_step=0.0005", "--output", str(output)],
+                            env=ros_environment(DOMAIN), capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "overrides {'time_step': 0.0005}" in result.stdout
+    summary = [line for line in result.stdout.splitlines() if "frames compared" in line][0]
+    assert "(identical)" not in summary
+    recorded, finer = load_particles(run["bag"]), load_particles(output)
+    assert finer.data.shape == recorded.data.shape
+    # each frame at the first half-step at or after the recorded simulated time
+    assert np.all(finer.sim_time_ns >= recorded.sim_time_ns)
+    assert np.all(finer.sim_time_ns - recorded.sim_time_ns < 500_000)
+    assert list(finer.stamp_ns) == list(recorded.stamp_ns)
+    with BagReader(output) as reader:
+        scene = yaml.safe_load([a for a in reader.attachments()
+                                if a.name == "sph_ros/scene.yaml"][0].data)
+    assert scene["time_step"] == 0.0005
+
+
 def test_the_python_api_loads_frames_with_their_simulated_times(run):
     from sph_ros.io.bag import load_particles
 

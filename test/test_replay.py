@@ -225,6 +225,31 @@ def test_topics_filter_and_remap(reference_bag, probe):
         probe.node.destroy_subscription(sub2)
 
 
+def test_start_end_and_loop(reference_bag, probe):
+    import signal
+
+    vectors, sub = subscribe(probe, Vector3Stamped, "/ref/vector")
+    try:
+        # offsets from the bag's first message (the latched string at T0): vectors 5..9
+        code, out, err = finish(start_replay(reference_bag["path"], "--rate", "0", "--topics",
+                                             "/ref/vector", "--start", "0.55", "--end", "1.05",
+                                             "--wait-for-subscribers"))
+        assert code == 0, out + err
+        wait_for(lambda: len(vectors.messages()) == 5, timeout=30, what="five vectors")
+        assert [m.vector.x for m in vectors.messages()] == [k * 0.5 for k in range(5, 10)]
+        process = start_replay(reference_bag["path"], "--rate", "4", "--topics", "/ref/vector",
+                               "--loop", "--wait-for-subscribers")
+        wait_for(lambda: len(vectors.messages()) >= 5 + 2 * COUNT, timeout=60,
+                 what="two passes")
+        process.send_signal(signal.SIGINT)
+        code, out, err = finish(process, timeout=30)
+        assert code == 130, out + err
+        looped = [m.vector.x for m in vectors.messages()[5:5 + 2 * COUNT]]
+        assert looped == [v.vector.x for v in reference_bag["vectors"]] * 2
+    finally:
+        probe.node.destroy_subscription(sub)
+
+
 def own_bag(tmp_path, name, count=40, per_chunk=10):
     """A bag of `count` Vector3Stamped written by BagWriter, one chunk per `per_chunk` messages."""
     from rclpy.serialization import serialize_message
@@ -272,7 +297,8 @@ def test_a_truncated_bag_plays_what_can_be_read_then_says_where_it_stopped(tmp_p
         assert f"stopped: {mcap_path}: stopped at byte" in err and f"of {cut}" in err
         assert "truncated" in err
         assert f"played {expected} messages" in out
-        wait_for(lambda: len(vectors.messages()) == expected, timeout=30, what="the readable messages")
+        wait_for(lambda: len(vectors.messages()) == expected, timeout=30,
+                 what="the readable messages")
         assert [m.vector.x for m in vectors.messages()] == [float(k) for k in range(expected)]
     finally:
         probe.node.destroy_subscription(sub)
@@ -297,7 +323,8 @@ def test_a_corrupt_chunk_stops_replay_with_the_reason(tmp_path, probe):
         assert code == 1, out + err
         assert f"stopped: {mcap_path}: stopped after 10 messages" in err
         assert "a chunk cannot be read" in err
-        wait_for(lambda: len(vectors.messages()) == 10, timeout=30, what="the first chunk's messages")
+        wait_for(lambda: len(vectors.messages()) == 10, timeout=30,
+                 what="the first chunk's messages")
     finally:
         probe.node.destroy_subscription(sub)
 

@@ -279,14 +279,15 @@ def resimulate(arguments, out=sys.stdout, err=sys.stderr):
                 writer.close()
                 print(f"wrote {writer.path}", file=out, flush=True)
                 writer = None
+            code = 0
             if job.stopped is not None:
                 print(f"replay: stopped: {job.stopped}", file=err, flush=True)
-                return 1
+                code = 1
             if arguments.tolerance is not None and worst > arguments.tolerance:
                 print(f"replay: maximum difference {worst:.3e} m exceeds --tolerance "
                       f"{arguments.tolerance:g} m", file=err, flush=True)
-                return 3
-            return 0
+                code = 3
+            return code
     except KeyboardInterrupt:
         return 130
     finally:
