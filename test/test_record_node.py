@@ -217,10 +217,16 @@ def test_independent_reader_gets_the_published_messages(run):
             compared += 1
     assert compared >= 10, f"only {compared} recorded clouds found among the received ones"
     # frames thinned to RECORD_RATE per simulated second (a reset restarts the count)
+    # (at most one frame per 1/RECORD_RATE of simulated time: the first cloud of each period)
     times = [recorded_refs[time_msg_to_ns(c.header.stamp)] for _, c in messages["/particles"]]
-    gaps = [b - a for a, b in zip(times, times[1:]) if b > a]
-    assert gaps and min(gaps) >= 1e9 / RECORD_RATE - 1e9 / 1000 * 2   # two 1 ms steps of slack
-    assert any(b < a for a, b in zip(times, times[1:])), "the reset is not visible in the frames"
+    period = round(1e9 / RECORD_RATE)
+    resets = [i + 1 for i, (a, b) in enumerate(zip(times, times[1:])) if b < a]
+    assert len(resets) == 1, "the reset is not visible in the frames"
+    for segment in (times[:resets[0]], times[resets[0]:]):
+        buckets = [t // period for t in segment]
+        assert buckets == sorted(set(buckets)), "two frames in one recording period"
+    published = sorted(refs.values())
+    assert len(times) < len(published), "no thinning: the node published no more than recorded"
     # /clock carries the simulated time of every recorded frame
     clock = {time_msg_to_ns(m.clock) for _, m in messages["/clock"]}
     assert set(times) <= clock
