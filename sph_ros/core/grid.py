@@ -105,37 +105,13 @@ def row_range(cell_start, dims, cx, cy, cz, dy, dz):
 
 
 @nb.njit(cache=True)
-def neighbour_count(position, cell, cell_start, dims, radius):
-    """Number of neighbours j != i with |x_i - x_j| < radius, per particle (positions sorted by cell)."""
-    n = position.shape[1]
-    counts = np.zeros(n, dtype=np.int64)
+def _visit_pairs(position, cell, cell_start, dims, radius, pairs):
+    """Count the ordered pairs (i, j), j != i, |x_i - x_j| < radius, through the grid rows; when
+    `pairs` has room, also write them there. Returns the count."""
     r2max = radius * radius
-    for i in range(n):
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    if j == i:
-                        continue
-                    dx = position[0, i] - position[0, j]
-                    dyv = position[1, i] - position[1, j]
-                    dzv = position[2, i] - position[2, j]
-                    if dx * dx + dyv * dyv + dzv * dzv < r2max:
-                        counts[i] += 1
-    return counts
-
-
-@nb.njit(cache=True)
-def neighbour_pairs(position, cell, cell_start, dims, radius):
-    """All ordered pairs (i, j), j != i, |x_i - x_j| < radius, found through the grid (for tests and
-    tools; the solver passes iterate the same rows inline)."""
-    counts = neighbour_count(position, cell, cell_start, dims, radius)
-    pairs = np.empty((counts.sum(), 2), dtype=np.int64)
+    store = pairs.shape[0] > 0
     k = 0
-    r2max = radius * radius
-    n = position.shape[1]
-    for i in range(n):
+    for i in range(position.shape[1]):
         cx, cy, cz = cell_coordinates(cell[i], dims)
         for dz in range(-1, 2):
             for dy in range(-1, 2):
@@ -147,9 +123,19 @@ def neighbour_pairs(position, cell, cell_start, dims, radius):
                     dyv = position[1, i] - position[1, j]
                     dzv = position[2, i] - position[2, j]
                     if dx * dx + dyv * dyv + dzv * dzv < r2max:
-                        pairs[k, 0] = i
-                        pairs[k, 1] = j
+                        if store:
+                            pairs[k, 0] = i
+                            pairs[k, 1] = j
                         k += 1
+    return k
+
+
+def neighbour_pairs(position, cell, cell_start, dims, radius):
+    """All ordered pairs (i, j), j != i, |x_i - x_j| < radius, found through the grid (positions sorted
+    by cell; for tests and tools: the solver passes iterate the same rows inline)."""
+    count = _visit_pairs(position, cell, cell_start, dims, radius, np.empty((0, 2), dtype=np.int64))
+    pairs = np.empty((count, 2), dtype=np.int64)
+    _visit_pairs(position, cell, cell_start, dims, radius, pairs)
     return pairs
 
 
