@@ -3,7 +3,6 @@ BagWriter read back by rosbags and the mcap library, never overwriting, bad bags
 flushing and frame thinning, and load_particles. No ROS graph is started here (serialisation only).
 """
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +45,8 @@ def test_definition_text_is_the_root_msg_then_dependencies_depth_first_in_sorted
             "geometry_msgs/Quaternion", "geometry_msgs/Vector3", "sensor_msgs/CompressedImage",
             "std_msgs/Header", "builtin_interfaces/Time", "std_msgs/ColorRGBA",
             "visualization_msgs/MeshFile", "visualization_msgs/UVCoordinate")]
-    assert sections(msgdefs.full_text("rosgraph_msgs/msg/Clock")) == ["MSG: builtin_interfaces/Time"]
+    assert sections(msgdefs.full_text("rosgraph_msgs/msg/Clock")) == [
+        "MSG: builtin_interfaces/Time"]
     with pytest.raises(LookupError, match="no_such_pkg"):
         msgdefs.full_text("no_such_pkg/msg/Thing")
     assert msgdefs.type_hash("sensor_msgs/msg/Imu").startswith("RIHS01_")

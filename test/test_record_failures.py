@@ -18,6 +18,7 @@ from rclpy.qos import QoSProfile
 
 from conftest import NodeProcess, SimProbe, ros_environment, wait_for
 from sph_ros.io.bag import BagReader, BagReadError, load_particles
+from sph_ros.io.pointcloud import unpack_particles
 from sph_ros.nodes.inputs import quaternion_from_rpy, quaternion_to_matrix
 from test_record_node import TILT, recorder_values, resting_imu, sim_node_argv
 
@@ -84,8 +85,12 @@ def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
         except AssertionError:
             raise AssertionError("no cloud from sim_node; its output:\n" + node.output())
         probe.publisher(Imu, "imu", QoSProfile(depth=10)).publish(resting_imu(TILT))
-        status = wait_for(lambda: (v := recorder_values(probe)) and int(v["flushes"]) >= 3 and v,
-                          what="three flushes reported in /diagnostics")
+        probe.wait_cloud(lambda t, c: unpack_particles(c)["z"].min() < -0.02,
+                         what="a cloud rolled by the IMU orientation")
+        flushes = int(wait_for(lambda: recorder_values(probe), what="diagnostics")["flushes"])
+        status = wait_for(lambda: (v := recorder_values(probe)) and
+                          int(v["flushes"]) >= flushes + 2 and v,
+                          what="two more flushes reported in /diagnostics")
         on_disk = int(status["messages_on_disk"])
         assert on_disk > 0
         node.signal(signal.SIGKILL)
@@ -101,7 +106,6 @@ def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
     # our reader: the same messages, every cloud decodes, then it says where and why it stopped
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import PointCloud2
-    from sph_ros.io.pointcloud import unpack_particles
 
     with BagReader(bag) as reader:
         assert not reader.complete and "no readable summary" in reader.problems()[0]

@@ -1,8 +1,8 @@
-"""sim_node records a run with tilts, an IMU, a reset and a `~/record` stop/start; the bags are read
-back with independent readers (rosbags' AnyReader and type system, the mcap library) and compared with
-what the node published, re-simulated exactly with `replay --resimulate`, and loaded with the Python
-API. One node serves the module (a start costs seconds on 2 cores); SIGINT ends it and closes the
-second bag.
+"""sim_node records a run with tilts, an IMU, a reset and a `~/record` stop/start; the bags are
+read back with independent readers (rosbags' AnyReader and type system, the mcap library) and
+compared with what the node published, re-simulated exactly with `replay --resimulate`, and loaded
+with the Python API. One node serves the module (a start costs seconds on 2 cores); SIGINT ends it
+and closes the second bag.
 """
 import math
 import signal
@@ -24,11 +24,14 @@ from std_srvs.srv import SetBool, Trigger
 from conftest import FAST_SCENE, NodeProcess, SimProbe, ros_environment, wait_for
 from sph_ros.io import msgdefs
 from sph_ros.io.messages import time_msg_to_ns
-from sph_ros.io.pointcloud import unpack_particles
 from sph_ros.nodes.inputs import quaternion_from_rpy, quaternion_to_matrix
 
 DOMAIN = 70
-RECORD_RATE = 50.0          # frames per simulated second (the node publishes more: thinning)
+# Frames per simulated second. The node publishes 40 clouds per wall second and its simulated time
+# runs at most as fast as the wall clock (real_time_factor 1), so at least 40 clouds per simulated
+# second are published: more than recorded, whatever the machine's speed.
+RECORD_RATE = 25.0
+PUBLISH_RATE = 40.0
 G = 9.81
 TILT = math.radians(20.0)
 
@@ -74,7 +77,8 @@ def run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("record")
     bag = folder / "run"
     node = NodeProcess(sim_node_argv("-p", f"record:={bag}", "-p", f"record_rate:={RECORD_RATE}",
-                                     "-p", "publish_rate:=20.0", "-p", "record_flush_s:=0.5"),
+                                     "-p", f"publish_rate:={PUBLISH_RATE}",
+                                     "-p", "record_flush_s:=0.5"),
                        ros_environment(DOMAIN, NUMBA_NUM_THREADS=1), folder, "sim_node")
     probe = SimProbe(DOMAIN)
     sent = {"gravity": [], "imu": []}

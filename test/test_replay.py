@@ -6,13 +6,11 @@ truncated and corrupt bags play up to the damage and exit 1; bad paths exit 2.
 Timing tolerance (a loaded 2-core machine): the arrival span of a 1.4 s sequence must be within
 0.35 s of 1.4 s / rate, and the median gap within 40 % of 100 ms / rate.
 """
-import shutil
 import statistics
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -1,8 +1,8 @@
-"""MCAP bags in the rosbag2 layout: write them, read them (also when truncated or corrupt) and load a
-bag's particle frames as numpy arrays.
+"""MCAP bags in the rosbag2 layout: write them, read them (also when truncated or corrupt) and
+load a bag's particle frames as numpy arrays.
 
-Layout (what `ros2 bag info/play <bag>` on Jazzy and Foxglove expect, as rosbag2's MCAP storage plugin
-writes it):
+Layout (what `ros2 bag info/play <bag>` on Jazzy and Foxglove expect, as rosbag2's MCAP storage
+plugin writes it):
 
     <bag>/metadata.yaml        rosbag2 bag metadata, version 9 (written when the bag is closed)
     <bag>/<bag>_0.mcap         MCAP, header profile 'ros2'
@@ -111,7 +111,8 @@ def claim_bag_dir(path):
         except FileExistsError:
             continue
         except OSError as error:
-            raise BagError(f"cannot create bag directory {candidate}: {_os_reason(error)}") from None
+            raise BagError(f"cannot create bag directory {candidate}: "
+                           f"{_os_reason(error)}") from None
     raise BagError(f"bag directory {path} and its suffixed names up to -9999 all exist")
 
 
@@ -473,8 +474,8 @@ class _McapFile:
             except Exception as error:
                 where = (f"after {count} messages (last log time {last} ns)" if last is not None
                          else "before the first message")
-                raise BagReadError(self.path, where, f"a chunk cannot be read ({type(error).__name__}:"
-                                   f" {error})", count) from None
+                raise BagReadError(self.path, where, f"a chunk cannot be read "
+                                   f"({type(error).__name__}: {error})", count) from None
             count += 1
             last = item[2].log_time
             yield item
@@ -694,7 +695,8 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
                                f"{', '.join(sorted(topics)) or 'none'}")
             topic = sorted(candidates, key=len)[0]
         elif topic not in topics:
-            raise BagError(f"{reader.path}: no topic {topic!r}; topics: {', '.join(sorted(topics))}")
+            raise BagError(f"{reader.path}: no topic {topic!r}; topics: "
+                           f"{', '.join(sorted(topics))}")
         if sim_time_topic is None:
             sim_time_topic = topic.rstrip("/") + "/sim_time"
         wanted = [topic] + ([sim_time_topic] if sim_time_topic in topics else [])
@@ -706,7 +708,8 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
                     ref = deserialize_message(message.data, TimeReference)
                     refs[time_msg_to_ns(ref.header.stamp)] = time_msg_to_ns(ref.time_ref)
                 else:
-                    clouds.append((message.log_time, deserialize_message(message.data, PointCloud2)))
+                    clouds.append((message.log_time,
+                                   deserialize_message(message.data, PointCloud2)))
         except BagReadError:
             pass  # the readable part
     finally:
@@ -722,8 +725,8 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
             continue
         records = unpack_particles(cloud)
         if frames and len(records) != len(frames[0]):
-            raise BagError(f"{getattr(reader, 'path', bag)}: topic {topic}: frame at simulated time "
-                           f"{sim_ns} ns has {len(records)} particles, earlier frames "
+            raise BagError(f"{getattr(reader, 'path', bag)}: topic {topic}: frame at simulated "
+                           f"time {sim_ns} ns has {len(records)} particles, earlier frames "
                            f"{len(frames[0])}")
         frames.append(records)
         times.append(sim_ns)

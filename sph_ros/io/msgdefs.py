@@ -215,8 +215,8 @@ def qos_from_dict(mapping):
         history = HistoryPolicy.KEEP_LAST
     depth = int(mapping.get("depth", 10) or 10)
     kwargs = dict(history=history, depth=max(1, depth))
-    reliability = ReliabilityPolicy(_enum_value(_RELIABILITY, mapping.get("reliability",
-                                                                          "reliable"), "reliability"))
+    reliability = ReliabilityPolicy(_enum_value(
+        _RELIABILITY, mapping.get("reliability", "reliable"), "reliability"))
     durability = DurabilityPolicy(_enum_value(_DURABILITY, mapping.get("durability", "volatile"),
                                               "durability"))
     liveliness = LivelinessPolicy(_enum_value(_LIVELINESS, mapping.get("liveliness",

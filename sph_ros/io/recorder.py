@@ -222,7 +222,7 @@ class Recorder:
             self._cond.notify()
             return True
 
-    # ---- the writer thread -------------------------------------------------------------------------
+    # ---- the writer thread ---------------------------------------------------------------------
     def _run(self):
         from rclpy.serialization import serialize_message
 
@@ -247,7 +247,8 @@ class Recorder:
                         writer.add_topic(name, type_name, profiles)
                     elif kind == "message":
                         _, topic, msg, publish_ns = item
-                        data = msg if isinstance(msg, (bytes, bytearray)) else serialize_message(msg)
+                        data = (msg if isinstance(msg, (bytes, bytearray))
+                                else serialize_message(msg))
                         writer.write(topic, data, log_ns, log_ns if publish_ns is None
                                      else publish_ns)
                         written += len(data)

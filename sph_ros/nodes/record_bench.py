@@ -2,7 +2,7 @@
 recording (one node, `~/record` toggled, so the runs share machine and warm-up), the bag size per
 simulated second, and replay throughput (as fast as possible, into a subscriber).
 
-    python -m sph_ros.nodes.record_bench [--scene tank] [--window 20] [--folder /tmp/x] [-p k:=v ...]
+    python -m sph_ros.nodes.record_bench [--scene tank] [--window 20] [--folder DIR] [-p k:=v]
 
 Needs AMENT_PREFIX_PATH with the ROS packages; keeps DDS on the loopback and uses ROS_DOMAIN_ID
 (default 79 here). Prints one line per phase and a summary.
@@ -72,7 +72,8 @@ def main(argv=None):
     results = {}
     try:
         if not client.wait_for_service(timeout_sec=300):
-            raise SystemExit(f"record_bench: sim_node did not come up; see {folder / 'sim_node.log'}")
+            raise SystemExit("record_bench: sim_node did not come up; see "
+                             f"{folder / 'sim_node.log'}")
         time.sleep(5.0)     # let pacing settle after start-up
 
         def phase(name):

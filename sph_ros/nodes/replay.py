@@ -7,8 +7,8 @@ recorded (`offered_qos_profiles`; rosbag2's rule: when all recorded offers agree
 durability, deadline and liveliness, that profile, else the default profile; recorded history/depth
 "unknown"/0 becomes keep-last 10). The recorded bytes are published as they are (raw), at their log
 (receive) times: message k goes out `(log_time[k] - log_time[first]) / rate` after the start.
-A topic whose type is not installed, whose encodings are not ros2msg/cdr, or whose first message does
-not deserialise as the installed type is named and skipped; the others play.
+A topic whose type is not installed, whose encodings are not ros2msg/cdr, or whose first message
+does not deserialise as the installed type is named and skipped; the others play.
 
 Bags: a bag directory (rosbag2 layout, any storage split into several .mcap files) or a bare .mcap
 file, written by sim_node or by any rosbag2/MCAP ros2-profile writer. A bag that was not closed
@@ -154,7 +154,8 @@ class Player:
                 installed = msgdefs.full_text(info.type)
                 if installed.strip() != info.schema_text.strip():
                     self.say(f"note: {name}: the recorded definition of {info.type} differs from "
-                             "the installed one; its messages are checked against the installed type")
+                             "the installed one; its messages are checked against the installed "
+                             "type")
             except LookupError:
                 pass
             qos, note = choose_qos(info.qos_profiles)
@@ -219,7 +220,8 @@ class Player:
         if first is None:
             return 0
         start_ns = first + int(round(self.arguments.start * 1e9))
-        end_ns = None if self.arguments.end is None else first + int(round(self.arguments.end * 1e9))
+        end_ns = (None if self.arguments.end is None
+                  else first + int(round(self.arguments.end * 1e9)))
         rate = self.arguments.rate
         t0_bag = None
         t0_wall = None

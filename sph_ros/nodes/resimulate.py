@@ -1,5 +1,6 @@
 """`replay <bag> --resimulate`: rebuild the recorded scene, feed the recorded inputs to a fresh
-simulation at their recorded simulated times, and compare with the recorded particles frame by frame.
+simulation at their recorded simulated times, and compare with the recorded particles frame by
+frame.
 
 What is read from the bag (written by sim_node, see `sph_ros.io.recorder`): the resolved scene
 (attachment `sph_ros/scene.yaml`) with its mesh files (attachments `sph_ros/files/...`, extracted to
@@ -7,15 +8,15 @@ a temporary folder and put in place of the recorded absolute paths), the node's 
 record `sph_ros`), the applied inputs (`<node>/applied/gravity` and `<node>/applied/reset`: the body
 force that took effect at each exact simulated time, and each reset), and the frames (`particles`,
 with `particles/sim_time` for each cloud's exact simulated time). With `output_frame: world`, the
-recorded `imu` orientations are tracked in the bag's order (as the node did) to rotate the frames
-back into the container frame.
+recorded `imu` orientations are tracked in the bag's order (as the node tracked them) and the
+re-simulated state is rotated into the world frame the same way before comparing.
 
-The fresh simulation starts the way the node starts (one warm-up step, then a reset), then walks the
-bag in log-time order: an applied input is applied before the first step that starts at or after its
-simulated time, a reset resets, and a frame is compared with the state after the first step that
-ends at or after its simulated time. Per frame it prints the maximum and RMS distance between the
-recorded and re-simulated particle positions (the re-simulated state is packed exactly as the node
-packs a cloud, float32 and rotated into the world frame if the node did, before comparing).
+The fresh simulation starts the way the node starts (`runner.warm_up`: one step, then a reset),
+then walks the bag in log-time order: an applied input is applied before the first step that starts
+at or after its simulated time, a reset resets, and a frame is compared with the state after the
+first step that ends at or after its simulated time. Per frame it prints the maximum and RMS
+distance between the recorded and re-simulated particle positions (the re-simulated state is packed
+exactly as the node packs a cloud, float32, before comparing).
 
 Determinism: with the recorded scene, solver and settings unchanged (no `--set`), the re-simulated
 positions equal the recorded ones bit for bit (difference 0): stepping is deterministic for a given
@@ -95,6 +96,7 @@ class Resimulation:
 
     def __init__(self, reader, overrides=None, folder=None, max_frames=None):
         from ..simulation import Simulation
+        from .runner import warm_up
 
         self.reader = reader
         self._folder = folder or tempfile.mkdtemp(prefix="sph_ros_resim_")
@@ -105,11 +107,7 @@ class Resimulation:
             self.sim = Simulation.from_scene(self.config, self.overrides or None)
         except ValueError as error:
             raise ResimulationError(f"cannot build the recorded scene: {error}") from None
-        # the node's start-up: one warm-up step and a reset (see SimNode._warm_up)
-        self.sim.step()
-        self.sim.diagnostics
-        self.sim.state
-        self.sim.reset()
+        warm_up(self.sim)     # the node's start-up
         self.max_frames = max_frames
         topics = reader.topics()
         node = self.meta.get("node", "/sim_node")
@@ -165,9 +163,10 @@ class Resimulation:
                     self.sim.gravity = (v.x, v.y, v.z)
                 elif message.topic == self.imu_topic:
                     try:
-                        _, rotation = parse_imu(deserialize_message(message.data, Imu),
-                                                self.parameters.get("frame_id", "container"),
-                                                float(self.parameters.get("max_acceleration", 100.0)))
+                        _, rotation = parse_imu(
+                            deserialize_message(message.data, Imu),
+                            self.parameters.get("frame_id", "container"),
+                            float(self.parameters.get("max_acceleration", 100.0)))
                     except InputRejected:
                         continue
                     if rotation is not None:
@@ -304,7 +303,8 @@ class _ResultBag:
         from ..io import msgdefs
 
         self.job = job
-        self.writer = BagWriter(path, custom_data={"sph_ros.resimulated_from": str(job.reader.path)})
+        self.writer = BagWriter(path, custom_data={"sph_ros.resimulated_from":
+                                                   str(job.reader.path)})
         self.path = self.writer.path
         w = self.writer
         w.add_topic(job.particles_topic, "sensor_msgs/msg/PointCloud2", job.particles_qos)
@@ -328,8 +328,8 @@ class _ResultBag:
 
         header = Header(stamp=result["stamp"], frame_id=result["frame_id"])
         rotation = result["rotation"]
-        cloud = pack_particles(state.position, state.velocity, state.density, state.pressure, header,
-                               rotation)
+        cloud = pack_particles(state.position, state.velocity, state.density, state.pressure,
+                               header, rotation)
         sim_ns = result["sim_time_ns"]
         log = result["log_time"]
         self.writer.write("/clock", serialize_message(Clock(clock=ns_to_time_msg(sim_ns))), log - 2)

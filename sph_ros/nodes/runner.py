@@ -33,6 +33,15 @@ MAX_SLEEP_S = 0.05        # longest single wait while ahead or paused (requests 
 STATS_WINDOW_S = 1.0      # window of the achieved real-time factor and steps per second
 
 
+def warm_up(sim):
+    """What sim_node does to a fresh simulation before going live: one step, the diagnostics and the
+    state (compiling every kernel), then a reset. `replay --resimulate` starts the same way."""
+    sim.step()
+    sim.diagnostics
+    sim.state
+    sim.reset()
+
+
 @dataclass
 class Applied:
     """An input or command that took effect between two steps: `kind` 'gravity' or 'reset', at

@@ -62,7 +62,7 @@ from ..io.recorder import (APPLIED_GRAVITY_TOPIC, APPLIED_RESET_TOPIC, RecordErr
                            describe_run)
 from .inputs import InputRejected, parse_gravity, parse_imu
 from .parameters import NODE_PARAMETERS, check_value, cross_check, descriptor, scene_override_specs
-from .runner import Applied, SolverRunner
+from .runner import Applied, SolverRunner, warm_up
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
@@ -176,14 +176,11 @@ class SimNode(Node):
             self._start_recording(v["record"])
 
     def _warm_up(self):
-        """One step, the diagnostics and a reset before going live, so that numba's compilation
-        (seconds on a cold cache, holding the GIL) is over before the node serves ROS: a live node
-        then answers signals and callbacks promptly."""
+        """`runner.warm_up` before going live, so that numba's compilation (seconds on a cold
+        cache, holding the GIL) is over before the node serves ROS: a live node then answers
+        signals and callbacks promptly."""
         start = time.monotonic()
-        self.sim.step()
-        self.sim.diagnostics
-        self.sim.state
-        self.sim.reset()
+        warm_up(self.sim)
         return time.monotonic() - start
 
     # ---- parameters ---------------------------------------------------------------------------
@@ -493,10 +490,11 @@ class SimNode(Node):
             self.get_logger().error(f"{self._record_error}; the simulation goes on without "
                                     "recording")
             return False, self._record_error
-        for publisher, type_name in ((self._particles_pub, "sensor_msgs/msg/PointCloud2"),
-                                     (self._sim_time_pub, "sensor_msgs/msg/TimeReference"),
-                                     (self._container_pub, "visualization_msgs/msg/Marker"),
-                                     (self._diagnostics_pub, "diagnostic_msgs/msg/DiagnosticArray")):
+        outputs = ((self._particles_pub, "sensor_msgs/msg/PointCloud2"),
+                   (self._sim_time_pub, "sensor_msgs/msg/TimeReference"),
+                   (self._container_pub, "visualization_msgs/msg/Marker"),
+                   (self._diagnostics_pub, "diagnostic_msgs/msg/DiagnosticArray"))
+        for publisher, type_name in outputs:
             recorder.topic(publisher.topic_name, type_name, self._offered_qos(publisher))
         clock_qos = ([i.qos_profile for i in self.get_publishers_info_by_topic(self._clock_topic())
                       if i.node_name == self.get_name()] if self._clock_pub is not None else [])
