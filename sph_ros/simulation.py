@@ -7,35 +7,104 @@
 
 Not thread-safe by itself: a caller that steps in one thread and reads in another holds a lock.
 """
+import math
 from types import SimpleNamespace
 
 import numpy as np
 
+from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary
 from .core.diagnostics import state_diagnostics
 from .core.grid import NeighbourGrid
+from .core.kernels import KERNELS
+from .core.solvers.dfsph import DFSPH, DFSPHParameters
 from .core.solvers.muller2003 import Muller2003, Muller2003Parameters
+from .core.solvers.wcsph import WCSPH, WCSPHParameters
 from .core.state import ParticleState
+from .core.timestep import TimeStepControl
 
 
-def make_solver(config, distance_field):
-    """The solver a resolved scene config asks for (scene key `solver`)."""
+def solver_grid(config, distance_field):
+    """The neighbour grid (cell = kernel support) over the container's distance field."""
+    lower = distance_field.origin
+    upper = distance_field.origin + (np.array(distance_field.phi.shape) - 1) * distance_field.cell_size
+    return NeighbourGrid.covering(lower, upper, config["effective_radius"])
+
+
+def time_step_control(config, speed_of_sound, viscosity):
+    """The scene's adaptive-step settings (core/timestep.py). The viscous condition counts the
+    artificial viscosity as its equivalent nu = alpha c0 h_s / 10 (Monaghan 2005; h_s = h / 2)."""
+    viscosity += config["artificial_viscosity"] * config["speed_of_sound"] * config["effective_radius"] / 20.0
+    return TimeStepControl(
+        adaptive=bool(config["adaptive_time_step"]),
+        fixed=config["time_step"] if config["time_step"] is not None else config["time_step_max"],
+        cfl_factor=config["cfl_factor"], minimum=config["time_step_min"],
+        maximum=config["time_step_max"], support=config["effective_radius"],
+        speed_of_sound=speed_of_sound, kinematic_viscosity=viscosity,
+        force_factor=config["force_factor"])
+
+
+def make_boundary(config, distance_field, grid, boundary_positions=None):
+    """The wall model of scene key `boundary` (core/boundary.py)."""
+    positions = np.empty((0, 3)) if boundary_positions is None else boundary_positions
+    walls = (distance_field, grid, config["restitution"], config["friction"], positions,
+             KERNELS[config["kernel"]], config["effective_radius"])
+    if config["boundary"] == "particles":
+        return LatticeBoundary(*walls, config["particle_mass"] / config["rest_density"])
+    if config["boundary"] == "akinci":
+        return AkinciBoundary(*walls)
+    return CollisionBoundary(distance_field, grid, config["restitution"], config["friction"])
+
+
+def make_solver(config, distance_field, boundary_positions=None, grid=None):
+    """The solver a resolved scene config asks for (scene key `solver`); `boundary_positions` (M, 3)
+    are the scene's wall particles (scene key boundary: particles)."""
     terms = config["terms"]
+    grid = solver_grid(config, distance_field) if grid is None else grid
+    viscosity = config["viscosity"] if terms["viscosity"] else 0.0
     if config["solver"] == "muller2003":
+        control = None
+        if config["adaptive_time_step"]:
+            control = time_step_control(config, math.sqrt(config["gas_constant"]), viscosity)
         parameters = Muller2003Parameters(
             rest_density=config["rest_density"],
             gas_constant=config["gas_constant"],
             viscosity=config["viscosity"],
             effective_radius=config["effective_radius"],
             particle_mass=config["particle_mass"],
-            time_step=config["time_step"],
+            time_step=config["time_step"] if config["time_step"] is not None else config["time_step_max"],
             restitution=config["restitution"],
             friction=config["friction"],
             clamp_negative_pressure=config["clamp_negative_pressure"],
             pressure_gradient=config.get("pressure_gradient", "muller2003"),
             pressure_enabled=terms["pressure"],
             viscosity_enabled=terms["viscosity"],
+            time_step_control=control,
         )
         return Muller2003(parameters, distance_field)
+    boundary = make_boundary(config, distance_field, grid, boundary_positions)
+    if config["solver"] == "wcsph":
+        parameters = WCSPHParameters(
+            rest_density=config["rest_density"], particle_mass=config["particle_mass"],
+            support=config["effective_radius"], speed_of_sound=config["speed_of_sound"],
+            kernel=KERNELS[config["kernel"]], kinematic_viscosity=viscosity,
+            artificial_viscosity=config["artificial_viscosity"],
+            density_diffusion=config["density_diffusion"], pressure_enabled=terms["pressure"],
+            time_step=time_step_control(config, config["speed_of_sound"], viscosity))
+        return WCSPH(parameters, boundary, grid)
+    if config["solver"] == "dfsph":
+        settings = config["dfsph"]
+        parameters = DFSPHParameters(
+            rest_density=config["rest_density"], particle_mass=config["particle_mass"],
+            support=config["effective_radius"], kernel=KERNELS[config["kernel"]],
+            kinematic_viscosity=viscosity, artificial_viscosity=config["artificial_viscosity"],
+            speed_of_sound=config["speed_of_sound"],
+            density_tolerance=settings["density_tolerance"],
+            divergence_tolerance=settings["divergence_tolerance"],
+            min_iterations=settings["min_iterations"], max_iterations=settings["max_iterations"],
+            divergence_solver=settings["divergence_solver"], warm_start=settings["warm_start"],
+            pressure_enabled=terms["pressure"],
+            time_step=time_step_control(config, 0.0, viscosity))
+        return DFSPH(parameters, boundary, grid)
     raise ValueError(f"scene key 'solver': unknown solver {config['solver']!r}")
 
 
@@ -45,11 +114,9 @@ class Simulation:
     def __init__(self, scene):
         self.scene = scene
         config = scene.config
-        self.solver = make_solver(config, scene.distance_field)
-        field = scene.distance_field
-        lower = field.origin
-        upper = field.origin + (np.array(field.phi.shape) - 1) * field.cell_size
-        self.grid = NeighbourGrid.covering(lower, upper, config["effective_radius"])
+        self.grid = solver_grid(config, scene.distance_field)
+        self.solver = make_solver(config, scene.distance_field,
+                                  getattr(scene, "boundary_positions", None), self.grid)
         self._gravity_enabled = bool(config["terms"]["gravity"])
         self.reset()
 
@@ -120,10 +187,12 @@ class Simulation:
 
     @property
     def diagnostics(self):
-        """time (s), steps, dt (s), particles, density_error_avg/max (relative), kinetic_energy (J),
-        outside_count, nonfinite_count."""
+        """time (s), steps, dt (s: the last step's, or the next fixed one), particles,
+        density_error_avg/max (relative), kinetic_energy (J), outside_count, nonfinite_count, and the
+        solver's own figures (dfsph: density_iterations, divergence_iterations,
+        solver_density_error, solver_divergence_error of the last step)."""
         config = self.scene.config
         figures = state_diagnostics(self._state, config["particle_mass"], config["rest_density"],
                                     self.scene.distance_field)
         return {"time": self.time, "steps": self.step_count, "dt": self.time_step,
-                "particles": self.particle_count, **figures}
+                "particles": self.particle_count, **figures, **self.solver.statistics()}

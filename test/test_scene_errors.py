@@ -71,7 +71,7 @@ def test_example_message(tmp_path):
     ({"time_step": 0}, "time_step", ["must be > 0 (s)"]),
     ({"max_particles": 0}, "max_particles", [">= 1"]),
     ({"max_particles": 2.5}, "max_particles", ["must be an integer"]),
-    ({"solver": "dfsph"}, "solver", ["one of 'muller2003'", "got 'dfsph'"]),
+    ({"solver": "pcisph"}, "solver", ["one of 'muller2003', 'wcsph', 'dfsph'", "got 'pcisph'"]),
     ({"clamp_negative_pressure": "yes please"}, "clamp_negative_pressure", ["true or false"]),
     ({"terms": {"pressure": 1}}, "terms.pressure", ["true or false"]),
     ({"effective_radius": 0.01}, "effective_radius", ["must exceed particle_spacing (0.01 m)"]),

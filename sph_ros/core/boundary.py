@@ -12,6 +12,9 @@ import math
 import numba as nb
 import numpy as np
 
+from . import kernels
+from .grid import cell_coordinates, row_range
+
 
 @nb.njit(inline="always", cache=True)
 def sample_distance(phi, origin, inverse_cell_size, x, y, z):
@@ -141,3 +144,99 @@ def count_outside(position, phi, inside, origin, cell_size):
         elif d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0:
             total += 1
     return total
+
+
+# ---- boundary variants behind one interface --------------------------------------------------------
+# A solver asks its boundary for `position` (3, M), `volume` (M,), `cell_start` (cells + 1, cell-sorted
+# like the fluid), `contributes` (whether the passes add wall terms) and calls `guard(state)` last.
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def akinci_volumes(position, cell, cell_start, dims, kind, h, volume):
+    """V_b = 1 / sum_k W(x_b - x_k) over the boundary particles k, b itself included: Akinci et al.
+    2012, eq. (4). A sparse or dense sampling then weighs each wall particle by the area it stands
+    for, and Psi_b = rho_0 V_b (eq. 5) is its mass-like contribution to fluid density."""
+    cw, _ = kernels.kernel_coefficients(kind, h)
+    for b in nb.prange(position.shape[1]):
+        x = position[0, b]
+        y = position[1, b]
+        z = position[2, b]
+        cx, cy, cz = cell_coordinates(cell[b], dims)
+        total = 0.0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for k in range(begin, end):
+                    rx = x - position[0, k]
+                    ry = y - position[1, k]
+                    rz = z - position[2, k]
+                    total += kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
+        volume[b] = 1.0 / total
+
+
+class CollisionBoundary:
+    """The seed's wall rule alone (`collide` against the distance field): no wall particles, so the
+    passes add no wall terms."""
+
+    name = "collision"
+    contributes = False
+
+    def __init__(self, distance_field, grid, restitution, friction):
+        self.distance_field = distance_field
+        self.restitution = restitution
+        self.friction = friction
+        self.position = np.zeros((3, 0))
+        self.volume = np.zeros(0)
+        self.cell_start = np.zeros(grid.cell_count + 1, dtype=np.int64)
+        self.cell = np.zeros(0, dtype=np.int64)
+
+    @property
+    def count(self):
+        return self.position.shape[1]
+
+    def guard(self, state):
+        """Project particles behind a wall back and reflect their wall-ward velocity (in place)."""
+        field = self.distance_field
+        collide(state.position, state.velocity, field.phi, field.origin, field.cell_size,
+                self.restitution, self.friction)
+
+
+class LatticeBoundary(CollisionBoundary):
+    """Static wall particles (scene key boundary: particles): the fluid's lattice continued into the
+    walls, each standing for one lattice cell (V_b = spacing^3). They add rho_0 V_b W_ib to the fluid
+    density and push back with the mirrored pressure p_b = p_i + rho_i g.(x_b - x_i) (the hydrostatic
+    extrapolation of Adami et al. 2012 for a wall at rest), in Monaghan's symmetric form; free slip.
+    `collide` remains the guard. Positions (M, 3) in the container frame, sorted here by grid cell."""
+
+    name = "particles"
+    contributes = True
+    mirror = True  # wall pressure p_b mirrored from the fluid (else Akinci's p_i-only force)
+
+    def __init__(self, distance_field, grid, restitution, friction, positions, kernel, h, volume):
+        super().__init__(distance_field, grid, restitution, friction)
+        from .grid import CellSorter, gather_columns
+
+        points = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 3).T)
+        sorter = CellSorter(grid, points.shape[1])
+        sorter.sort(points)
+        self.position = np.empty_like(points)
+        gather_columns(points, sorter.order, self.position)
+        self.cell = sorter.sorted_cell.copy()
+        self.cell_start = sorter.cell_start.copy()
+        self.kernel = kernel
+        self.support = h
+        self.volume = np.full(points.shape[1], float(volume))
+        self.dims = grid.dims
+
+
+class AkinciBoundary(LatticeBoundary):
+    """One layer of wall particles on the container surface with the volumes of Akinci et al. 2012,
+    eq. 4 (V_b = 1 / sum_k W_bk), pushing back with the fluid particle's own pressure (eq. 10)."""
+
+    name = "akinci"
+    mirror = False
+
+    def __init__(self, distance_field, grid, restitution, friction, positions, kernel, h):
+        super().__init__(distance_field, grid, restitution, friction, positions, kernel, h, 0.0)
+        if self.count:
+            akinci_volumes(self.position, self.cell, self.cell_start, grid.dims, kernel, h, self.volume)

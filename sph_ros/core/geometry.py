@@ -523,3 +523,60 @@ def container_distance_field(vertices, faces, cell_size, fluid_side="outside", h
     else:
         raise ValueError(f"fluid_side must be 'outside' or 'inside', got {fluid_side!r}")
     return DistanceField(phi, inside, origin, cell_size, band)
+
+
+@nb.njit(cache=True)
+def _surface_feet(vertices, faces, points, max_distance, tolerance, out, count_only):
+    """Feet of the perpendiculars from each point to every face closer than `max_distance` (the
+    closest point of the face, kept only where p - q is along the face normal within `tolerance`, so
+    that a face seen past its edge adds nothing). Returns the number of feet; fills `out` (K, 3)."""
+    k = 0
+    r2max = max_distance * max_distance
+    for p in range(points.shape[0]):
+        px = points[p, 0]
+        py = points[p, 1]
+        pz = points[p, 2]
+        for f in range(faces.shape[0]):
+            a = faces[f, 0]
+            b = faces[f, 1]
+            c = faces[f, 2]
+            ax, ay, az = vertices[a, 0], vertices[a, 1], vertices[a, 2]
+            bx, by, bz = vertices[b, 0], vertices[b, 1], vertices[b, 2]
+            cx, cy, cz = vertices[c, 0], vertices[c, 1], vertices[c, 2]
+            qx, qy, qz = closest_point_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+            dx = px - qx
+            dy = py - qy
+            dz = pz - qz
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 >= r2max:
+                continue
+            # face normal
+            nx = (by - ay) * (cz - az) - (bz - az) * (cy - ay)
+            ny = (bz - az) * (cx - ax) - (bx - ax) * (cz - az)
+            nz = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+            norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if norm <= 0.0:
+                continue
+            along = (dx * nx + dy * ny + dz * nz) / norm
+            across2 = d2 - along * along
+            if across2 > tolerance * tolerance:
+                continue
+            if not count_only:
+                out[k, 0] = qx
+                out[k, 1] = qy
+                out[k, 2] = qz
+            k += 1
+    return k
+
+
+def surface_feet(vertices, faces, points, max_distance, tolerance):
+    """(K, 3): the perpendicular feet on the mesh of every point (N, 3) on each face within
+    `max_distance` (m) of it; a point near a concave edge has a foot on each of its faces."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    points = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
+    scratch = np.empty((0, 3))
+    count = _surface_feet(vertices, faces, points, max_distance, tolerance, scratch, True)
+    out = np.empty((count, 3))
+    _surface_feet(vertices, faces, points, max_distance, tolerance, out, False)
+    return out

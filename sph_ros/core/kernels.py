@@ -6,6 +6,7 @@ the only place these constants appear in the project. Units: W in 1/m^3, grad W 
 import math
 
 import numba as nb
+import numpy as np
 
 PI = math.pi
 
@@ -84,3 +85,121 @@ def viscosity_laplacian(r, h, laplacian_coefficient):
     if r >= h:
         return 0.0
     return laplacian_coefficient * (h - r)
+
+
+# ---- kernel sets selectable by the scene key `kernel` ---------------------------------------------
+# Every kernel has support radius h (q = r / h in [0, 1]). A solver asks for W (density) and for
+# grad W = F(r) r_vec through `kernel_value` / `kernel_gradient_over_r`, which branch on the kernel's
+# id (a loop-invariant branch: the compiler hoists it, and the dispatch costs nothing measurable).
+MULLER2003 = 0  # density: poly6; gradient: spiky (Müller 2003 eqs. 20, 21)
+CUBIC_SPLINE = 1  # Monaghan's M4 cubic spline
+WENDLAND_C2 = 2  # Wendland 1995 C2
+KERNELS = {"muller2003": MULLER2003, "cubic_spline": CUBIC_SPLINE, "wendland_c2": WENDLAND_C2}
+
+
+@nb.njit(cache=True)
+def cubic_spline_coefficient(h):
+    """8 / (pi h^3): the cubic spline normalised over support h (Monaghan 1992, in the support-radius
+    form of SPlisHSPlasH: W = k (6q^3 - 6q^2 + 1) for q <= 1/2, 2k (1 - q)^3 for q <= 1)."""
+    return 8.0 / (PI * h**3)
+
+
+@nb.njit(cache=True)
+def wendland_c2_coefficient(h):
+    """21 / (2 pi h^3): Wendland C2 in 3D, W = c (1 - q)^4 (1 + 4q) (Wendland 1995; Dehnen & Aly 2012)."""
+    return 21.0 / (2.0 * PI * h**3)
+
+
+@nb.njit(inline="always", cache=True)
+def cubic_spline(r, h, coefficient):
+    """W_cubic(r) with support h."""
+    q = r / h
+    if q >= 1.0:
+        return 0.0
+    if q <= 0.5:
+        return coefficient * (6.0 * q * q * (q - 1.0) + 1.0)
+    d = 1.0 - q
+    return 2.0 * coefficient * d * d * d
+
+
+@nb.njit(inline="always", cache=True)
+def cubic_spline_gradient_over_r(r, h, coefficient):
+    """F(r) with grad W_cubic = F(r) r_vec: 6k(3q - 2)/h^2 for q <= 1/2, -6k(1 - q)^2 / (h^2 q) beyond."""
+    q = r / h
+    if q >= 1.0:
+        return 0.0
+    if q <= 0.5:
+        return 6.0 * coefficient * (3.0 * q - 2.0) / (h * h)
+    d = 1.0 - q
+    return -6.0 * coefficient * d * d / (h * r)
+
+
+@nb.njit(inline="always", cache=True)
+def wendland_c2(r, h, coefficient):
+    """W_wendland(r) = 21/(2 pi h^3) (1 - q)^4 (1 + 4q)."""
+    q = r / h
+    if q >= 1.0:
+        return 0.0
+    d = 1.0 - q
+    d2 = d * d
+    return coefficient * d2 * d2 * (1.0 + 4.0 * q)
+
+
+@nb.njit(inline="always", cache=True)
+def wendland_c2_gradient_over_r(r, h, coefficient):
+    """F(r) with grad W_wendland = F(r) r_vec: -20 c (1 - q)^3 / h^2."""
+    q = r / h
+    if q >= 1.0:
+        return 0.0
+    d = 1.0 - q
+    return -20.0 * coefficient * d * d * d / (h * h)
+
+
+@nb.njit(cache=True)
+def kernel_coefficients(kind, h):
+    """(value coefficient, gradient coefficient) of kernel `kind` for support h, computed once per pass."""
+    if kind == MULLER2003:
+        return poly6_coefficient(h), spiky_gradient_coefficient(h)
+    if kind == CUBIC_SPLINE:
+        c = cubic_spline_coefficient(h)
+        return c, c
+    c = wendland_c2_coefficient(h)
+    return c, c
+
+
+@nb.njit(inline="always", cache=True)
+def kernel_value(kind, r2, h, coefficient):
+    """W(r) of kernel `kind` from the squared distance r2 (poly6 for the Müller set)."""
+    if kind == MULLER2003:
+        return poly6(r2, h * h, coefficient)
+    if kind == CUBIC_SPLINE:
+        return cubic_spline(np.sqrt(r2), h, coefficient)
+    return wendland_c2(np.sqrt(r2), h, coefficient)
+
+
+@nb.njit(inline="always", cache=True)
+def kernel_gradient_over_r(kind, r, h, coefficient):
+    """F(r) with grad W = F(r) r_vec (spiky for the Müller set); 0 at r = 0 and outside the support."""
+    if r <= 0.0:
+        return 0.0
+    if kind == MULLER2003:
+        return spiky_gradient_over_r(r, h, coefficient)
+    if kind == CUBIC_SPLINE:
+        return cubic_spline_gradient_over_r(r, h, coefficient)
+    return wendland_c2_gradient_over_r(r, h, coefficient)
+
+
+def lattice_sum(kind, h, spacing):
+    """sum_j W(x_j) over a cubic lattice of pitch `spacing` around a lattice point (itself included),
+    1/m^3: the number density SPH sees in a particle lattice at rest. rest_density / lattice_sum is
+    the particle mass that gives that lattice exactly rest_density (1.0000 rho_0 s^3 for the cubic
+    spline at h = 2 spacings, 1/1.034 of it for Wendland C2, 1/1.0098 for poly6)."""
+    reach = int(math.floor(h / spacing))
+    cw, _ = kernel_coefficients(kind, h)
+    total = 0.0
+    for i in range(-reach, reach + 1):
+        for j in range(-reach, reach + 1):
+            for k in range(-reach, reach + 1):
+                r2 = spacing * spacing * (i * i + j * j + k * k)
+                total += kernel_value(kind, r2, h, cw)
+    return total

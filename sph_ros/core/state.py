@@ -21,6 +21,17 @@ class ParticleState:
         self.sorter = CellSorter(grid, n)
         self._vector_scratch = np.empty((3, n))
         self._id_scratch = np.empty(n, dtype=np.int64)
+        self._scalar_scratch = np.empty(n)
+        self._carried = []
+
+    def carry(self, name, value=0.0):
+        """Add a per-particle float array `name` (N,) that a solver keeps from step to step (it is
+        reordered with the particles by `sort_by_cell`); returns it."""
+        array = np.full(self.count, value, dtype=np.float64)
+        setattr(self, name, array)
+        if name not in self._carried:
+            self._carried.append(name)
+        return array
 
     @property
     def count(self):
@@ -36,6 +47,10 @@ class ParticleState:
             setattr(self, name, swapped)
         gather(self.particle_id, order, self._id_scratch)
         self.particle_id, self._id_scratch = self._id_scratch, self.particle_id
+        for name in self._carried:
+            gather(getattr(self, name), order, self._scalar_scratch)
+            self._scalar_scratch, swapped = getattr(self, name), self._scalar_scratch
+            setattr(self, name, swapped)
 
     def in_id_order(self):
         """Copies of the per-particle arrays ordered by particle_id: position/velocity (N, 3)."""

@@ -4,6 +4,7 @@
     scene.positions                        # (N, 3) float64, m, container frame
     scene.distance_field                   # core.geometry.DistanceField of the container
     scene.container_vertices, scene.container_faces   # the container mesh (for RViz markers)
+    scene.boundary_positions               # (M, 3) wall particles (scene key boundary: particles)
     scene.to_yaml()                        # the resolved scene, every key explicit
 """
 import dataclasses
@@ -16,6 +17,7 @@ from ..core.geometry import DistanceField, container_distance_field, container_g
 from .containers import MeshProblem, container_mesh, load_mesh
 from .fill import Lattice, Region, estimate_count, fill
 from .loader import resolve
+from .walls import sample_walls
 
 # The distance field may have at most this many nodes (8 bytes of phi and 1 of mask each).
 MAX_FIELD_NODES = 50_000_000
@@ -40,6 +42,7 @@ class Scene:
     distance_field: DistanceField
     positions: np.ndarray
     region_counts: tuple = ()
+    boundary_positions: np.ndarray = dataclasses.field(default_factory=lambda: np.empty((0, 3)))
 
     @property
     def particle_count(self):
@@ -139,6 +142,11 @@ def build_scene(source, overrides=None):
                      "the region keeps no particle: it lies outside the container (or in its walls) "
                      f"or is smaller than particle_spacing ({spacing:g} m); lattice points are kept "
                      "inside the container at least particle_spacing/2 from every wall")
+    boundary = np.empty((0, 3))
+    if config["boundary"] in ("particles", "akinci"):
+        boundary = sample_walls(field, (vertices, faces, fluid_side), lattice,
+                                config["effective_radius"], config["boundary"])
+    _fluid_speed_defaults(config, positions)
     return Scene(
         name=config["name"],
         path=str(loaded.path) if loaded.path is not None else None,
@@ -148,4 +156,16 @@ def build_scene(source, overrides=None):
         distance_field=field,
         positions=positions,
         region_counts=tuple(kept),
+        boundary_positions=boundary,
     )
+
+
+def _fluid_speed_defaults(config, positions):
+    """expected_max_speed = sqrt(2 |g| H) (H: height of the initial fluid) and speed_of_sound =
+    10 x that, where the scene leaves them out."""
+    if config["expected_max_speed"] is None:
+        height = float(positions[:, 2].max() - positions[:, 2].min()) + config["particle_spacing"]
+        g = float(np.linalg.norm(config["gravity"]))
+        config["expected_max_speed"] = max(float(np.sqrt(2.0 * g * height)), 1e-3)
+    if config["speed_of_sound"] is None:
+        config["speed_of_sound"] = 10.0 * config["expected_max_speed"]

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import yaml
 
+from ..core.kernels import KERNELS, lattice_sum
 from .errors import SceneError
-from .schema import (COMPUTED, FLUID_KINDS, REQUIRED, SCHEMA, TERMS, TOP_LEVEL,
+from .schema import (COMPUTED, FLUID_KINDS, GROUPS, REQUIRED, SCHEMA, TOP_LEVEL,
                      Invalid, children, container_keys)
 
 PRESET_FOLDER = "scenes"
@@ -313,10 +314,11 @@ def validate(raw, ctx, stem="scene"):
         elif name == "fluid":
             config[name] = _fluid(ctx, raw.get(name) if raw.get(name) is not None else
                                   ctx.missing((name,)))
-        elif name == "terms":
-            terms = ctx.check((name,), raw[name] if raw.get(name) is not None else {})
-            ctx.known_keys((name,), terms, TERMS)
-            config[name] = {term: _value(ctx, terms, (name, term)) for term in TERMS}
+        elif name in GROUPS:
+            group = ctx.check((name,), raw[name] if raw.get(name) is not None else {})
+            keys = children(name)
+            ctx.known_keys((name,), group, keys)
+            config[name] = {key: _value(ctx, group, (name, key)) for key in keys}
         else:
             config[name] = _value(ctx, raw, (name,))
     spacing = config["particle_spacing"]
@@ -327,10 +329,52 @@ def validate(raw, ctx, stem="scene"):
     elif config["effective_radius"] <= spacing:
         ctx.fail(("effective_radius",), f"must exceed particle_spacing ({spacing:g} m), "
                                         f"got {config['effective_radius']:g}")
+    _solver_defaults(ctx, config)
     if config["particle_mass"] is None:
-        config["particle_mass"] = config["rest_density"] * spacing ** 3
+        if config["solver"] == "muller2003":
+            config["particle_mass"] = config["rest_density"] * spacing ** 3
+        else:  # the mass that gives the initial lattice exactly rest_density with this kernel
+            kind = KERNELS[config["kernel"]]
+            config["particle_mass"] = config["rest_density"] / lattice_sum(
+                kind, config["effective_radius"], spacing)
     _cell_size(ctx, config)
     return config
+
+
+# Per-solver defaults of the COMPUTED keys that depend only on the solver.
+SOLVER_DEFAULTS = {
+    "muller2003": {"kernel": "muller2003", "boundary": "collision", "adaptive_time_step": False,
+                   "artificial_viscosity": 0.0, "force_factor": 0.25},
+    "wcsph": {"kernel": "cubic_spline", "boundary": "particles", "adaptive_time_step": True,
+              "artificial_viscosity": 0.1, "force_factor": 0.25},
+    "dfsph": {"kernel": "cubic_spline", "boundary": "particles", "adaptive_time_step": True,
+              "artificial_viscosity": 0.1, "force_factor": 0.1},
+}
+
+
+def _solver_defaults(ctx, config):
+    """Defaults that depend on the solver, and the keys a solver requires."""
+    solver = config["solver"]
+    for name, value in SOLVER_DEFAULTS[solver].items():
+        if config[name] is None:
+            config[name] = value
+    if solver == "muller2003" and config["gas_constant"] is None:
+        ctx.missing(("gas_constant",))
+    if solver == "muller2003":
+        for name in ("kernel", "boundary", "artificial_viscosity"):  # force_factor applies
+            if config[name] != SOLVER_DEFAULTS[solver][name]:
+                ctx.fail((name,), f"solver muller2003 is the seed's model as it is: it needs "
+                                  f"{SOLVER_DEFAULTS[solver][name]!r} here (wcsph and dfsph take "
+                                  f"the others), got {config[name]!r}")
+    if not config["adaptive_time_step"] and config["time_step"] is None:
+        ctx.fail(("time_step",), "missing; a fixed step (adaptive_time_step false) needs "
+                                 f"{SCHEMA['time_step'].rule_text()}")
+    if config["time_step_min"] > config["time_step_max"]:
+        ctx.fail(("time_step_min",), f"must not exceed time_step_max ({config['time_step_max']:g} "
+                                     f"s), got {config['time_step_min']:g}")
+    if config["density_diffusion"] > 0.0 and solver != "wcsph":
+        ctx.fail(("density_diffusion",), f"applies to solver wcsph only (this scene's solver is "
+                                         f"{solver}); use 0")
 
 
 def _cell_size(ctx, config):

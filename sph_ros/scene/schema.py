@@ -12,11 +12,17 @@ import math
 from typing import Any
 
 # The solvers a scene may ask for; adding one is adding its name here (and its module in core/solvers).
-SOLVERS = ("muller2003",)
+SOLVERS = ("muller2003", "wcsph", "dfsph")
+# Kernel sets (core/kernels.py): muller2003 = poly6 density + spiky gradient (the seed's).
+KERNELS = ("muller2003", "cubic_spline", "wendland_c2")
+# Boundary methods (core/boundary.py): the seed's collision rule alone, or boundary particles too.
+BOUNDARY_METHODS = ("collision", "particles", "akinci")
 
 CONTAINER_SHAPES = ("box", "glass", "mesh")
 FLUID_KINDS = ("box", "cylinder", "mesh")
 TERMS = ("pressure", "viscosity", "gravity")
+# Mappings of plain keys (dotted under their name), every child with its own default.
+GROUPS = ("terms", "dfsph")
 
 
 class _Marker:
@@ -274,18 +280,23 @@ _ALL = (
         description="Pitch of the initial particle lattice."),
     Key("rest_density", "float", 1000.0, minimum=0.0, exclusive_minimum=True, unit="kg/m^3",
         description="Rest density rho_0 of the fluid."),
-    Key("gas_constant", "float", minimum=0.0, exclusive_minimum=True, unit="m^2/s^2",
-        description="The seed's C in p = C (rho - rho_0)."),
+    Key("gas_constant", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m^2/s^2",
+        default_text="none: required for solver muller2003, unused by wcsph and dfsph",
+        description="The seed's C in p = C (rho - rho_0) (solver muller2003)."),
     Key("viscosity", "float", minimum=0.0, unit="m^2/s",
         description="Kinematic viscosity nu of the viscosity term."),
     Key("effective_radius", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
         default_text="2 x particle_spacing",
         description="Kernel support radius h (the seed's R_eff); must exceed particle_spacing."),
     Key("particle_mass", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="kg",
-        default_text="rest_density x particle_spacing^3",
+        default_text="rest_density x particle_spacing^3 for muller2003; for wcsph and dfsph "
+                     "rest_density / (sum of W over the particle lattice), which gives the initial "
+                     "lattice exactly rest_density with the chosen kernel",
         description="Mass of one particle."),
-    Key("time_step", "float", minimum=0.0, exclusive_minimum=True, unit="s",
-        description="Time step dt of the symplectic Euler integration."),
+    Key("time_step", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="s",
+        default_text="none: required when adaptive_time_step is false",
+        description="Fixed time step dt of the symplectic Euler integration (when "
+                    "adaptive_time_step is false)."),
     Key("gravity", "vec3", [0.0, 0.0, -9.81], unit="m/s^2",
         description="Initial gravity vector [gx, gy, gz] in the container frame."),
     Key("restitution", "float", 0.0, minimum=0.0, maximum=1.0,
@@ -306,7 +317,78 @@ _ALL = (
     Key("terms.gravity", "bool", True, description="Apply gravity."),
     Key("max_particles", "int", 2_000_000, minimum=1,
         description="Largest particle count the scene may make; more is an error."),
-    Key("solver", "str", "muller2003", choices=SOLVERS, description="The solver that steps the fluid."),
+    Key("solver", "str", "muller2003", choices=SOLVERS,
+        description="The solver that steps the fluid: muller2003 (the seed's compressible model, "
+                    "fast); wcsph (weakly compressible SPH, Becker & Teschner 2007: Tait equation of "
+                    "state, density error about (v/c0)^2); dfsph (divergence-free SPH, Bender & "
+                    "Koschier 2017: iterates to a density tolerance, large time steps)."),
+    # --- accurate solvers (issue 5) ------------------------------------------------------------------
+    Key("kernel", "str", COMPUTED, choices=KERNELS,
+        default_text="muller2003 for solver muller2003, cubic_spline for wcsph and dfsph",
+        description="Smoothing kernels, support radius effective_radius: muller2003 (poly6 for "
+                    "density, spiky for gradients; the seed's), cubic_spline (Monaghan's M4), "
+                    "wendland_c2 (Wendland 1995). muller2003's viscosity always uses the viscosity "
+                    "kernel's Laplacian."),
+    Key("boundary", "str", COMPUTED, choices=BOUNDARY_METHODS,
+        default_text="collision for solver muller2003, particles for wcsph and dfsph",
+        description="Wall model (wcsph, dfsph): collision (the seed's wall rule only: no wall "
+                    "contribution to density, so the fluid near walls is under-dense); particles "
+                    "(the fluid's lattice continued into the walls to the kernel support, each wall "
+                    "particle of volume spacing^3, pushing back with the mirrored pressure p_i + "
+                    "rho_i g.(x_b - x_i): a resting fluid beside a wall has the bulk's density); "
+                    "akinci (Akinci et al. 2012: one layer on the wall surface with volumes "
+                    "1 / sum W, pushing back with p_i; over-dense at the wall). Walls are free slip; "
+                    "the seed's rule stays as the last guard against penetration."),
+    Key("expected_max_speed", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m/s",
+        default_text="sqrt(2 |gravity| H), H the height of the initial fluid",
+        description="The largest flow speed the scene expects; sets the default speed_of_sound."),
+    Key("speed_of_sound", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m/s",
+        default_text="10 x expected_max_speed",
+        description="Numerical sound speed c0 of wcsph: Tait stiffness B = rho_0 c0^2 / 7 and the CFL "
+                    "step h / (c0 + v_max); the density varies by about (v_max / c0)^2."),
+    Key("artificial_viscosity", "float", COMPUTED, minimum=0.0, maximum=10.0,
+        default_text="0.1 for wcsph and dfsph, 0 (off) for muller2003",
+        description="alpha of Monaghan's artificial viscosity (Monaghan 1992; c = speed_of_sound, "
+                    "smoothing length effective_radius / 2), wcsph and dfsph; 0 switches the term "
+                    "off (not computed)."),
+    Key("density_diffusion", "float", 0.0, minimum=0.0, maximum=1.0,
+        description="delta of the delta-SPH density diffusion (Molteni & Colagrossi 2009), wcsph "
+                    "only: the density is then integrated by the continuity equation with this "
+                    "diffusive term (typical 0.1); 0: density by summation, term off."),
+    Key("adaptive_time_step", "bool", COMPUTED,
+        default_text="false for solver muller2003, true for wcsph and dfsph",
+        description="Choose each step's dt as the largest that the CFL condition "
+                    "cfl_factor h / (c0 + v_max) (dfsph: velocity only, cfl_factor h / v_max), the "
+                    "force condition 0.25 sqrt(h / a_max) and the viscous condition 0.125 h^2 / nu "
+                    "allow (h = effective_radius; muller2003's c0 = sqrt(gas_constant)), within "
+                    "[time_step_min, time_step_max]."),
+    Key("cfl_factor", "float", 0.2, minimum=0.0, maximum=1.0, exclusive_minimum=True,
+        description="lambda of the CFL condition of the adaptive time step (with h the support "
+                    "radius; 0.2 h is 0.4 particle spacings, SPlisHSPlasH's default)."),
+    Key("force_factor", "float", COMPUTED, minimum=0.0, maximum=1.0, exclusive_minimum=True,
+        default_text="0.25; 0.1 for dfsph",
+        description="lambda_F of the force condition dt <= lambda_F sqrt(h / a_max) of the adaptive "
+                    "time step (a_max: the largest acceleration, gravity included). dfsph's default "
+                    "is smaller because its Jacobi pressure solve stalled at 0.25 (a/16 dam break, "
+                    "5 ms steps)."),
+    Key("time_step_min", "float", 1e-6, minimum=0.0, exclusive_minimum=True, unit="s",
+        description="Smallest adaptive time step."),
+    Key("time_step_max", "float", 0.005, minimum=0.0, exclusive_minimum=True, unit="s",
+        description="Largest adaptive time step."),
+    Key("dfsph", "mapping", COMPUTED, default_text="all defaults",
+        description="Settings of the dfsph solver's two pressure solves (Bender & Koschier 2017)."),
+    Key("dfsph.density_tolerance", "float", 0.001, minimum=0.0, exclusive_minimum=True,
+        description="Constant-density solve: iterate until the average predicted compression "
+                    "(rho - rho_0) / rho_0 is at most this (relative)."),
+    Key("dfsph.divergence_tolerance", "float", 0.01, minimum=0.0, exclusive_minimum=True,
+        description="Divergence-free solve: iterate until the average compression rate times dt, "
+                    "dt (D rho / D t) / rho_0, is at most this (relative, per step)."),
+    Key("dfsph.min_iterations", "int", 2, minimum=1, description="Fewest iterations of each solve."),
+    Key("dfsph.max_iterations", "int", 100, minimum=1, description="Most iterations of each solve."),
+    Key("dfsph.divergence_solver", "bool", True,
+        description="Run the divergence-free solve (off: constant-density solve only)."),
+    Key("dfsph.warm_start", "bool", True,
+        description="Start each solve from the previous step's pressure (fewer iterations)."),
 )
 
 SCHEMA = {key.name: key for key in _ALL}

@@ -13,6 +13,7 @@ import numpy as np
 from .. import kernels
 from ..boundary import collide
 from ..grid import cell_coordinates, row_range
+from ..timestep import max_norm, max_norm_shifted
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,8 @@ class Muller2003Parameters:
     pressure_gradient: str = "muller2003"  # "muller2003" (eq. 10) or "monaghan"
     pressure_enabled: bool = True
     viscosity_enabled: bool = True
+    # an adaptive step (core/timestep.py, c0 = sqrt(gas_constant)) instead of `time_step`; None: fixed
+    time_step_control: object = None
 
 
 @nb.njit(inline="always", cache=True)
@@ -154,14 +157,21 @@ class Muller2003:
         self.parameters = parameters
         self.distance_field = distance_field
 
+    last_dt = None
+
     def time_step(self, state):
-        """The fixed step of the seed (s)."""
-        return self.parameters.time_step
+        """The fixed step of the seed (s), or the last adaptive step."""
+        if self.parameters.time_step_control is None or self.last_dt is None:
+            return self.parameters.time_step if self.parameters.time_step_control is None else \
+                self.parameters.time_step_control.step(max_norm(state.velocity), 0.0)
+        return self.last_dt
+
+    def statistics(self):
+        return {}
 
     def step(self, state, body_acceleration):
         """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
         p = self.parameters
-        dt = p.time_step
         state.sort_by_cell()
         grid = state.sorter
         density_and_pressure(state.position, grid.sorted_cell, grid.cell_start, grid.grid.dims,
@@ -172,6 +182,12 @@ class Muller2003:
                                p.effective_radius, p.viscosity, p.rest_density, p.pressure_enabled,
                                p.viscosity_enabled, p.pressure_gradient == "monaghan",
                                state.acceleration)
+        if p.time_step_control is None:
+            dt = p.time_step
+        else:
+            dt = p.time_step_control.step(max_norm(state.velocity),
+                                          max_norm_shifted(state.acceleration, body_acceleration))
+            self.last_dt = dt
         symplectic_euler(state.position, state.velocity, state.acceleration, body_acceleration, dt)
         field = self.distance_field
         collide(state.position, state.velocity, field.phi, field.origin, field.cell_size,

@@ -1,0 +1,467 @@
+"""Neighbour passes of the accurate solvers (wcsph, dfsph): each loops over the cell-sorted particles
+in parallel, visits the 9 contiguous cell rows of fluid neighbours (and, where `use_boundary`, the 9
+rows of boundary particles sorted on the same grid) and sums one or more terms of `terms.py`.
+
+Arrays: fluid position/velocity/acceleration (3, N), scalars (N,); boundary position (3, M), volume
+V_b (M,), cell_start (cells + 1). All fluid particles have the same mass m, so the fluid volume is
+V = m / rho_0. Each particle's sums run in a fixed order, so results do not depend on thread counts.
+"""
+import math
+
+import numba as nb
+
+from . import kernels, terms
+from .grid import cell_coordinates, row_range
+
+_PARALLEL = dict(parallel=True, fastmath=True, cache=True, nogil=True)
+
+
+@nb.njit(**_PARALLEL)
+def density_summation(position, cell, cell_start, dims, b_position, b_volume, b_cell_start,
+                      use_boundary, mass, rest_density, kind, h, density):
+    """rho_i = sum_j m W_ij + sum_b rho_0 V_b W_ib: the SPH density summation with the boundary
+    particles' contribution Psi_b = rho_0 V_b (Akinci et al. 2012, eqs. 5-6); self included."""
+    cw, _ = kernels.kernel_coefficients(kind, h)
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        fluid = 0.0
+        wall = 0.0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    fluid += kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
+                if use_boundary:
+                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
+                    for b in range(begin, end):
+                        rx = xi - b_position[0, b]
+                        ry = yi - b_position[1, b]
+                        rz = zi - b_position[2, b]
+                        wall += b_volume[b] * kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
+        density[i] = mass * fluid + rest_density * wall
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def tait_pressure(density, rest_density, stiffness, pressure):
+    """p_i from the Tait equation of state (`terms.tait_equation_of_state`) for every particle."""
+    for i in nb.prange(density.shape[0]):
+        pressure[i] = terms.tait_equation_of_state(density[i], rest_density, stiffness)
+
+
+@nb.njit(**_PARALLEL)
+def nonpressure_accelerations(position, velocity, density, cell, cell_start, dims, mass, kind, h,
+                              kinematic_viscosity, alpha, speed_of_sound, acceleration):
+    """acceleration_i = laminar viscosity (Monaghan 2005, if nu > 0) + artificial viscosity
+    (Monaghan 1992, if alpha > 0) from the fluid neighbours; walls are free slip. Overwrites
+    `acceleration`."""
+    _, cg = kernels.kernel_coefficients(kind, h)
+    hs = 0.5 * h
+    h2 = h * h
+    laminar = kinematic_viscosity > 0.0
+    artificial = alpha > 0.0
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        vxi = velocity[0, i]
+        vyi = velocity[1, i]
+        vzi = velocity[2, i]
+        rho_i = density[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2 or j == i:
+                        continue
+                    f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    vx = vxi - velocity[0, j]
+                    vy = vyi - velocity[1, j]
+                    vz = vzi - velocity[2, j]
+                    s = 0.0
+                    if laminar:
+                        s += mass / density[j] * terms.laminar_viscosity(
+                            vx, vy, vz, rx, ry, rz, r2, kinematic_viscosity, hs)
+                    if artificial:
+                        s -= mass * terms.monaghan_artificial_viscosity(
+                            vx, vy, vz, rx, ry, rz, r2, 0.5 * (rho_i + density[j]), alpha,
+                            speed_of_sound, hs)
+                    s *= f
+                    ax += s * rx
+                    ay += s * ry
+                    az += s * rz
+        acceleration[0, i] = ax
+        acceleration[1, i] = ay
+        acceleration[2, i] = az
+
+
+@nb.njit(**_PARALLEL)
+def pressure_accelerations(position, density, pressure, cell, cell_start, dims, b_position, b_volume,
+                           b_cell_start, use_boundary, mirror, body_acceleration, mass, rest_density,
+                           kind, h, acceleration):
+    """acceleration_i += -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the
+    symmetric form: grad p / rho, momentum-conserving) plus the walls' push
+    -sum_b rho_0 V_b (p_i + p_b) / rho_i^2 grad W_ib, with p_b = max(p_i + rho_i g.(x_b - x_i), 0)
+    where `mirror` (the hydrostatic mirror of Adami et al. 2012), else p_b = 0 (Akinci et al. 2012,
+    eq. 10)."""
+    _, cg = kernels.kernel_coefficients(kind, h)
+    h2 = h * h
+    gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        rho_i = density[i]
+        inverse_rho2 = 1.0 / (rho_i * rho_i)
+        pi = pressure[i] * inverse_rho2
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2 or j == i:
+                        continue
+                    rho_j = density[j]
+                    s = -mass * (pi + pressure[j] / (rho_j * rho_j)) * kernels.kernel_gradient_over_r(
+                        kind, math.sqrt(r2), h, cg)
+                    ax += s * rx
+                    ay += s * ry
+                    az += s * rz
+                if use_boundary:
+                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
+                    for b in range(begin, end):
+                        rx = xi - b_position[0, b]
+                        ry = yi - b_position[1, b]
+                        rz = zi - b_position[2, b]
+                        r2 = rx * rx + ry * ry + rz * rz
+                        if r2 >= h2:
+                            continue
+                        pb = 0.0
+                        if mirror:
+                            pb = pressure[i] - rho_i * (gx * rx + gy * ry + gz * rz)
+                            if pb < 0.0:
+                                pb = 0.0
+                        s = -rest_density * b_volume[b] * (pi + pb * inverse_rho2) * \
+                            kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                        ax += s * rx
+                        ay += s * ry
+                        az += s * rz
+        acceleration[0, i] += ax
+        acceleration[1, i] += ay
+        acceleration[2, i] += az
+
+
+# ---- DFSPH (Bender & Koschier 2015, 2017), in density ratios rho_i / rho_0 ---------------------------
+# Pressure accelerations of stiffness kappa (m^2/s^2): a_i = -sum_j V (kappa_i + kappa_j) grad W_ij
+# - c sum_b V_b kappa_i grad W_ib, i.e. Monaghan's form with kappa = rho_0 p / rho^2; the wall factor
+# c is 2 for mirrored wall pressure (kappa_b = kappa_i) and 1 for Akinci et al. 2012.
+
+
+@nb.njit(**_PARALLEL)
+def dfsph_density_and_factor(position, cell, cell_start, dims, b_position, b_volume, b_cell_start,
+                             use_boundary, wall_factor, mass, rest_density, kind, h, density, factor,
+                             neighbours):
+    """rho_i (as `density_summation`), the DFSPH factor
+    alpha_i = 1 / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
+    G_b = sum_b V_b grad W_ib (m^2; Bender & Koschier 2017, Sec. 3, in volumes; c the wall factor),
+    and the neighbour count (fluid and wall)."""
+    cw, cg = kernels.kernel_coefficients(kind, h)
+    h2 = h * h
+    volume = mass / rest_density
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        fluid = 0.0
+        wall = 0.0
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        bx = 0.0
+        by = 0.0
+        bz = 0.0
+        squares = 0.0
+        count = 0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2:
+                        continue
+                    fluid += kernels.kernel_value(kind, r2, h, cw)
+                    if j == i:
+                        continue
+                    count += 1
+                    s = volume * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    gx += s * rx
+                    gy += s * ry
+                    gz += s * rz
+                    squares += s * s * r2
+                if use_boundary:
+                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
+                    for b in range(begin, end):
+                        rx = xi - b_position[0, b]
+                        ry = yi - b_position[1, b]
+                        rz = zi - b_position[2, b]
+                        r2 = rx * rx + ry * ry + rz * rz
+                        if r2 >= h2:
+                            continue
+                        count += 1
+                        wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
+                        s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                        bx += s * rx
+                        by += s * ry
+                        bz += s * rz
+        density[i] = mass * fluid + rest_density * wall
+        denominator = ((gx + bx) * (gx + wall_factor * bx) + (gy + by) * (gy + wall_factor * by)
+                       + (gz + bz) * (gz + wall_factor * bz) + squares)
+        factor[i] = 1.0 / denominator if denominator > 1e-9 else 0.0
+        neighbours[i] = count
+
+
+@nb.njit(**_PARALLEL)
+def dfsph_density_rate(position, velocity, cell, cell_start, dims, b_position, b_volume,
+                       b_cell_start, use_boundary, mass, rest_density, kind, h, rate):
+    """D(rho_i / rho_0)/Dt = sum_j V v_ij . grad W_ij + sum_b V_b v_i . grad W_ib (1/s): the
+    continuity equation in density ratios, walls at rest."""
+    _, cg = kernels.kernel_coefficients(kind, h)
+    h2 = h * h
+    volume = mass / rest_density
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        vxi = velocity[0, i]
+        vyi = velocity[1, i]
+        vzi = velocity[2, i]
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        total = 0.0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2 or j == i:
+                        continue
+                    f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    total += volume * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                                           + (vzi - velocity[2, j]) * rz)
+                if use_boundary:
+                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
+                    for b in range(begin, end):
+                        rx = xi - b_position[0, b]
+                        ry = yi - b_position[1, b]
+                        rz = zi - b_position[2, b]
+                        r2 = rx * rx + ry * ry + rz * rz
+                        if r2 >= h2:
+                            continue
+                        f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                        total += b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
+        rate[i] = total
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def dfsph_density_stiffness(density, rate, factor, rest_density, dt, stiffness, error):
+    """Constant-density solve, one Jacobi update: the predicted compression
+    s_i = max(rho_i / rho_0 + dt D(rho_i/rho_0)/Dt - 1, 0) and kappa_i = s_i alpha_i / dt^2
+    (Bender & Koschier 2017, Alg. 3). Writes kappa to `stiffness`, s to `error`."""
+    inverse = 1.0 / (dt * dt)
+    for i in nb.prange(density.shape[0]):
+        s = density[i] / rest_density + dt * rate[i] - 1.0
+        if s < 0.0:
+            s = 0.0
+        error[i] = s
+        stiffness[i] = s * factor[i] * inverse
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error):
+    """Divergence-free solve, one Jacobi update: the compression rate d_i = max(D(rho_i/rho_0)/Dt, 0)
+    (0 for particles with fewer than `min_neighbours`, the free surface) and kappa_i = d_i alpha_i / dt
+    (Bender & Koschier 2017, Alg. 2). Writes kappa to `stiffness`, d to `error`."""
+    inverse = 1.0 / dt
+    for i in nb.prange(rate.shape[0]):
+        d = rate[i]
+        if d < 0.0 or neighbours[i] < min_neighbours:
+            d = 0.0
+        error[i] = d
+        stiffness[i] = d * factor[i] * inverse
+
+
+@nb.njit(**_PARALLEL)
+def dfsph_apply_stiffness(position, velocity, stiffness, total, cell, cell_start, dims, b_position,
+                          b_volume, b_cell_start, use_boundary, wall_factor, mass, rest_density, kind,
+                          h, dt):
+    """v_i -= dt (sum_j V (kappa_i + kappa_j) grad W_ij + c sum_b V_b kappa_i grad W_ib): the pressure
+    acceleration of stiffness `stiffness` over one step; `total` += stiffness (kept for the warm
+    start and the pressure)."""
+    _, cg = kernels.kernel_coefficients(kind, h)
+    h2 = h * h
+    volume = mass / rest_density
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        ki = stiffness[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2 or j == i:
+                        continue
+                    k = ki + stiffness[j]
+                    if k == 0.0:
+                        continue
+                    s = volume * k * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    ax += s * rx
+                    ay += s * ry
+                    az += s * rz
+                if use_boundary and ki != 0.0:
+                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
+                    for b in range(begin, end):
+                        rx = xi - b_position[0, b]
+                        ry = yi - b_position[1, b]
+                        rz = zi - b_position[2, b]
+                        r2 = rx * rx + ry * ry + rz * rz
+                        if r2 >= h2:
+                            continue
+                        s = wall_factor * b_volume[b] * ki * kernels.kernel_gradient_over_r(
+                            kind, math.sqrt(r2), h, cg)
+                        ax += s * rx
+                        ay += s * ry
+                        az += s * rz
+        velocity[0, i] -= dt * ax
+        velocity[1, i] -= dt * ay
+        velocity[2, i] -= dt * az
+        total[i] += ki
+
+
+@nb.njit(**_PARALLEL)
+def continuity_density_rate(position, velocity, density, cell, cell_start, dims, b_position, b_volume,
+                            b_cell_start, use_boundary, mass, rest_density, kind, h, delta,
+                            speed_of_sound, rate):
+    """d rho_i / dt = sum_j m v_ij . grad W_ij + sum_b rho_0 V_b v_i . grad W_ib (the continuity
+    equation, walls at rest) + the delta-SPH diffusion sum_j (m / rho_j) D_ij F (Molteni & Colagrossi
+    2009, `terms.molteni_colagrossi_diffusion`; fluid pairs only)."""
+    _, cg = kernels.kernel_coefficients(kind, h)
+    h2 = h * h
+    hs = 0.5 * h
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        vxi = velocity[0, i]
+        vyi = velocity[1, i]
+        vzi = velocity[2, i]
+        rho_i = density[i]
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        total = 0.0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+                for j in range(begin, end):
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2 or j == i:
+                        continue
+                    f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    rho_j = density[j]
+                    total += mass * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                                         + (vzi - velocity[2, j]) * rz)
+                    total += mass / rho_j * f * terms.molteni_colagrossi_diffusion(
+                        rho_i, rho_j, r2, delta, hs, speed_of_sound)
+                if use_boundary:
+                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
+                    for b in range(begin, end):
+                        rx = xi - b_position[0, b]
+                        ry = yi - b_position[1, b]
+                        rz = zi - b_position[2, b]
+                        r2 = rx * rx + ry * ry + rz * rz
+                        if r2 >= h2:
+                            continue
+                        f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                        total += rest_density * b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
+        rate[i] = total
+
+
+@nb.njit(**_PARALLEL)
+def dfsph_wall_hydrostatic(position, density, stiffness, lagged, cell, dims, b_position, b_volume,
+                           b_cell_start, body_acceleration, rest_density, kind, h, acceleration):
+    """acceleration_i += -sum_b V_b dkappa_b grad W_ib with the hydrostatic part of the mirrored wall
+    stiffness, dkappa_b = rho_0 / rho_i g.(x_b - x_i) (Adami et al. 2012, in stiffness units), plus
+    `lagged` x the last step's kappa_i (`stiffness`), kept kappa_i + dkappa_b >= 0. The pressure
+    solve carries the 2 kappa_i part of the mirrored term (wall factor 2); without this known rest a
+    wall holds the fluid beside it up by only half its pressure gradient."""
+    _, cg = kernels.kernel_coefficients(kind, h)
+    h2 = h * h
+    gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        scale = rest_density / density[i]
+        ki = stiffness[i]
+        floor = -ki
+        ki *= lagged
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
+                for b in range(begin, end):
+                    rx = xi - b_position[0, b]
+                    ry = yi - b_position[1, b]
+                    rz = zi - b_position[2, b]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2:
+                        continue
+                    dk = ki - scale * (gx * rx + gy * ry + gz * rz)
+                    if dk < floor:
+                        dk = floor
+                    s = -b_volume[b] * dk * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    ax += s * rx
+                    ay += s * ry
+                    az += s * rz
+        acceleration[0, i] += ax
+        acceleration[1, i] += ay
+        acceleration[2, i] += az

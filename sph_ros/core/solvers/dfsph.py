@@ -1,0 +1,216 @@
+"""Divergence-free SPH (Bender & Koschier 2015, "Divergence-free smoothed particle hydrodynamics",
+SCA; 2017, TVCG 23(3)): per step one neighbour search, then a divergence-free solve on the velocities
+of the last step, the non-pressure forces, a velocity-CFL step, a constant-density solve on the
+predicted velocities and the position update. Both solves are Jacobi iterations on per-particle
+stiffnesses kappa with the factor alpha_i computed once per step, warm-started from the last step,
+stopped at the scene's tolerances. Walls: boundary particles (Akinci et al. 2012).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import passes
+from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted,
+                        max_predicted_speed, mean)
+
+# The warm start applies this share of the last step's stiffness (as SPlisHSPlasH does): a full warm
+# start can over-push, and since the solves only ever add compression-relieving stiffness, nothing
+# would take the excess back.
+WARM_START_SHARE = 0.5
+# SPlisHSPlasH skips the divergence solve for particles with fewer than 20 neighbours in 3D (the
+# free surface, where the velocity field is legitimately divergent); that count is for h = 2 spacings
+FREE_SURFACE_NEIGHBOURS = 20
+
+
+@dataclass(frozen=True)
+class DFSPHParameters:
+    """Settings of the dfsph solver, SI units; tolerances relative to rho_0."""
+
+    rest_density: float
+    particle_mass: float
+    support: float
+    kernel: int
+    kinematic_viscosity: float
+    artificial_viscosity: float
+    speed_of_sound: float  # only for the artificial viscosity's scale
+    density_tolerance: float  # average (rho* - rho_0) / rho_0
+    divergence_tolerance: float  # average dt D rho / Dt / rho_0
+    min_iterations: int
+    max_iterations: int
+    divergence_solver: bool
+    warm_start: bool
+    pressure_enabled: bool
+    time_step: TimeStepControl
+
+
+class DFSPH:
+    """Steps a `ParticleState` with DFSPH against a boundary (core/boundary.py)."""
+
+    name = "dfsph"
+
+    def __init__(self, parameters, boundary, grid):
+        self.parameters = parameters
+        self.boundary = boundary
+        self.dims = grid.dims
+        self.last_dt = None
+        self.density_iterations = 0
+        self.divergence_iterations = 0
+        self.density_error = 0.0
+        self.divergence_error = 0.0
+        spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
+        self.min_neighbours = int(round(FREE_SURFACE_NEIGHBOURS * (parameters.support / (2.0 * spacing)) ** 3))
+        self._arrays = None
+        self._shift = np.zeros(3)
+
+    def _allocate(self, state):
+        n = state.count
+        self._arrays = True
+        self.factor = np.zeros(n)
+        self.neighbours = np.zeros(n, dtype=np.int64)
+        self.rate = np.zeros(n)
+        self.stiffness = np.zeros(n)
+        self.error = np.zeros(n)
+        state.carry("kappa_density")  # accumulated stiffness of the constant-density solve, m^2/s^2
+        state.carry("kappa_divergence")  # of the divergence-free solve
+
+    def time_step(self, state):
+        """The last step's dt (s); before the first step, the largest step."""
+        if self.last_dt is None:
+            return self.parameters.time_step.step(max_norm(state.velocity), 0.0)
+        return self.last_dt
+
+    def statistics(self):
+        """Iterations and final average errors of the last step's two solves."""
+        return {"density_iterations": self.density_iterations,
+                "divergence_iterations": self.divergence_iterations,
+                "solver_density_error": self.density_error,
+                "solver_divergence_error": self.divergence_error}
+
+    def step(self, state, body_acceleration):
+        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
+        p = self.parameters
+        if self._arrays is None:
+            self._allocate(state)
+        dt = self.time_step(state)
+        state.sort_by_cell()
+        self.density_and_factor(state)
+        if p.divergence_solver and p.pressure_enabled:
+            self.divergence_solve(state, dt)
+        self.nonpressure_accelerations(state, body_acceleration)
+        dt = self.choose_time_step(state, body_acceleration, dt)
+        kick(state.velocity, state.acceleration, body_acceleration, dt)
+        if p.pressure_enabled:
+            self.density_solve(state, dt)
+        drift(state.position, state.velocity, dt)
+        self.boundary.guard(state)
+        self.last_dt = dt
+        return dt
+
+    # ---- the passes -------------------------------------------------------------------------------
+    def _walls(self):
+        b = self.boundary
+        return b.position, b.volume, b.cell_start, b.contributes
+
+    def _wall_factor(self):
+        """The wall term's factor c: 2 for a mirroring boundary (kappa_b = kappa_i, in the solve;
+        its hydrostatic part is added explicitly by `passes.dfsph_wall_hydrostatic`), 1 for Akinci's.
+        Measured on the a/16 dam break: with c = 1 plus the mirror part lagged by a step the front ran
+        29% ahead of the experiment; with c = 2 in the solve, 1.6%."""
+        return 2.0 if getattr(self.boundary, "mirror", False) else 1.0
+
+    def density_and_factor(self, state):
+        p, grid = self.parameters, state.sorter
+        passes.dfsph_density_and_factor(state.position, grid.sorted_cell, grid.cell_start, self.dims,
+                                        *self._walls(), self._wall_factor(), p.particle_mass,
+                                        p.rest_density, p.kernel, p.support, state.density,
+                                        self.factor, self.neighbours)
+
+    def nonpressure_accelerations(self, state, body_acceleration):
+        """Viscosities (if enabled) and the walls' hydrostatic mirror pressure (boundary particles)."""
+        p, grid, b = self.parameters, state.sorter, self.boundary
+        if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
+            passes.nonpressure_accelerations(
+                state.position, state.velocity, state.density, grid.sorted_cell, grid.cell_start,
+                self.dims, p.particle_mass, p.kernel, p.support, p.kinematic_viscosity,
+                p.artificial_viscosity, p.speed_of_sound, state.acceleration)
+        else:
+            state.acceleration[:] = 0.0
+        if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
+            passes.dfsph_wall_hydrostatic(state.position, state.density, state.kappa_density, 0.0,
+                                          grid.sorted_cell, self.dims, b.position, b.volume,
+                                          b.cell_start, body_acceleration, p.rest_density, p.kernel,
+                                          p.support, state.acceleration)
+
+    def choose_time_step(self, state, body_acceleration, dt):
+        """Velocity CFL on the speed after this step's non-pressure forces, the force condition on
+        max |a + g| and the viscous limit."""
+        speed = max_predicted_speed(state.velocity, state.acceleration, body_acceleration, dt)
+        self._shift[:] = body_acceleration
+        return self.parameters.time_step.step(speed, max_norm_shifted(state.acceleration, self._shift))
+
+    def _rate(self, state):
+        p, grid = self.parameters, state.sorter
+        passes.dfsph_density_rate(state.position, state.velocity, grid.sorted_cell, grid.cell_start,
+                                  self.dims, *self._walls(), p.particle_mass, p.rest_density,
+                                  p.kernel, p.support, self.rate)
+
+    def _apply(self, state, stiffness, total, dt):
+        p, grid = self.parameters, state.sorter
+        passes.dfsph_apply_stiffness(state.position, state.velocity, stiffness, total, grid.sorted_cell,
+                                     grid.cell_start, self.dims, *self._walls(), self._wall_factor(),
+                                     p.particle_mass, p.rest_density, p.kernel, p.support, dt)
+
+    def density_solve(self, state, dt):
+        """Constant-density solve: iterate until the average predicted compression is at most the
+        tolerance (and at least min_iterations times); state.pressure = kappa rho^2 / rho_0."""
+        p = self.parameters
+        total = state.kappa_density
+        if p.warm_start:
+            np.multiply(total, WARM_START_SHARE, out=self.stiffness)
+            total[:] = 0.0
+            self._apply(state, self.stiffness, total, dt)
+        else:
+            total[:] = 0.0
+        self._rate(state)
+        passes.dfsph_density_stiffness(state.density, self.rate, self.factor, p.rest_density, dt,
+                                       self.stiffness, self.error)
+        error = mean(self.error)
+        iterations = 0
+        while (error > p.density_tolerance or iterations < p.min_iterations) and \
+                iterations < p.max_iterations:
+            self._apply(state, self.stiffness, total, dt)
+            self._rate(state)
+            passes.dfsph_density_stiffness(state.density, self.rate, self.factor, p.rest_density, dt,
+                                           self.stiffness, self.error)
+            error = mean(self.error)
+            iterations += 1
+        self.density_iterations = iterations
+        self.density_error = error
+        np.multiply(total, state.density * state.density / p.rest_density, out=state.pressure)
+
+    def divergence_solve(self, state, dt):
+        """Divergence-free solve on the current velocities: iterate until dt x the average
+        compression rate is at most the tolerance."""
+        p = self.parameters
+        total = state.kappa_divergence
+        if p.warm_start:
+            np.multiply(total, WARM_START_SHARE, out=self.stiffness)
+            total[:] = 0.0
+            self._apply(state, self.stiffness, total, dt)
+        else:
+            total[:] = 0.0
+        self._rate(state)
+        passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbours, self.min_neighbours,
+                                          dt, self.stiffness, self.error)
+        error = dt * mean(self.error)
+        iterations = 0
+        while (error > p.divergence_tolerance or iterations < p.min_iterations) and \
+                iterations < p.max_iterations:
+            self._apply(state, self.stiffness, total, dt)
+            self._rate(state)
+            passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbours,
+                                              self.min_neighbours, dt, self.stiffness, self.error)
+            error = dt * mean(self.error)
+            iterations += 1
+        self.divergence_iterations = iterations
+        self.divergence_error = error

@@ -1,0 +1,116 @@
+"""Weakly compressible SPH (Becker & Teschner 2007, "Weakly compressible SPH for free surface flows",
+SCA): density by summation (with the wall particles of Akinci et al. 2012), the Tait equation of
+state with c0 from the scene, Monaghan's symmetric pressure force and artificial viscosity, optional
+laminar viscosity and delta-SPH density diffusion, symplectic Euler with an adaptive step.
+
+With `density_diffusion` > 0 the density is instead integrated by the continuity equation plus the
+diffusive term of Molteni & Colagrossi 2009 (the usual delta-SPH form of dam-break codes).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import kernels, passes, terms
+from ..timestep import TimeStepControl, drift, kick, max_norm, max_norm_shifted
+
+
+@dataclass(frozen=True)
+class WCSPHParameters:
+    """Settings of the wcsph solver, SI units."""
+
+    rest_density: float  # rho_0, kg/m^3
+    particle_mass: float  # m, kg
+    support: float  # kernel support h, m
+    speed_of_sound: float  # c0, m/s
+    kernel: int  # kernels.MULLER2003 / CUBIC_SPLINE / WENDLAND_C2
+    kinematic_viscosity: float  # nu of the laminar viscosity (0: off), m^2/s
+    artificial_viscosity: float  # Monaghan's alpha (0: off)
+    density_diffusion: float  # delta-SPH delta (0: summation density)
+    pressure_enabled: bool
+    time_step: TimeStepControl
+
+
+class WCSPH:
+    """Steps a `ParticleState` with weakly compressible SPH against a boundary (core/boundary.py)."""
+
+    name = "wcsph"
+
+    def __init__(self, parameters, boundary, grid):
+        self.parameters = parameters
+        self.boundary = boundary
+        self.dims = grid.dims
+        self.stiffness = terms.tait_stiffness(parameters.rest_density, parameters.speed_of_sound)
+        self.last_dt = None
+        self._shift = np.zeros(3)
+        self._rate = None
+
+    def time_step(self, state):
+        """The last step's dt (s); before the first step, the CFL step of the state at rest."""
+        if self.last_dt is None:
+            return self.parameters.time_step.step(max_norm(state.velocity), 0.0)
+        return self.last_dt
+
+    def statistics(self):
+        return {}
+
+    def step(self, state, body_acceleration):
+        """Advance `state` by one adaptive step under the body force per mass `body_acceleration`."""
+        p = self.parameters
+        state.sort_by_cell()
+        self.density(state)
+        passes.tait_pressure(state.density, p.rest_density, self.stiffness, state.pressure)
+        self.accelerations(state, body_acceleration)
+        dt = self.choose_time_step(state, body_acceleration)
+        if p.density_diffusion > 0.0:
+            state.continuity_density += dt * self._rate
+        kick(state.velocity, state.acceleration, body_acceleration, dt)
+        drift(state.position, state.velocity, dt)
+        self.boundary.guard(state)
+        self.last_dt = dt
+        return dt
+
+    # ---- the passes -------------------------------------------------------------------------------
+    def density(self, state):
+        """Summation density (Akinci walls included), or, with delta-SPH, the continuity rate."""
+        p, b, grid = self.parameters, self.boundary, state.sorter
+        if p.density_diffusion > 0.0:
+            if self._rate is None:
+                self._rate = np.zeros(state.count)
+                state.carry("continuity_density", p.rest_density)
+            state.density[:] = state.continuity_density
+            passes.continuity_density_rate(
+                state.position, state.velocity, state.density, grid.sorted_cell, grid.cell_start,
+                self.dims, b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
+                p.rest_density, p.kernel, p.support, p.density_diffusion, p.speed_of_sound,
+                self._rate)
+            return
+        passes.density_summation(state.position, grid.sorted_cell, grid.cell_start, self.dims,
+                                 b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
+                                 p.rest_density, p.kernel, p.support, state.density)
+
+    def accelerations(self, state, body_acceleration):
+        """Non-pressure (viscosities, if enabled) then pressure accelerations into state.acceleration."""
+        p, b, grid = self.parameters, self.boundary, state.sorter
+        if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
+            passes.nonpressure_accelerations(
+                state.position, state.velocity, state.density, grid.sorted_cell, grid.cell_start,
+                self.dims, p.particle_mass, p.kernel, p.support, p.kinematic_viscosity,
+                p.artificial_viscosity, p.speed_of_sound, state.acceleration)
+        else:
+            state.acceleration[:] = 0.0
+        if p.pressure_enabled:
+            passes.pressure_accelerations(
+                state.position, state.density, state.pressure, grid.sorted_cell, grid.cell_start,
+                self.dims, b.position, b.volume, b.cell_start, b.contributes,
+                getattr(b, "mirror", False), body_acceleration, p.particle_mass, p.rest_density,
+                p.kernel, p.support, state.acceleration)
+
+    def choose_time_step(self, state, body_acceleration):
+        """CFL on c0 + v_max, the force condition on max |a + g| and the viscous condition."""
+        self._shift[:] = body_acceleration
+        return self.parameters.time_step.step(max_norm(state.velocity),
+                                              max_norm_shifted(state.acceleration, self._shift))
+
+
+def kernel_id(name):
+    return kernels.KERNELS[name]
