@@ -124,7 +124,7 @@ class Recorder:
         self._writer = None
         self._declared = {}
         self._stats = {"messages": 0, "bytes": 0, "on_disk_messages": 0, "dropped": 0,
-                       "flushes": 0, "error": None, "closed": False}
+                       "flushes": 0, "error": None, "closed": False, "writer_cpu_s": 0.0}
 
     # ---- control ----------------------------------------------------------------------------
     def start(self):
@@ -239,7 +239,7 @@ class Recorder:
                     batch = list(self._queue)
                     self._queue.clear()
                     stopping = self._stopping
-                written = 0
+                cpu_start = time.thread_time()
                 for log_ns, size, item in batch:
                     kind = item[0]
                     if kind == "topic":
@@ -251,7 +251,6 @@ class Recorder:
                                 else serialize_message(msg))
                         writer.write(topic, data, log_ns, log_ns if publish_ns is None
                                      else publish_ns)
-                        written += len(data)
                         with self._lock:
                             self._stats["messages"] += 1
                             self._stats["bytes"] += len(data)
@@ -266,6 +265,7 @@ class Recorder:
                 if stopping:
                     writer.close()
                     with self._lock:
+                        self._stats["writer_cpu_s"] += time.thread_time() - cpu_start
                         self._stats["on_disk_messages"] = writer.message_count
                         self._stats["closed"] = True
                     return
@@ -275,6 +275,8 @@ class Recorder:
                     with self._lock:
                         self._stats["on_disk_messages"] = writer.message_count
                         self._stats["flushes"] += 1
+                with self._lock:
+                    self._stats["writer_cpu_s"] += time.thread_time() - cpu_start
         except Exception as error:  # never die silently: report, keep what is on disk
             self._fail(error)
 

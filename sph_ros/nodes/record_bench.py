@@ -1,8 +1,9 @@
-"""Measure recording: the real-time factor of a live sim_node without, with and again without
-recording (one node, `~/record` toggled, so the runs share machine and warm-up), the bag size per
-simulated second, and replay throughput (as fast as possible, into a subscriber).
+"""Measure recording: the real-time factor of a live sim_node with and without recording (one node,
+`~/record` toggled off/on/off/on/.../off, each "on" phase compared with its two neighbours, so the
+phases share machine, warm-up and most of the load drift), the recorder thread's CPU time, the
+bag size per simulated second, and replay throughput (as fast as possible, into a subscriber).
 
-    python -m sph_ros.nodes.record_bench [--scene tank] [--window 20] [--folder DIR] [-p k:=v]
+    python -m sph_ros.nodes.record_bench [--scene tank] [--window 20] [--cycles 3] [--folder DIR]
 
 Needs AMENT_PREFIX_PATH with the ROS packages; keeps DDS on the loopback and uses ROS_DOMAIN_ID
 (default 79 here). Prints one line per phase and a summary.
@@ -29,6 +30,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="record_bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scene", default="tank")
     parser.add_argument("--window", type=float, default=20.0, help="wall seconds per phase")
+    parser.add_argument("--cycles", type=int, default=3, help="recording on/off cycles")
     parser.add_argument("--folder", default=None, help="where the bag goes (default: a temp dir)")
     parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE",
                         help="extra sim_node parameter")
@@ -82,10 +84,10 @@ def main(argv=None):
             with lock:
                 window = [s for s in samples if s[0] >= start + 1.5]
             factors = [s[1] for s in window]
-            results[name] = statistics.mean(factors) if factors else float("nan")
-            print(f"{name:>18}: achieved real-time factor {results[name]:.4f} "
+            factor = statistics.mean(factors) if factors else float("nan")
+            print(f"{name:>12}: achieved real-time factor {factor:.4f} "
                   f"({len(factors)} one-second windows)", flush=True)
-            return window
+            return factor, window
 
         def call(data):
             future = client.call_async(SetBool.Request(data=data))
@@ -93,14 +95,21 @@ def main(argv=None):
             while not future.done() and time.monotonic() < deadline:
                 time.sleep(0.02)
             response = future.result()
-            print(f"{'':>18}  ~/record {str(data).lower()}: {response.message}", flush=True)
+            print(f"{'':>12}  ~/record {str(data).lower()}: {response.message}", flush=True)
             return response
 
-        phase("without recording")
-        call(True)
-        phase("with recording")
-        call(False)
-        phase("without, again")
+        # off, on, off, on, ... off: each "on" is compared with the mean of its two neighbours,
+        # which cancels slow drifts of the machine's load
+        off = [phase("without")[0]]
+        on, writer_cpu = [], []
+        for cycle in range(arguments.cycles):
+            call(True)
+            factor, window = phase("with")
+            on.append(factor)
+            recorder = [s[3] for s in window if s[3] and s[3]["recording"] == "true"]
+            writer_cpu.append(float(recorder[-1]["writer_cpu_s"]) if recorder else float("nan"))
+            call(False)
+            off.append(phase("without")[0])
     finally:
         node_process.terminate()
         try:
@@ -109,23 +118,36 @@ def main(argv=None):
             node_process.kill()
 
     from ..io.bag import BagReader, load_particles
-    [bag] = [p for p in folder.iterdir() if p.is_dir()]
+    bags = sorted(p for p in folder.iterdir() if p.is_dir())
+    total_size, total_frames, total_sim, cpu = 0, 0, 0.0, 0.0
+    for index, bag in enumerate(bags):
+        with BagReader(bag) as reader:
+            frames = load_particles(reader)
+        size = sum(f.stat().st_size for f in bag.iterdir())
+        sim_span = (frames.sim_time_ns[-1] - frames.sim_time_ns[0]) / 1e9 if len(frames) > 1 else 0
+        cloud_bytes = frames.data.shape[1] * 32
+        print(f"bag {bag.name}: {size / 1e6:.1f} MB, {len(frames)} frames of "
+              f"{frames.data.shape[1]} particles ({cloud_bytes / 1e3:.0f} kB each), "
+              f"{sim_span:.3f} simulated s; writer thread CPU {writer_cpu[index]:.2f} s",
+              flush=True)
+        total_size += size
+        total_frames += len(frames)
+        total_sim += sim_span
+        cpu += writer_cpu[index]
+    if total_sim > 0:
+        print(f"bag size per simulated second: {total_size / 1e6 / total_sim:.2f} MB "
+              f"({total_frames / total_sim:.1f} frames per simulated second, raw cloud data "
+              f"{total_frames * cloud_bytes / 1e6 / total_sim:.2f} MB)", flush=True)
+        print(f"writer thread CPU: {cpu / total_frames * 1e3:.1f} ms per recorded frame, "
+              f"{cpu / total_sim:.3f} CPU s per simulated second", flush=True)
+    ratios = [on[i] / ((off[i] + off[i + 1]) / 2) for i in range(len(on))]
+    print("recording overhead on the real-time factor: with/without (neighbour mean) = "
+          + ", ".join(f"{r:.3f}" for r in ratios)
+          + f"; mean {statistics.mean(ratios):.3f} ({(statistics.mean(ratios) - 1) * 100:+.1f} %)",
+          flush=True)
+    bag = bags[0]
     with BagReader(bag) as reader:
         topics = reader.topics()
-        first, last = reader.time_range()
-        frames = load_particles(reader)
-    size = sum(f.stat().st_size for f in bag.iterdir())
-    sim_span = (frames.sim_time_ns[-1] - frames.sim_time_ns[0]) / 1e9 if len(frames) > 1 else 0
-    cloud_bytes = frames.data.shape[1] * 32
-    print(f"bag {bag}: {size / 1e6:.1f} MB, {len(frames)} frames of {frames.data.shape[1]} "
-          f"particles ({cloud_bytes / 1e3:.0f} kB each), {sim_span:.3f} simulated s, "
-          f"{(last - first) / 1e9:.1f} wall s", flush=True)
-    if sim_span > 0:
-        print(f"bag size per simulated second: {size / 1e6 / sim_span:.2f} MB "
-              f"(raw cloud data {len(frames) * cloud_bytes / 1e6 / sim_span:.2f} MB)", flush=True)
-    base = (results["without recording"] + results["without, again"]) / 2
-    print(f"recording overhead on the real-time factor: {results['with recording']:.4f} vs "
-          f"{base:.4f} without ({(results['with recording'] / base - 1) * 100:+.1f} %)", flush=True)
 
     # replay throughput, into a raw subscriber of /particles
     received = [0]

@@ -575,6 +575,7 @@ class SimNode(Node):
             "messages_on_disk": str(status.get("on_disk_messages", 0)),
             "flushes": str(status.get("flushes", 0)),
             "dropped_frames": str(status.get("dropped", 0)),
+            "writer_cpu_s": repr(float(status.get("writer_cpu_s", 0.0))),
             "record_rate_hz": repr(float(self._record_rate())),
             "error": error or "",
         }
