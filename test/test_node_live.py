@@ -230,11 +230,16 @@ def test_world_output_rotates_the_points_by_the_imu_orientation(probe):
         np.testing.assert_allclose(positions(world_cloud), expected, rtol=0, atol=2e-6)
         p_c, p_w = unpack_particles(container_cloud), unpack_particles(world_cloud)
         np.testing.assert_array_equal(p_w["density"], p_c["density"])
-        marker = wait_for(lambda: next((m for m in markers.all()
-                                        if m.header.frame_id == "world"), None),
-                          what="the container marker in the world frame")
-        o = marker.pose.orientation
-        np.testing.assert_allclose(quaternion_to_matrix(o.x, o.y, o.z, o.w), rotation, atol=1e-9)
+        def rotated_marker():
+            # the marker is republished whenever the orientation changes: find the one with the IMU's
+            for m in markers.all():
+                o = m.pose.orientation
+                if m.header.frame_id == "world" and np.allclose(
+                        quaternion_to_matrix(o.x, o.y, o.z, o.w), rotation, atol=1e-9):
+                    return m
+            return None
+
+        wait_for(rotated_marker, what="the container marker in the world frame, rotated by the IMU")
     finally:
         assert probe.set_parameters("sim_node", output_frame="container") == [(True, "")]
         imu.publish(resting_imu()[0])

@@ -272,6 +272,7 @@ def test_yaml_exponent_floats_and_parse_override(tmp_path):
 
     text = tmp_path / "s.yaml"
     scene = yaml.safe_load((presets_dir() / "tank.yaml").read_text())
+    scene["time_step"] = 0.0005
     raw = yaml.safe_dump(scene, sort_keys=False).replace("time_step: 0.0005", "time_step: 5e-4")
     assert "5e-4" in raw
     text.write_text(raw)
