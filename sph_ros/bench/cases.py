@@ -36,19 +36,24 @@ def reference_dir():
 
 
 def read_reference(name):
-    """Columns of a reference CSV (lines starting with # are comments) as a dict of float arrays."""
-    rows = []
+    """Columns of a reference CSV (lines starting with # are comments) as a dict of float arrays (a
+    column that is not numeric stays a list of strings). A row with more fields than the header
+    (an unquoted comma in its first, text, column) has its leading fields joined back into it."""
     with open(reference_dir() / name, newline="") as handle:
-        lines = [line for line in handle if not line.startswith("#")]
-    reader = csv.DictReader(lines)
-    for row in reader:
-        rows.append(row)
+        lines = [line for line in handle if not line.startswith("#") and line.strip()]
+    rows = list(csv.reader(lines))
+    header, body = rows[0], rows[1:]
+    fixed = []
+    for row in body:
+        extra = len(row) - len(header)
+        fixed.append([",".join(row[:extra + 1])] + row[extra + 1:] if extra > 0 else row)
     columns = {}
-    for key in reader.fieldnames:
+    for index, key in enumerate(header):
+        values = [row[index] for row in fixed]
         try:
-            columns[key] = np.array([float(row[key]) for row in rows])
+            columns[key] = np.array([float(v) for v in values])
         except ValueError:
-            columns[key] = [row[key] for row in rows]
+            columns[key] = values
     return columns
 
 
@@ -56,11 +61,12 @@ class Run:
     """Steps a simulation to `duration` simulated seconds under a gravity schedule, calling
     `observe(sim)` after every step, and records timing and the density error."""
 
-    def __init__(self, sim, duration, gravity=None, observe=None, density_every=5):
+    def __init__(self, sim, duration, gravity=None, observe=None, density_every=5, damping=None):
         self.sim = sim
         self.duration = duration
         self.gravity = gravity
         self.observe = observe
+        self.damping = damping  # (until_s, time constant s): velocities relax to rest while t < until
         self.density_every = density_every
         self.density_samples = []
 
@@ -74,7 +80,9 @@ class Run:
     def _one_step(self):
         if self.gravity is not None:
             self.sim.gravity = self.gravity(self.sim.time)
-        self.sim.step()
+        dt = self.sim.step()
+        if self.damping is not None and self.sim.time < self.damping[0]:
+            self.sim.raw_state.velocity *= math.exp(-dt / self.damping[1])
         if self.observe is not None:
             self.observe(self.sim)
         if self.sim.step_count % self.density_every == 0:
@@ -120,10 +128,17 @@ def _result(case, sim, run, spacing, metrics, error, error_metric, overrides):
     return out
 
 
+# Water's kinematic viscosity (m^2/s): the accurate solvers run the cases with it (the presets'
+# viscosities are the seed model's, for stability); their artificial viscosity stays as the scene says.
+WATER_VISCOSITY = 1.0e-6
+
+
 def _solver_overrides(solver, extra):
     overrides = {"solver": solver}
     if solver == "muller2003":
         overrides.update(MULLER2003_SETTINGS)
+    else:
+        overrides["viscosity"] = WATER_VISCOSITY
     overrides.update(extra or {})
     return overrides
 
@@ -141,9 +156,11 @@ HYDROSTATIC_DEPTH = 0.1  # m, the fill of config/scenes/hydrostatic.yaml
 HYDROSTATIC_WIDTH = 0.1  # m
 
 
-def run_hydrostatic(solver, resolution=20, overrides=None, duration=0.6, ramp=0.2):
+def run_hydrostatic(solver, resolution=20, overrides=None, duration=0.8, ramp=0.3, damping=0.02):
     """Water `HYDROSTATIC_DEPTH` deep at rest, `resolution` particles per depth; gravity ramped in
-    over `ramp` s (Adami et al. 2012), then held. Measured over the last quarter of the run:
+    over `ramp` s (Adami et al. 2012) while velocities relax with time constant `damping` s (the
+    usual settling of an initial condition), then held free for the rest of `duration`: the
+    spurious motion at the end is the scheme's own. Measured over the last quarter of the run:
     the interior pressure profile's fit p = a + b z against rho_0 g (H - z) (bottom error |a/(rho_0 g H)
     - 1|, slope error), the L2 error of all particles' pressure against rho_0 g (H - z) over rho_0 g H,
     the settled depth, and the spurious speed max |v| / sqrt(g H) at the end."""
@@ -163,7 +180,8 @@ def run_hydrostatic(solver, resolution=20, overrides=None, duration=0.6, ramp=0.
             samples.append(_hydrostatic_profile(s, depth, h, rho0))
 
     run = Run(sim, duration, gravity=lambda t: (0.0, 0.0, -G * smooth_ramp(t, ramp)),
-              observe=observe, density_every=5).go()
+              observe=observe, density_every=5,
+              damping=(ramp, damping) if damping else None).go()
     profile = np.array(samples).mean(axis=0)
     bottom, slope, l2, surface = profile
     speed = np.sqrt(np.einsum("ij,ij->j", sim.raw_state.velocity, sim.raw_state.velocity)).max()
@@ -280,10 +298,12 @@ def linear_sloshing_frequency(length, depth, mode=1, g=G):
 def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.0, periods=4.0):
     """The tank `SLOSH_LENGTH` long with still depth `SLOSH_DEPTH`, `resolution` particles per depth,
     is tilted by `tilt_deg` (gravity turned smoothly over `prepare` s, so the surface follows
-    quasi-statically) and released (gravity vertical at once). The free-surface elevation at the
-    x = -L/2 wall (the fluid volume in a strip L/10 wide over its area, minus the still depth) is
-    fitted over `periods` periods with a damped cosine: the first-mode frequency against
-    omega^2 = g k tanh(k h), k = pi / L, and its damping ratio."""
+    quasi-statically) and released (gravity vertical at once). The first mode's free-surface
+    elevation at the x = -L/2 wall, a_1(t) = 2 / (L W) sum_i V cos(k (x_i + L/2)) (the projection of
+    the fluid's volume on the mode shape cos(k (x + L/2)), k = pi / L: continuous in the particle
+    positions, blind to the other modes), is fitted over `periods` periods with a damped cosine: its
+    frequency against omega^2 = g k tanh(k h) and its damping ratio. The elevation of a strip L/10
+    wide at that wall is reported too (`wall_strip_amplitude`)."""
     length, depth = SLOSH_LENGTH, SLOSH_DEPTH
     s = depth / resolution
     width = 4 * s
@@ -299,15 +319,14 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
         overrides.setdefault("time_step", 0.05 * s)
     sim = Simulation.from_scene("sloshing", overrides)
     config = sim.scene.config
-    volume = config["particle_mass"] / config["rest_density"] * sim.particle_count
-    # the depth the fluid actually has (its volume over the floor), so the strip reads 0 at rest
-    still = volume / (length * width)
+    particle_volume = config["particle_mass"] / config["rest_density"]
+    still = particle_volume * sim.particle_count / (length * width)
+    k = math.pi / length
     strip = 0.1 * length
     omega = linear_sloshing_frequency(length, depth)
     tilt = math.radians(tilt_deg)
     release = prepare
     duration = release + periods * 2.0 * math.pi / omega
-    particle_volume = config["particle_mass"] / config["rest_density"]
     series = []
 
     def gravity(t):
@@ -321,18 +340,20 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
         if sim_.time < release:
             return
         x = sim_.raw_state.position[0]
+        mode = 2.0 * particle_volume * np.cos(k * (x + 0.5 * length)).sum() / (length * width)
         count = np.count_nonzero(x < -0.5 * length + strip)
-        series.append((sim_.time - release, count * particle_volume / (strip * width) - still))
+        series.append((sim_.time - release, mode, count * particle_volume / (strip * width) - still))
 
     run = Run(sim, duration, gravity=gravity, observe=observe).go()
-    t, eta = np.array(series).T
-    fit = fit_damped_cosine(t, eta, omega)
+    t, mode, wall = np.array(series).T
+    fit = fit_damped_cosine(t, mode, omega)
     metrics = {
         "frequency_error": abs(fit["omega"] / omega - 1.0),
         "omega_sim": fit["omega"], "omega_linear": omega,
         "damping_ratio": fit["damping"], "amplitude": fit["amplitude"],
-        "expected_amplitude": 0.5 * length * math.tan(tilt),
+        "expected_amplitude": 0.5 * length * math.tan(tilt) * 8.0 / math.pi ** 2,
         "fit_residual": fit["residual"],
+        "wall_strip_amplitude": float(0.5 * (wall.max() - wall.min())),
     }
     return _result("sloshing", sim, run, s, metrics, metrics["frequency_error"], "frequency_error",
                    overrides)

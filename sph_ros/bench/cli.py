@@ -5,6 +5,9 @@ import sys
 
 from .speed import SPEED_CASES, measure_speed
 
+# the small resolutions of `bench accuracy` (those the validation tests run too)
+ACCURACY_RESOLUTIONS = {"hydrostatic": 10, "dam_break": 16, "sloshing": 10}
+
 
 def speed(arguments):
     cases = SPEED_CASES if arguments.scene is None else [(arguments.scene, arguments.scene, {})]
@@ -39,6 +42,80 @@ def node(arguments):
     return 0
 
 
+def _overrides(pairs):
+    from ..scene import parse_override
+
+    return dict(parse_override(text) for text in pairs or [])
+
+
+def _solvers(arguments):
+    from .cases import SOLVERS
+
+    return tuple(arguments.solver) if arguments.solver else SOLVERS
+
+
+def accuracy(arguments):
+    """Each validation case for each solver at a small resolution."""
+    from .cases import run_case
+
+    cases = arguments.case or list(ACCURACY_RESOLUTIONS)
+    results = []
+    for case in cases:
+        for solver in _solvers(arguments):
+            resolution = arguments.resolution or ACCURACY_RESOLUTIONS[case]
+            r = run_case(case, solver, resolution, _overrides(arguments.set))
+            results.append(r)
+            if not arguments.json:
+                print(f"{case:<12} {solver:<11} {r['particles']:>6} particles  {r['error_metric']} "
+                      f"{r['error']:.4f}  compression {r['compression_avg']:.4f}  "
+                      f"wall {r['wall_s']:.1f} s for {r['sim_s']:.3f} s (rtf {r['rtf']:.3f})",
+                      flush=True)
+    if arguments.json:
+        print(json.dumps({"cases": [
+            {"case": r["case"], "solver": r["solver"], "particles": r["particles"],
+             "error": r["error"], "error_metric": r["error_metric"], "wall_s": r["wall_s"],
+             "sim_s": r["sim_s"], "rtf": r["rtf"], "compile_s": r["compile_s"],
+             "density_error_avg": r["density_error_avg"], "compression_avg": r["compression_avg"],
+             "compression_max": r["compression_max"], "metrics": r["metrics"]} for r in results]}))
+    return 0
+
+
+def case_command(arguments):
+    """One validation case (bench hydrostatic / dam-break / sloshing)."""
+    from .cases import run_case
+
+    results = []
+    for solver in _solvers(arguments):
+        for resolution in arguments.resolution or [None]:
+            r = run_case(arguments.case_name, solver, resolution, _overrides(arguments.set))
+            results.append(r)
+            if not arguments.json:
+                metrics = ", ".join(f"{k} {v:.4g}" for k, v in r["metrics"].items())
+                print(f"{r['case']} {r['solver']} {r['particles']} particles ({r['dt_mode']}): "
+                      f"{metrics}; compression avg {r['compression_avg']:.4f} max "
+                      f"{r['compression_max']:.4f}; wall {r['wall_s']:.1f} s for {r['sim_s']:.3f} s "
+                      f"(rtf {r['rtf']:.3f}, compile {r['compile_s']:.1f} s)", flush=True)
+    if arguments.json:
+        print(json.dumps({"cases": results}, default=str))
+    return 0
+
+
+def report(arguments):
+    import time
+
+    from .report import plan, run_plan, write_report
+
+    started = time.perf_counter()
+    runs = plan(quick=arguments.quick, solvers=_solvers(arguments), cases=arguments.case)
+    print(f"bench report: {len(runs)} runs -> {arguments.out}", flush=True)
+    results = run_plan(runs)
+    elapsed = time.perf_counter() - started
+    plots = write_report(results, arguments.out, elapsed, arguments.quick)
+    print(f"wrote {arguments.out}/runs.csv, table.md, {', '.join(p + '.png' for p in plots)} "
+          f"in {elapsed / 60:.1f} min", flush=True)
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="bench", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -48,6 +125,35 @@ def main(argv=None):
     speed_parser.add_argument("--seconds", type=float, default=3.0, help="wall seconds per case (default 3)")
     speed_parser.add_argument("--quick", action="store_true", help="only the first two cases")
     speed_parser.set_defaults(run=speed)
+
+    def common(sub):
+        sub.add_argument("--solver", action="append", choices=("muller2003", "wcsph", "dfsph"),
+                         help="only this solver (repeatable; default all)")
+        sub.add_argument("--set", action="append", metavar="KEY=VALUE",
+                         help="scene override for every run, e.g. --set artificial_viscosity=0.05")
+
+    accuracy_parser = commands.add_parser("accuracy", help="every validation case at a small resolution")
+    accuracy_parser.add_argument("--json", action="store_true",
+                                 help="print one JSON object {cases: [{case, solver, particles, error, "
+                                      "error_metric, wall_s, sim_s, ...}]}")
+    accuracy_parser.add_argument("--case", action="append", choices=tuple(ACCURACY_RESOLUTIONS))
+    accuracy_parser.add_argument("--resolution", type=int, help="particles per depth / column side")
+    common(accuracy_parser)
+    accuracy_parser.set_defaults(run=accuracy)
+    for name, case in (("hydrostatic", "hydrostatic"), ("dam-break", "dam_break"),
+                       ("sloshing", "sloshing")):
+        sub = commands.add_parser(name, help=f"validation case {case}")
+        sub.add_argument("--resolution", type=int, action="append",
+                         help="particles per depth / column side (repeatable)")
+        sub.add_argument("--json", action="store_true")
+        common(sub)
+        sub.set_defaults(run=case_command, case_name=case)
+    report_parser = commands.add_parser("report", help="speed against error: CSV, Markdown, plots")
+    report_parser.add_argument("--quick", action="store_true", help="small resolutions (under 10 min)")
+    report_parser.add_argument("--out", default="results", help="results folder (default results)")
+    report_parser.add_argument("--case", action="append", choices=tuple(ACCURACY_RESOLUTIONS))
+    common(report_parser)
+    report_parser.set_defaults(run=report)
     node_parser = commands.add_parser("node", help="real-time factor of sim_node while it publishes")
     node_parser.add_argument("--scene", default="tank", help="preset name or YAML path (default tank)")
     node_parser.add_argument("--seconds", type=float, default=20.0, help="measuring window, s (default 20)")

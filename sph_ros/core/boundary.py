@@ -203,14 +203,15 @@ class CollisionBoundary:
 
 class LatticeBoundary(CollisionBoundary):
     """Static wall particles (scene key boundary: particles): the fluid's lattice continued into the
-    walls, each standing for one lattice cell (V_b = spacing^3). They add rho_0 V_b W_ib to the fluid
-    density and push back with the mirrored pressure p_b = p_i + rho_i g.(x_b - x_i) (the hydrostatic
-    extrapolation of Adami et al. 2012 for a wall at rest), in Monaghan's symmetric form; free slip.
-    `collide` remains the guard. Positions (M, 3) in the container frame, sorted here by grid cell."""
+    walls, each standing for one particle volume (V_b = m / rho_0). They add rho_0 V_b W_ib to the
+    fluid density and push back: in wcsph with the fluid particle's own pressure (Akinci et al. 2012,
+    eq. 10), in dfsph with the mirrored stiffness kappa_b = kappa_i plus its hydrostatic part (`mirror`,
+    Adami et al. 2012); free slip. `collide` remains the guard. Positions (M, 3) in the container
+    frame, sorted here by grid cell."""
 
     name = "particles"
     contributes = True
-    mirror = True  # wall pressure p_b mirrored from the fluid (else Akinci's p_i-only force)
+    mirror = True  # dfsph: wall stiffness mirrored from the fluid (else Akinci's kappa_i-only force)
 
     def __init__(self, distance_field, grid, restitution, friction, positions, kernel, h, volume):
         super().__init__(distance_field, grid, restitution, friction)

@@ -92,8 +92,8 @@ def nonpressure_accelerations(position, velocity, density, cell, cell_start, dim
                     vy = vyi - velocity[1, j]
                     vz = vzi - velocity[2, j]
                     s = 0.0
-                    if laminar:
-                        s += mass / density[j] * terms.laminar_viscosity(
+                    if laminar:  # m (1/rho_i + 1/rho_j) / 2: symmetric in i, j
+                        s += mass * 0.5 * (1.0 / rho_i + 1.0 / density[j]) * terms.laminar_viscosity(
                             vx, vy, vz, rx, ry, rz, r2, kinematic_viscosity, hs)
                     if artificial:
                         s -= mass * terms.monaghan_artificial_viscosity(
@@ -110,16 +110,16 @@ def nonpressure_accelerations(position, velocity, density, cell, cell_start, dim
 
 @nb.njit(**_PARALLEL)
 def pressure_accelerations(position, density, pressure, cell, cell_start, dims, b_position, b_volume,
-                           b_cell_start, use_boundary, mirror, body_acceleration, mass, rest_density,
-                           kind, h, acceleration):
+                           b_cell_start, use_boundary, mass, rest_density, kind, h, acceleration):
     """acceleration_i += -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the
-    symmetric form: grad p / rho, momentum-conserving) plus the walls' push
-    -sum_b rho_0 V_b (p_i + p_b) / rho_i^2 grad W_ib, with p_b = max(p_i + rho_i g.(x_b - x_i), 0)
-    where `mirror` (the hydrostatic mirror of Adami et al. 2012), else p_b = 0 (Akinci et al. 2012,
-    eq. 10)."""
+    symmetric form: grad p / rho, momentum-conserving) - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the
+    wall pushes back with the fluid particle's own pressure: Akinci et al. 2012, eq. 10).
+
+    Measured on the hydrostatic tank (10 layers): a mirrored wall pressure p_b = p_i (factor 2), with
+    or without its hydrostatic part rho_i g.(x_b - x_i), made the resting fluid's kinetic energy grow
+    a hundredfold within 0.5 s; this form settles."""
     _, cg = kernels.kernel_coefficients(kind, h)
     h2 = h * h
-    gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
@@ -156,13 +156,8 @@ def pressure_accelerations(position, density, pressure, cell, cell_start, dims, 
                         r2 = rx * rx + ry * ry + rz * rz
                         if r2 >= h2:
                             continue
-                        pb = 0.0
-                        if mirror:
-                            pb = pressure[i] - rho_i * (gx * rx + gy * ry + gz * rz)
-                            if pb < 0.0:
-                                pb = 0.0
-                        s = -rest_density * b_volume[b] * (pi + pb * inverse_rho2) * \
-                            kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                        s = -rest_density * b_volume[b] * pi * kernels.kernel_gradient_over_r(
+                            kind, math.sqrt(r2), h, cg)
                         ax += s * rx
                         ay += s * ry
                         az += s * rz

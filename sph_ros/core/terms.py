@@ -43,8 +43,9 @@ def monaghan_artificial_viscosity(vx, vy, vz, rx, ry, rz, r2, mean_density, alph
 @nb.njit(inline="always", cache=True)
 def laminar_viscosity(vx, vy, vz, rx, ry, rz, r2, kinematic_viscosity, smoothing_length):
     """2 (d + 2) nu v_ij . x_ij / (r^2 + 0.01 h_s^2), d = 3: the laminar viscosity of Monaghan 2005
-    (Rep. Prog. Phys. 68, Sec. 6, after Morris et al. 1997), in the form SPlisHSPlasH calls 'Standard'. The acceleration
-    is sum_j (m_j / rho_j) times this times grad W_ij; momentum is conserved pairwise."""
+    (Rep. Prog. Phys. 68, Sec. 6, after Morris et al. 1997), as SPlisHSPlasH's 'Standard'. The
+    acceleration is sum_j m_j (1/rho_i + 1/rho_j) / 2 times this times grad W_ij (symmetric in i, j,
+    so momentum is conserved pairwise)."""
     return 10.0 * kinematic_viscosity * (vx * rx + vy * ry + vz * rz) / (
         r2 + SOFTENING * smoothing_length * smoothing_length)
 

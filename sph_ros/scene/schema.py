@@ -334,8 +334,9 @@ _ALL = (
         description="Wall model (wcsph, dfsph): collision (the seed's wall rule only: no wall "
                     "contribution to density, so the fluid near walls is under-dense); particles "
                     "(the fluid's lattice continued into the walls to the kernel support, each wall "
-                    "particle of volume spacing^3, pushing back with the mirrored pressure p_i + "
-                    "rho_i g.(x_b - x_i): a resting fluid beside a wall has the bulk's density); "
+                    "particle of one particle's volume: a resting fluid beside a wall has the bulk's "
+                    "density; wcsph pushes back with p_i as Akinci's, dfsph with the mirrored "
+                    "pressure and its hydrostatic part, Adami et al. 2012); "
                     "akinci (Akinci et al. 2012: one layer on the wall surface with volumes "
                     "1 / sum W, pushing back with p_i; over-dense at the wall). Walls are free slip; "
                     "the seed's rule stays as the last guard against penetration."),

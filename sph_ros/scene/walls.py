@@ -6,8 +6,9 @@ is a wall particle when it cannot hold fluid (it lies in wall material or closer
 wall, or off the cavity) but lies within the kernel support h of a point that can. On a wall in line
 with the lattice this is the fluid lattice mirrored through the wall, edges and corners included, so
 a fluid particle at rest beside it has exactly the density of one in the bulk; each wall particle
-stands for one lattice cell (volume spacing^3). Beyond a wall thinner than h the layer continues in
-the air outside it (the fluid would otherwise see a thin wall as too light).
+stands for one particle volume. A wall thinner than h gets layers up to half a spacing beyond its
+outer face only (points further out, in the open air, are never wall particles: they would grow
+walls above the rim); with h = 2 spacings the missing layer adds nothing to a fluid at rest.
 
 `akinci` (Akinci et al. 2012 as published): one layer on the wall surface: every lattice point in
 the container within one spacing of a wall is dropped perpendicularly onto each wall face within that
@@ -49,7 +50,8 @@ def _lattice_walls(field, lattice, support):
         return np.empty((0, 3))
     phi = sample_phi(field, points)
     fluid = sample_inside(field, points) & (phi >= 0.5 * spacing * (1.0 - PHI_SLACK))
-    wall = ~fluid & (phi < 0.5 * spacing * (1.0 - PHI_SLACK))
+    # off the field's grid (phi = -inf) is no wall particle: the field's faces bound only the headroom
+    wall = ~fluid & (phi < 0.5 * spacing * (1.0 - PHI_SLACK)) & np.isfinite(phi)
     fluid = fluid.reshape(shape)
     # dilate the fluid-capable points by the kernel support (lattice offsets closer than h)
     reach = int(np.floor(support / spacing))

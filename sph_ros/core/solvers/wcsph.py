@@ -59,7 +59,7 @@ class WCSPH:
         state.sort_by_cell()
         self.density(state)
         passes.tait_pressure(state.density, p.rest_density, self.stiffness, state.pressure)
-        self.accelerations(state, body_acceleration)
+        self.accelerations(state)
         dt = self.choose_time_step(state, body_acceleration)
         if p.density_diffusion > 0.0:
             state.continuity_density += dt * self._rate
@@ -88,7 +88,7 @@ class WCSPH:
                                  b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
                                  p.rest_density, p.kernel, p.support, state.density)
 
-    def accelerations(self, state, body_acceleration):
+    def accelerations(self, state):
         """Non-pressure (viscosities, if enabled) then pressure accelerations into state.acceleration."""
         p, b, grid = self.parameters, self.boundary, state.sorter
         if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
@@ -101,9 +101,8 @@ class WCSPH:
         if p.pressure_enabled:
             passes.pressure_accelerations(
                 state.position, state.density, state.pressure, grid.sorted_cell, grid.cell_start,
-                self.dims, b.position, b.volume, b.cell_start, b.contributes,
-                getattr(b, "mirror", False), body_acceleration, p.particle_mass, p.rest_density,
-                p.kernel, p.support, state.acceleration)
+                self.dims, b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
+                p.rest_density, p.kernel, p.support, state.acceleration)
 
     def choose_time_step(self, state, body_acceleration):
         """CFL on c0 + v_max, the force condition on max |a + g| and the viscous condition."""

@@ -1,0 +1,158 @@
+"""The speed-against-error report: every validation case for every solver at several resolutions (and
+time-step factors), written to a results folder as runs.csv, table.md and one log-log PNG per case
+(error against wall seconds per simulated second, one series per solver, the Pareto front marked).
+
+    bench report [--quick] [--out results]
+"""
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+from .cases import SOLVERS, run_case
+
+# (case, solver, resolution, overrides, label): resolutions are particles per depth (hydrostatic,
+# sloshing) or per column side a (dam break).
+QUICK_RESOLUTIONS = {"hydrostatic": (10,), "dam_break": (10, 16, 24), "sloshing": (10,)}
+FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), "sloshing": (10, 20)}
+# time-step factors tried at one resolution per case (the adaptive solvers only)
+CFL_VARIANTS = {"dam_break": 16}
+CFL_FACTORS = (0.1, 0.4)
+
+COLUMNS = ("case", "solver", "kernel", "boundary", "particles", "spacing", "resolution", "dt_mode",
+           "wall_s", "sim_s", "rtf", "wall_per_sim_s", "compile_s", "steps", "error", "error_metric",
+           "density_error_avg", "density_error_max", "compression_avg", "compression_max",
+           "metrics", "overrides")
+
+
+def plan(quick=False, solvers=SOLVERS, cases=None):
+    """The list of runs (case, solver, resolution, overrides) of the report."""
+    resolutions = QUICK_RESOLUTIONS if quick else FULL_RESOLUTIONS
+    runs = []
+    for case, levels in resolutions.items():
+        if cases and case not in cases:
+            continue
+        for solver in solvers:
+            for resolution in levels:
+                runs.append((case, solver, resolution, {}))
+            if not quick and solver != "muller2003" and case in CFL_VARIANTS:
+                for factor in CFL_FACTORS:
+                    runs.append((case, solver, CFL_VARIANTS[case], {"cfl_factor": factor}))
+    return runs
+
+
+def run_plan(runs, log=print):
+    results = []
+    for case, solver, resolution, overrides in runs:
+        started = time.perf_counter()
+        result = run_case(case, solver, resolution, dict(overrides))
+        result["resolution"] = resolution
+        result["wall_per_sim_s"] = result["wall_s"] / result["sim_s"]
+        results.append(result)
+        log(f"{case:<12} {solver:<11} res {resolution:>3} {result['particles']:>6} particles "
+            f"{result['dt_mode']:<17} error {result['error']:.4f} ({result['error_metric']})  "
+            f"rtf {result['rtf']:.3f}  ({time.perf_counter() - started:.0f} s with build and compile)",
+            flush=True)
+    return results
+
+
+def pareto_front(points):
+    """Indices of the points (cost, error) that no other point beats in both (lower is better)."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front = []
+    best = math.inf
+    for i in order:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def write_csv(results, path):
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+        writer.writeheader()
+        for r in results:
+            row = {key: r.get(key) for key in COLUMNS}
+            row["metrics"] = json.dumps(r["metrics"], sort_keys=True)
+            row["overrides"] = json.dumps({k: v for k, v in r["overrides"].items()
+                                           if k in ("cfl_factor", "kernel", "artificial_viscosity")})
+            writer.writerow(row)
+
+
+def markdown_table(results):
+    """One row per run: case, solver, particles, dt mode, error (metric), density error, rtf."""
+    lines = ["| case | solver | particles | dt | error | metric | other errors | compression avg / max "
+             "| wall s per sim s | rtf |",
+             "|---|---|---:|---|---:|---|---|---|---:|---:|"]
+    for r in results:
+        m = r["metrics"]
+        if r["case"] == "hydrostatic":
+            other = (f"slope {m['pressure_slope_error']:.3f}, L2 {m['profile_l2_error']:.3f}, "
+                     f"level {m['surface_height_error']:.3f}, v {m['spurious_speed']:.3f}")
+        elif r["case"] == "dam_break":
+            other = (f"unshifted {m['front_error']:.3f} (shift {m['front_shift']:+.2f}), "
+                     f"height {m['height_error']:.3f}")
+        else:
+            other = f"damping {m['damping_ratio']:.3f}, omega {m['omega_sim']:.3f}/{m['omega_linear']:.3f}"
+        lines.append(
+            f"| {r['case']} | {r['solver']} | {r['particles']} | {r['dt_mode']} | {r['error']:.4f} | "
+            f"{r['error_metric']} | {other} | {r['compression_avg']:.4f} / {r['compression_max']:.4f} | "
+            f"{r['wall_per_sim_s']:.2f} | {r['rtf']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_case(results, case, path):
+    """Error against wall seconds per simulated second, log-log, per solver; Pareto front marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = [r for r in results if r["case"] == case and r["error"] > 0 and math.isfinite(r["error"])]
+    if not runs:
+        return False
+    figure, axes = plt.subplots(figsize=(6.4, 4.4))
+    markers = {"muller2003": "s", "wcsph": "o", "dfsph": "^"}
+    for solver in sorted({r["solver"] for r in runs}):
+        mine = sorted((r for r in runs if r["solver"] == solver), key=lambda r: r["wall_per_sim_s"])
+        axes.plot([r["wall_per_sim_s"] for r in mine], [r["error"] for r in mine],
+                  marker=markers.get(solver, "o"), linestyle="-", label=solver)
+        for r in mine:
+            axes.annotate(str(r["particles"]), (r["wall_per_sim_s"], r["error"]), fontsize=6,
+                          textcoords="offset points", xytext=(3, 3))
+    points = [(r["wall_per_sim_s"], r["error"]) for r in runs]
+    front = sorted(pareto_front(points), key=lambda i: points[i][0])
+    axes.plot([points[i][0] for i in front], [points[i][1] for i in front], color="black",
+              linestyle="--", linewidth=1.0, marker="o", markerfacecolor="none", markersize=11,
+              label="Pareto front")
+    axes.set_xscale("log")
+    axes.set_yscale("log")
+    axes.set_xlabel("wall seconds per simulated second (2 cores)")
+    axes.set_ylabel(runs[0]["error_metric"].replace("_", " "))
+    axes.set_title(f"{case}: error against cost")
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return True
+
+
+def write_report(results, folder, elapsed_s=None, quick=False):
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_csv(results, folder / "runs.csv")
+    header = (f"# Speed against error ({'quick' if quick else 'full'} report)\n\n"
+              "Errors: hydrostatic = bottom-pressure error of the interior profile fit; dam_break = "
+              "mean relative front error against Martin & Moyce (1952) over 0 < T <= 3 with the best "
+              "time shift; sloshing = first-mode frequency error against linear theory. Compression = "
+              "max(rho - rho_0, 0) / rho_0 over the run. Wall time excludes the first step "
+              "(compilation); rtf = simulated seconds per wall second.\n\n")
+    if elapsed_s is not None:
+        header += f"The report took {elapsed_s / 60:.1f} minutes.\n\n"
+    (folder / "table.md").write_text(header + markdown_table(results))
+    plots = [case for case in ("hydrostatic", "dam_break", "sloshing")
+             if plot_case(results, case, folder / f"{case}.png")]
+    return plots

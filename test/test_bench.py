@@ -1,0 +1,61 @@
+"""bench accuracy --json and the speed-against-error report: its Pareto front, CSV, Markdown table
+and plots (from a synthetic set of runs, and one real tiny run through the command line)."""
+import csv
+import json
+
+import pytest
+
+from sph_ros.bench import cli
+from sph_ros.bench.report import COLUMNS, markdown_table, pareto_front, plan, write_report
+
+
+def test_pareto_front():
+    points = [(1.0, 0.5), (2.0, 0.2), (3.0, 0.3), (4.0, 0.1), (0.5, 0.9), (2.0, 0.25)]
+    assert sorted(pareto_front(points)) == [0, 1, 3, 4]
+
+
+def _fake(case, solver, particles, cost, error, metrics):
+    return {"case": case, "solver": solver, "kernel": "cubic_spline", "boundary": "particles",
+            "particles": particles, "spacing": 0.01, "resolution": 10, "dt_mode": "adaptive cfl 0.2",
+            "wall_s": cost, "sim_s": 1.0, "rtf": 1.0 / cost, "wall_per_sim_s": cost, "compile_s": 1.0,
+            "steps": 100, "error": error, "error_metric": "front_error_shifted",
+            "density_error_avg": 0.01, "density_error_max": 0.1, "compression_avg": 0.001,
+            "compression_max": 0.01, "metrics": metrics, "overrides": {"cfl_factor": 0.1}}
+
+
+def test_report_files(tmp_path):
+    dam = {"front_error": 0.1, "front_error_shifted": 0.05, "front_shift": -0.1, "height_error": 0.03,
+           "front_Z_at_T3": 4.9}
+    results = [_fake("dam_break", "wcsph", 1000, 10.0, 0.05, dam),
+               _fake("dam_break", "dfsph", 1000, 5.0, 0.02, dam),
+               _fake("dam_break", "dfsph", 4000, 20.0, 0.01, dam)]
+    plots = write_report(results, tmp_path, elapsed_s=60.0)
+    assert plots == ["dam_break"]
+    assert (tmp_path / "dam_break.png").stat().st_size > 1000
+    with open(tmp_path / "runs.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert list(rows[0]) == list(COLUMNS) and len(rows) == 3
+    assert json.loads(rows[1]["metrics"])["front_shift"] == -0.1
+    table = (tmp_path / "table.md").read_text()
+    assert "took 1.0 minutes" in table and table.count("| dam_break |") == 3
+    assert "unshifted 0.100" in markdown_table(results)
+
+
+def test_quick_plan_is_small_and_covers_every_case_and_solver():
+    runs = plan(quick=True)
+    assert {(case, solver) for case, solver, _, _ in runs} == {
+        (c, s) for c in ("hydrostatic", "dam_break", "sloshing") for s in ("muller2003", "wcsph", "dfsph")}
+    assert len(runs) <= 15
+    full = plan()
+    assert any(o.get("cfl_factor") for _, _, _, o in full)
+
+
+def test_accuracy_json(capsys):
+    assert cli.main(["accuracy", "--json", "--case", "dam_break", "--solver", "dfsph",
+                     "--resolution", "8"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (case,) = out["cases"]
+    assert {"case", "solver", "particles", "error", "error_metric", "wall_s", "sim_s"} <= set(case)
+    assert case["case"] == "dam_break" and case["solver"] == "dfsph" and case["particles"] == 8 * 4 * 8
+    assert case["error_metric"] == "front_error_shifted"
+    assert 0.0 <= case["error"] < 0.3 and case["sim_s"] == pytest.approx(3.3 / (9.81 / 0.05715) ** 0.5, rel=0.02)

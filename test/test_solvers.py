@@ -1,0 +1,189 @@
+"""The accurate solvers' parts: kernels, particle mass and wall particles at rest, Akinci volumes,
+momentum conservation of the pair terms, a converged DFSPH density solve, the adaptive step and the
+scene keys that select them."""
+import math
+
+import numpy as np
+import pytest
+
+from sph_ros.core import kernels, passes
+from sph_ros.core.boundary import akinci_volumes
+from sph_ros.core.grid import CellSorter, NeighbourGrid
+from sph_ros.core.timestep import TimeStepControl, mean
+from sph_ros.scene import SceneError, build_scene, load_scene
+from sph_ros.simulation import Simulation
+
+H = 0.02
+
+
+def radial_integral(f, h):
+    nodes, weights = np.polynomial.legendre.leggauss(200)
+    r = 0.5 * h * (nodes + 1.0)
+    return float(0.5 * h * np.sum(weights * 4.0 * math.pi * r * r * np.array([f(x) for x in r])))
+
+
+@pytest.mark.parametrize("kind", [kernels.CUBIC_SPLINE, kernels.WENDLAND_C2])
+def test_kernel_is_normalised_and_its_gradient_is_the_derivative(kind):
+    cw, cg = kernels.kernel_coefficients(kind, H)
+    assert radial_integral(lambda r: kernels.kernel_value(kind, r * r, H, cw), H) == pytest.approx(1.0, abs=1e-6)
+    assert kernels.kernel_value(kind, (1.0001 * H) ** 2, H, cw) == 0.0
+    for fraction in (0.1, 0.3, 0.5, 0.7, 0.95):
+        r, step = fraction * H, 1e-7 * H
+        derivative = (kernels.kernel_value(kind, (r + step) ** 2, H, cw)
+                      - kernels.kernel_value(kind, (r - step) ** 2, H, cw)) / (2 * step)
+        assert kernels.kernel_gradient_over_r(kind, r, H, cg) * r == pytest.approx(derivative, rel=1e-5)
+
+
+@pytest.mark.parametrize("kernel", ["cubic_spline", "wendland_c2", "muller2003"])
+def test_resting_lattice_has_rest_density_everywhere_with_wall_particles(kernel):
+    """The default mass (rest_density / lattice sum) and the lattice continued into the walls give
+    every particle of a box filled at rest the rest density: bulk, walls, edges and corners."""
+    sim = Simulation.from_scene("hydrostatic", {"solver": "wcsph", "particle_spacing": 0.01,
+                                                "kernel": kernel})
+    state = sim.raw_state
+    state.sort_by_cell()
+    sim.solver.density(state)
+    assert np.allclose(state.density[state.position[2] < 0.08], 1000.0, rtol=1e-9)
+    # the seed's wall rule alone: the layers beside the walls are light (what boundary particles fix)
+    bare = Simulation.from_scene("hydrostatic", {"solver": "wcsph", "particle_spacing": 0.01,
+                                                 "kernel": kernel, "boundary": "collision"})
+    bare.raw_state.sort_by_cell()
+    bare.solver.density(bare.raw_state)
+    corner = (np.abs(bare.raw_state.position[0]) > 0.04) & (np.abs(bare.raw_state.position[1]) > 0.04) \
+        & (bare.raw_state.position[2] < 0.01)
+    assert bare.raw_state.density[corner].max() < 0.7 * 1000.0
+
+
+def test_wall_particles_of_the_tank():
+    """A box tank's wall particles: the fluid lattice mirrored through floor and walls (the tank's
+    walls are one spacing thick, so one layer: the layer is cut half a spacing beyond a wall's outer
+    face), none above the walls or in the cavity."""
+    scene = build_scene("tank", {"solver": "wcsph"})
+    b = scene.boundary_positions
+    s = 0.01
+    # one layer under the 40 x 20 floor and under the walls (42 x 22)
+    floor = b[b[:, 2] < 0.0]
+    assert set(np.round(floor[:, 2], 6)) == {-0.005}
+    assert len(floor) == 42 * 22
+    assert b[:, 2].max() < 0.3  # the walls' height
+    assert np.all((np.abs(b[:, 0]) > 0.2) | (np.abs(b[:, 1]) > 0.1) | (b[:, 2] < 0.0))  # none in the cavity
+    assert np.abs(b[:, 0]).max() == pytest.approx(0.2 + 0.5 * s)
+    # on the lattice: the fluid's own offsets
+    assert np.allclose((b[:, :2] + 0.005) / s, np.round((b[:, :2] + 0.005) / s))
+
+
+def test_akinci_volume_of_a_flat_layer():
+    """V_b = 1 / sum_k W_bk (Akinci et al. 2012, eq. 4) on a square layer of pitch s: the analytic
+    lattice sum for the cubic spline with h = 2s is 1/s^3 (1 + 4 x 1/4 + 4 x (2 (1 - 1/sqrt 2)^3)) / pi."""
+    s, h = 0.01, 0.02
+    ij = np.stack(np.meshgrid(np.arange(-10, 11), np.arange(-10, 11), indexing="ij"), -1).reshape(-1, 2)
+    points = np.column_stack([ij * s, np.zeros(len(ij))])
+    grid = NeighbourGrid.covering(points.min(0) - h, points.max(0) + h, h)
+    sorter = CellSorter(grid, len(points))
+    position = np.ascontiguousarray(points.T)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    volume = np.empty(len(points))
+    akinci_volumes(position, sorter.sorted_cell, sorter.cell_start, grid.dims, kernels.CUBIC_SPLINE, h, volume)
+    centre = np.argmin(np.abs(position[0]) + np.abs(position[1]))
+    expected = s**3 * math.pi / (1.0 + 1.0 + 4.0 * 2.0 * (1.0 - 1.0 / math.sqrt(2.0)) ** 3)
+    assert volume[centre] == pytest.approx(expected, rel=1e-9)
+
+
+def _random_cloud(n=3000, spacing=0.01, seed=3):
+    rng = np.random.default_rng(seed)
+    lattice = np.stack(np.meshgrid(*[np.arange(15) * spacing] * 3, indexing="ij"), -1).reshape(-1, 3)[:n]
+    points = lattice + rng.normal(0, 0.2 * spacing, size=lattice.shape)
+    h = 2 * spacing
+    grid = NeighbourGrid.covering(points.min(0), points.max(0), h)
+    sorter = CellSorter(grid, n)
+    position = np.ascontiguousarray(points.T)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, n)))
+    return position, velocity, sorter, grid, h
+
+
+@pytest.mark.parametrize("kind", [kernels.CUBIC_SPLINE, kernels.WENDLAND_C2])
+def test_wcsph_forces_conserve_momentum(kind):
+    """Pressure (Monaghan's symmetric form), laminar and artificial viscosity: with no walls the
+    internal forces sum to zero to round-off."""
+    position, velocity, sorter, grid, h = _random_cloud()
+    n = position.shape[1]
+    mass, rho0 = 1000 * 0.01**3, 1000.0
+    density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
+    empty = np.zeros((3, 0)), np.zeros(0), np.zeros(grid.cell_count + 1, dtype=np.int64)
+    passes.density_summation(position, sorter.sorted_cell, sorter.cell_start, grid.dims, *empty, False,
+                             mass, rho0, kind, h, density)
+    passes.tait_pressure(density, rho0, 1000.0 * 20.0**2 / 7.0, pressure)
+    assert pressure.max() > 0 and np.count_nonzero(pressure) < n  # clamped somewhere, not everywhere
+    passes.nonpressure_accelerations(position, velocity, density, sorter.sorted_cell, sorter.cell_start,
+                                     grid.dims, mass, kind, h, 1e-3, 0.1, 20.0, acceleration)
+    passes.pressure_accelerations(position, density, pressure, sorter.sorted_cell, sorter.cell_start,
+                                  grid.dims, *empty, False, mass, rho0, kind, h, acceleration)
+    force = mass * acceleration
+    assert np.all(np.abs(force.sum(axis=1)) < 1e-12 * np.abs(force).sum(axis=1))
+
+
+def test_dfsph_density_solve_converges_on_a_falling_column():
+    """A column given the velocity of a 2 ms fall onto the floor: the Jacobi iteration of the
+    constant-density solve drives the average predicted compression from 0.04% (0.4% in the bottom
+    layer) to below 1e-7 (its tolerance here)."""
+    sim = Simulation.from_scene("hydrostatic", {"solver": "dfsph", "particle_spacing": 0.01})
+    solver, state = sim.solver, sim.raw_state
+    solver._allocate(state)
+    state.sort_by_cell()
+    solver.density_and_factor(state)
+    state.velocity[2, :] = -2 * 9.81 * 0.002
+    solver.parameters = type(solver.parameters)(**{**solver.parameters.__dict__, "warm_start": False,
+                                                   "density_tolerance": 1e-7, "max_iterations": 1000})
+    solver._rate(state)
+    passes.dfsph_density_stiffness(state.density, solver.rate, solver.factor, 1000.0, 0.002,
+                                   solver.stiffness, solver.error)
+    before = mean(solver.error)
+    solver.density_solve(state, 0.002)
+    assert before > 3e-4
+    assert solver.density_error <= 1e-7
+    assert solver.density_iterations < 1000
+    # the pressure that holds the column: positive at the floor, about rho g h of the fall's impulse
+    assert state.pressure[state.position[2] < 0.01].mean() > 0
+
+
+def test_adaptive_time_step_conditions():
+    control = TimeStepControl(adaptive=True, fixed=0.001, cfl_factor=0.2, minimum=1e-6, maximum=0.005,
+                              support=0.02, speed_of_sound=14.0, kinematic_viscosity=1e-3)
+    assert control.step(1.0, 0.0) == pytest.approx(0.2 * 0.02 / 15.0)  # CFL
+    force = TimeStepControl(True, 0.001, 0.2, 1e-6, 0.005, 0.02, 0.0, 0.0, force_factor=0.25)
+    assert force.step(0.0, 1e4) == pytest.approx(0.25 * math.sqrt(0.02 / 1e4))  # force
+    viscous = TimeStepControl(True, 0.001, 0.2, 1e-6, 0.005, 0.02, 0.0, 0.1)
+    assert viscous.step(0.0, 0.0) == pytest.approx(0.125 * 0.02**2 / 0.1)  # viscous
+    assert TimeStepControl(True, 0.001, 0.2, 1e-6, 0.005, 0.02, 0.0, 0.0).step(0.0, 0.0) == 0.005
+    assert TimeStepControl(False, 0.001, 0.2, 1e-6, 0.005, 0.02, 14.0, 0.0).step(5.0, 1e6) == 0.001
+
+
+def test_scene_keys_of_the_solvers():
+    config = load_scene("tank", {"solver": "dfsph"})
+    assert (config["kernel"], config["boundary"], config["adaptive_time_step"]) == ("cubic_spline", "particles", True)
+    assert config["particle_mass"] == pytest.approx(1000.0 * 0.01**3 / 0.9999724660910423, rel=1e-12)
+    assert load_scene("tank")["boundary"] == "collision"  # the seed's model as it is
+    with pytest.raises(SceneError, match="boundary"):
+        load_scene("tank", {"boundary": "particles"})  # solver muller2003
+    with pytest.raises(SceneError, match="density_diffusion"):
+        load_scene("tank", {"solver": "dfsph", "density_diffusion": 0.1})
+    with pytest.raises(SceneError, match="time_step"):
+        load_scene("hydrostatic", {"adaptive_time_step": False})
+    scene = build_scene("hydrostatic", {"particle_spacing": 0.01})
+    assert scene.config["speed_of_sound"] == pytest.approx(10 * math.sqrt(2 * 9.81 * 0.1))
+
+
+def test_disabled_terms_are_not_computed(monkeypatch):
+    """With artificial viscosity 0 and no viscosity the non-pressure pass is skipped."""
+    calls = []
+    original = passes.nonpressure_accelerations
+    monkeypatch.setattr(passes, "nonpressure_accelerations", lambda *a: calls.append(1) or original(*a))
+    off = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "artificial_viscosity": 0.0})
+    off.step()
+    assert calls == []
+    on = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02})
+    on.step()
+    assert calls == [1]

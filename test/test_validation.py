@@ -1,0 +1,128 @@
+"""Each solver's validation cases at a small resolution (the `bench accuracy` runs), with their
+errors bounded so that a regression fails the build. The bounds sit about 1.5-2x above the values
+measured at these resolutions (printed with -s); the issue's targets are stated where they apply.
+
+Runtime on 2 shared cores: about 1-2 minutes plus the first compilation of the solvers."""
+import math
+
+import numpy as np
+import pytest
+
+from sph_ros.bench.cases import (fit_damped_cosine, front_error, linear_sloshing_frequency,
+                                 read_reference, run_case)
+
+
+def report(result):
+    metrics = ", ".join(f"{k} {v:.4g}" for k, v in result["metrics"].items())
+    print(f"\n{result['case']} {result['solver']} {result['particles']} particles: {metrics}; "
+          f"compression avg {result['compression_avg']:.5f}; wall {result['wall_s']:.1f} s")
+
+
+@pytest.fixture(scope="module")
+def hydrostatic():
+    return {solver: run_case("hydrostatic", solver, 10) for solver in ("wcsph", "dfsph")}
+
+
+@pytest.fixture(scope="module")
+def dam_break():
+    return {solver: run_case("dam_break", solver, 16) for solver in ("wcsph", "dfsph")}
+
+
+# ---- the reference data and the error measures themselves -----------------------------------------
+
+def test_linear_sloshing_theory_matches_the_reference_table():
+    table = read_reference("sloshing_linear_modes.csv")
+    for length, depth, mode, omega in zip(table["L_m"], table["h_m"], table["n"], table["omega_rad_s"]):
+        assert linear_sloshing_frequency(float(length), float(depth), int(mode)) == pytest.approx(omega, rel=1e-5)
+    # the sloshing scene (L = 0.2 m, h = 0.1 m) is the table's unit tank scaled by 1/5
+    unit = table["omega_rad_s"][list(table["case"]).index("unit tank L=1,h=0.5")]
+    assert linear_sloshing_frequency(0.2, 0.1) == pytest.approx(unit * math.sqrt(5.0), rel=1e-5)
+
+
+def test_front_error_and_best_shift():
+    front = read_reference("martin_moyce_1952_n2_1_square.csv")
+    T = np.linspace(0.0, 3.5, 351)
+    exact = np.interp(T, front["T"], front["Z"])
+    assert front_error(T, exact, front["T"], front["Z"])[0] == pytest.approx(0.0, abs=1e-3)
+    late = np.interp(T - 0.2, front["T"], front["Z"])  # the same curve 0.2 late
+    error, shift = front_error(T, late, front["T"], front["Z"])
+    assert front_error(T, late, front["T"], front["Z"], shift=False)[0] > 0.03
+    assert error < 2e-3 and shift == pytest.approx(0.2, abs=0.01)
+
+
+def test_damped_cosine_fit():
+    t = np.linspace(0.0, 2.0, 400)
+    y = 0.01 + 0.005 * np.exp(-0.03 * 12.0 * t) * np.cos(12.0 * math.sqrt(1 - 0.03**2) * t + 0.3)
+    fit = fit_damped_cosine(t, y, 11.0)
+    assert fit["omega"] == pytest.approx(12.0, rel=1e-3)
+    assert fit["damping"] == pytest.approx(0.03, abs=2e-3)
+    assert fit["amplitude"] == pytest.approx(0.005 * 1.0, rel=0.05)
+
+
+# ---- 1. hydrostatic tank ----------------------------------------------------------------------------
+
+def test_wcsph_hydrostatic(hydrostatic):
+    r = hydrostatic["wcsph"]
+    report(r)
+    m = r["metrics"]
+    assert m["bottom_pressure_error"] < 0.10  # measured 0.07 at 10 layers, 0.010 at 20
+    assert m["pressure_slope_error"] < 0.08
+    assert m["surface_height_error"] < 0.07  # the seed's wall rule alone: 0.35 low (muller2003)
+    assert m["spurious_speed"] < 0.06
+    assert r["compression_avg"] < 0.01  # the issue's wcsph target: 1%
+
+
+def test_dfsph_hydrostatic(hydrostatic):
+    r = hydrostatic["dfsph"]
+    report(r)
+    m = r["metrics"]
+    assert m["bottom_pressure_error"] < 0.03  # measured 0.017
+    assert m["pressure_slope_error"] < 0.03
+    assert m["profile_l2_error"] < 0.10  # every particle, walls and surface included
+    assert m["surface_height_error"] < 0.03
+    assert m["spurious_speed"] < 0.06
+    assert r["compression_avg"] < 0.0012  # its tolerance: 0.1% average
+
+
+# ---- 2. dam break ---------------------------------------------------------------------------------
+
+# measured at a/16 (water's viscosity, free-slip walls): front error with the best time shift
+# wcsph 0.035, dfsph 0.020; without it 0.10 and 0.067 (the simulations run ahead of the experiment,
+# whose floor friction they lack); residual height 0.036, 0.024
+DAM_BREAK_BOUNDS = {"wcsph": (0.05, 0.15, 0.06), "dfsph": (0.035, 0.10, 0.05)}
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_dam_break_front_and_height(dam_break, solver):
+    """Martin & Moyce's square column at a/16 (1024 particles). The issue's target: at most 5% for
+    the best solver (with the best time shift here; PySPH's 2D WCSPH: 11.7%)."""
+    r = dam_break[solver]
+    report(r)
+    m = r["metrics"]
+    shifted, unshifted, height = DAM_BREAK_BOUNDS[solver]
+    assert m["front_error_shifted"] < shifted
+    assert m["front_error"] < unshifted
+    assert -0.3 < m["front_shift"] <= 0.0  # ahead of the experiment, by less than 0.3 sqrt(a/g)
+    assert m["height_error"] < height
+    assert 4.56 <= m["front_Z_at_T3"] < 4.56 * 1.2  # the experiment: Z = 4.56 at T = 3.04
+
+
+def test_dfsph_holds_its_tolerance_in_the_dam_break(dam_break):
+    r = dam_break["dfsph"]
+    assert r["compression_avg"] < 0.0012
+    assert r["compression_max"] < 0.03
+
+
+# ---- 3. sloshing ----------------------------------------------------------------------------------
+
+def test_dfsph_sloshing_frequency():
+    """Tank L = 0.2 m, still depth 0.1 m, only 10 layers (800 particles): the first mode measured
+    4% above linear theory (the issue's 2% target needs 20 layers, see `bench report`), damping
+    ratio 0.11; the released amplitude is the tilt's projection on the mode (8/pi^2 L/2 tan 4 deg)."""
+    r = run_case("sloshing", "dfsph", 10)
+    report(r)
+    m = r["metrics"]
+    assert m["frequency_error"] < 0.06
+    assert 0.0 < m["damping_ratio"] < 0.2
+    assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
+    assert m["fit_residual"] < 0.1
