@@ -48,6 +48,7 @@ def test_quick_plan_is_small_and_covers_every_case_and_solver():
     assert len(runs) <= 15
     full = plan()
     assert any(o.get("cfl_factor") for _, _, _, o in full)
+    assert any(o.get("kernel") == "wendland_c2" for _, _, _, o in full)
 
 
 def test_accuracy_json(capsys):

@@ -3,7 +3,7 @@ import argparse
 import json
 import sys
 
-from .speed import SPEED_CASES, measure_speed
+from .speed import SPEED_CASES, TERM_CASES, measure_speed
 
 # the small resolutions of `bench accuracy` (those the validation tests run too)
 ACCURACY_RESOLUTIONS = {"hydrostatic": 10, "dam_break": 16, "sloshing": 10}
@@ -11,7 +11,9 @@ ACCURACY_RESOLUTIONS = {"hydrostatic": 10, "dam_break": 16, "sloshing": 10}
 
 def speed(arguments):
     cases = SPEED_CASES if arguments.scene is None else [(arguments.scene, arguments.scene, {})]
-    if arguments.quick:
+    if getattr(arguments, "terms", False):
+        cases = TERM_CASES
+    elif arguments.quick:
         cases = cases[:2]
     results = []
     for label, scene, overrides in cases:
@@ -19,7 +21,7 @@ def speed(arguments):
         result["case"] = label
         results.append(result)
         if not arguments.json:
-            print(f"{label:>6}  {result['particles']:>8d} particles  {result['solver']:<11}"
+            print(f"{label:>12}  {result['particles']:>8d} particles  {result['solver']:<11}"
                   f"{result['particle_steps_per_s'] / 1e6:7.2f} M particle-steps/s  "
                   f"rtf {result['rtf']:6.3f}  compile {result['compile_s']:5.1f} s  "
                   f"(scene build {result['build_s']:.1f} s, {result['steps']} steps)", flush=True)
@@ -124,6 +126,8 @@ def main(argv=None):
     speed_parser.add_argument("--scene", help="only this scene (a preset name or YAML path)")
     speed_parser.add_argument("--seconds", type=float, default=3.0, help="wall seconds per case (default 3)")
     speed_parser.add_argument("--quick", action="store_true", help="only the first two cases")
+    speed_parser.add_argument("--terms", action="store_true",
+                              help="the 10k tank with wcsph/dfsph, one term on or off at a time")
     speed_parser.set_defaults(run=speed)
 
     def common(sub):

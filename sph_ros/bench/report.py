@@ -16,10 +16,17 @@ from .cases import SOLVERS, run_case
 # sloshing) or per column side a (dam break).
 QUICK_RESOLUTIONS = {"hydrostatic": (10,), "dam_break": (10, 16, 24), "sloshing": (10,)}
 FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), "sloshing": (10, 20)}
-# time-step factors tried at one resolution per case (the adaptive solvers only)
-CFL_VARIANTS = {"dam_break": 16}
-CFL_FACTORS = (0.1, 0.4)
+# variants at one resolution (full report, the adaptive solvers): time-step factors, kernels,
+# artificial viscosity, and the seed's wall rule instead of wall particles
+VARIANTS = [
+    ("dam_break", 16, {"cfl_factor": 0.1}), ("dam_break", 16, {"cfl_factor": 0.4}),
+    ("dam_break", 16, {"kernel": "wendland_c2"}), ("dam_break", 16, {"kernel": "muller2003"}),
+    ("dam_break", 16, {"artificial_viscosity": 0.03}),
+    ("hydrostatic", 10, {"boundary": "collision"}),
+    ("sloshing", 10, {"artificial_viscosity": 0.03}),
+]
 
+VARIANT_KEYS = ("cfl_factor", "kernel", "artificial_viscosity", "boundary")
 COLUMNS = ("case", "solver", "kernel", "boundary", "particles", "spacing", "resolution", "dt_mode",
            "wall_s", "sim_s", "rtf", "wall_per_sim_s", "compile_s", "steps", "error", "error_metric",
            "density_error_avg", "density_error_max", "compression_avg", "compression_max",
@@ -36,9 +43,9 @@ def plan(quick=False, solvers=SOLVERS, cases=None):
         for solver in solvers:
             for resolution in levels:
                 runs.append((case, solver, resolution, {}))
-            if not quick and solver != "muller2003" and case in CFL_VARIANTS:
-                for factor in CFL_FACTORS:
-                    runs.append((case, solver, CFL_VARIANTS[case], {"cfl_factor": factor}))
+            if not quick and solver != "muller2003":
+                runs += [(case, solver, level, dict(extra)) for name, level, extra in VARIANTS
+                         if name == case]
     return runs
 
 
@@ -77,15 +84,15 @@ def write_csv(results, path):
             row = {key: r.get(key) for key in COLUMNS}
             row["metrics"] = json.dumps(r["metrics"], sort_keys=True)
             row["overrides"] = json.dumps({k: v for k, v in r["overrides"].items()
-                                           if k in ("cfl_factor", "kernel", "artificial_viscosity")})
+                                           if k in VARIANT_KEYS})
             writer.writerow(row)
 
 
 def markdown_table(results):
     """One row per run: case, solver, particles, dt mode, error (metric), density error, rtf."""
-    lines = ["| case | solver | particles | dt | error | metric | other errors | compression avg / max "
-             "| wall s per sim s | rtf |",
-             "|---|---|---:|---|---:|---|---|---|---:|---:|"]
+    lines = ["| case | solver | variant | particles | dt | error | metric | other errors "
+             "| compression avg / max | wall s per sim s | rtf |",
+             "|---|---|---|---:|---|---:|---|---|---|---:|---:|"]
     for r in results:
         m = r["metrics"]
         if r["case"] == "hydrostatic":
@@ -96,8 +103,10 @@ def markdown_table(results):
                      f"height {m['height_error']:.3f}")
         else:
             other = f"damping {m['damping_ratio']:.3f}, omega {m['omega_sim']:.3f}/{m['omega_linear']:.3f}"
+        variant = ", ".join(f"{k} {v}" for k, v in r["overrides"].items() if k in VARIANT_KEYS and
+                            k != "cfl_factor") or "default"
         lines.append(
-            f"| {r['case']} | {r['solver']} | {r['particles']} | {r['dt_mode']} | {r['error']:.4f} | "
+            f"| {r['case']} | {r['solver']} | {variant} | {r['particles']} | {r['dt_mode']} | {r['error']:.4f} | "
             f"{r['error_metric']} | {other} | {r['compression_avg']:.4f} / {r['compression_max']:.4f} | "
             f"{r['wall_per_sim_s']:.2f} | {r['rtf']:.3f} |")
     return "\n".join(lines) + "\n"
@@ -129,6 +138,10 @@ def plot_case(results, case, path):
               label="Pareto front")
     axes.set_xscale("log")
     axes.set_yscale("log")
+    from matplotlib.ticker import NullFormatter
+
+    axes.xaxis.set_minor_formatter(NullFormatter())
+    axes.yaxis.set_minor_formatter(NullFormatter())
     axes.set_xlabel("wall seconds per simulated second (2 cores)")
     axes.set_ylabel(runs[0]["error_metric"].replace("_", " "))
     axes.set_title(f"{case}: error against cost")

@@ -11,6 +11,20 @@ SPEED_CASES = [
     ("200k", "tank", {"particle_spacing": 0.0039}),
 ]
 
+# "Model only what a scene needs": the tank at 10k particles (laminar viscosity off unless said), one
+# term on or off at a time (`bench speed --terms`); a term that is off is not computed.
+_BASE = {"particle_spacing": 0.0106, "viscosity": 0.0}
+TERM_CASES = [
+    ("wcsph", "tank", {"solver": "wcsph", **_BASE}),
+    ("wcsph -AV", "tank", {"solver": "wcsph", **_BASE, "artificial_viscosity": 0.0}),
+    ("wcsph +nu", "tank", {"solver": "wcsph", **{**_BASE, "viscosity": 1e-3}}),
+    ("wcsph +dSPH", "tank", {"solver": "wcsph", **_BASE, "density_diffusion": 0.1}),
+    ("wcsph -walls", "tank", {"solver": "wcsph", **_BASE, "boundary": "collision"}),
+    ("dfsph", "tank", {"solver": "dfsph", **_BASE}),
+    ("dfsph -AV", "tank", {"solver": "dfsph", **_BASE, "artificial_viscosity": 0.0}),
+    ("dfsph -div", "tank", {"solver": "dfsph", **_BASE, "dfsph.divergence_solver": False}),
+]
+
 
 def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10):
     """Build `scene`, time its first step (JIT compile or cache load) apart, then step for at least
@@ -24,6 +38,7 @@ def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10):
     sim.step()
     compile_s = time.perf_counter() - started
     steps = 0
+    sim_start = sim.time
     started = time.perf_counter()
     while steps < min_steps or time.perf_counter() - started < min_seconds:
         sim.step()
@@ -38,5 +53,8 @@ def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10):
         "build_s": build_s,
         "steps": steps,
         "wall_s": wall_s,
-        "rtf": (steps * sim.time_step) / wall_s,
+        "rtf": (sim.time - sim_start) / wall_s,
+        "dt_s": (sim.time - sim_start) / steps,
+        "density_error_avg": sim.diagnostics["density_error_avg"],
+        "compression_avg": sim.diagnostics["compression_avg"],
     }

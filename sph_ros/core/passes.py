@@ -460,3 +460,10 @@ def dfsph_wall_hydrostatic(position, density, stiffness, lagged, cell, dims, b_p
         acceleration[0, i] += ax
         acceleration[1, i] += ay
         acceleration[2, i] += az
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def stiffness_pressure(stiffness, density, rest_density, pressure):
+    """p_i = kappa_i rho_i^2 / rho_0: the pressure whose Monaghan-form force the stiffness gives."""
+    for i in nb.prange(density.shape[0]):
+        pressure[i] = stiffness[i] * density[i] * density[i] / rest_density

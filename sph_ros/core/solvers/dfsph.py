@@ -186,7 +186,7 @@ class DFSPH:
             iterations += 1
         self.density_iterations = iterations
         self.density_error = error
-        np.multiply(total, state.density * state.density / p.rest_density, out=state.pressure)
+        passes.stiffness_pressure(total, state.density, p.rest_density, state.pressure)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
