@@ -4,11 +4,16 @@ import time
 from ..simulation import Simulation
 
 # (label, scene, overrides): the default tank, then the tank refined to about 10k, 50k and 200k particles
+def _refined_tank(spacing):
+    """The tank at another particle spacing, its time step scaled with it (the CFL limit ~ h)."""
+    return {"particle_spacing": spacing, "time_step": 0.001 * spacing / 0.01}
+
+
 SPEED_CASES = [
     ("tank", "tank", {}),
-    ("10k", "tank", {"particle_spacing": 0.0106}),
-    ("50k", "tank", {"particle_spacing": 0.0062}),
-    ("200k", "tank", {"particle_spacing": 0.0039}),
+    ("10k", "tank", _refined_tank(0.0106)),
+    ("50k", "tank", _refined_tank(0.0062)),
+    ("200k", "tank", _refined_tank(0.0039)),
 ]
 
 # "Model only what a scene needs": the tank at 10k particles (laminar viscosity off unless said), one
