@@ -15,7 +15,7 @@ import numpy as np
 from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary
 from .core.diagnostics import state_diagnostics
 from .core.grid import NeighbourGrid
-from .core.kernels import KERNELS
+from .core.kernels import KERNELS, lattice_gradient_norm
 from .core.solvers.dfsph import DFSPH, DFSPHParameters
 from .core.solvers.muller2003 import Muller2003, Muller2003Parameters
 from .core.solvers.wcsph import WCSPH, WCSPHParameters
@@ -41,6 +41,12 @@ def time_step_control(config, speed_of_sound, viscosity):
         maximum=config["time_step_max"], support=config["effective_radius"],
         speed_of_sound=speed_of_sound, kinematic_viscosity=viscosity,
         force_factor=config["force_factor"])
+
+
+def gradient_norm(config):
+    """G0 of the scene's kernel on its rest lattice (core/kernels.lattice_gradient_norm)."""
+    return lattice_gradient_norm(KERNELS[config["kernel"]], config["effective_radius"],
+                                 config["particle_spacing"])
 
 
 def make_boundary(config, distance_field, grid, boundary_positions=None):
@@ -89,7 +95,8 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             kernel=KERNELS[config["kernel"]], kinematic_viscosity=viscosity,
             artificial_viscosity=config["artificial_viscosity"],
             density_diffusion=config["density_diffusion"], pressure_enabled=terms["pressure"],
-            time_step=time_step_control(config, config["speed_of_sound"], viscosity))
+            time_step=time_step_control(config, config["speed_of_sound"], viscosity),
+            gradient_correction=1.0 / gradient_norm(config))
         return WCSPH(parameters, boundary, grid)
     if config["solver"] == "dfsph":
         settings = config["dfsph"]
@@ -103,7 +110,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             min_iterations=settings["min_iterations"], max_iterations=settings["max_iterations"],
             divergence_solver=settings["divergence_solver"], warm_start=settings["warm_start"],
             pressure_enabled=terms["pressure"],
-            time_step=time_step_control(config, 0.0, viscosity))
+            time_step=time_step_control(config, 0.0, viscosity), gradient_norm=gradient_norm(config))
         return DFSPH(parameters, boundary, grid)
     raise ValueError(f"scene key 'solver': unknown solver {config['solver']!r}")
 

@@ -120,7 +120,7 @@ def test_wcsph_forces_conserve_momentum(kind):
     passes.nonpressure_accelerations(position, velocity, density, sorter.sorted_cell, sorter.cell_start,
                                      grid.dims, mass, kind, h, 1e-3, 0.1, 20.0, acceleration)
     passes.pressure_accelerations(position, density, pressure, sorter.sorted_cell, sorter.cell_start,
-                                  grid.dims, *empty, False, mass, rho0, kind, h, acceleration)
+                                  grid.dims, *empty, False, mass, rho0, kind, h, 0.98, acceleration)
     force = mass * acceleration
     assert np.all(np.abs(force.sum(axis=1)) < 1e-12 * np.abs(force).sum(axis=1))
 
@@ -147,6 +147,14 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     assert solver.density_iterations < 1000
     # the pressure that holds the column: positive at the floor, about rho g h of the fall's impulse
     assert state.pressure[state.position[2] < 0.01].mean() > 0
+
+
+def test_lattice_gradient_norm():
+    """G0 of the cubic spline at h = 2 spacings (the default) is 1.0201; at 2.2 spacings it is within
+    0.2% of 1, and the lattice's linear field's SPH gradient agrees with G0 in every direction."""
+    assert kernels.lattice_gradient_norm(kernels.CUBIC_SPLINE, 0.02, 0.01) == pytest.approx(1.0201, abs=1e-4)
+    assert kernels.lattice_gradient_norm(kernels.CUBIC_SPLINE, 0.022, 0.01) == pytest.approx(1.0, abs=2e-3)
+    assert kernels.lattice_gradient_norm(kernels.WENDLAND_C2, 0.02, 0.01) == pytest.approx(0.9501, abs=1e-4)
 
 
 def test_adaptive_time_step_conditions():

@@ -203,3 +203,21 @@ def lattice_sum(kind, h, spacing):
                 r2 = spacing * spacing * (i * i + j * j + k * k)
                 total += kernel_value(kind, r2, h, cw)
     return total
+
+
+def lattice_gradient_norm(kind, h, spacing):
+    """G0 = -(1/3) sum_j V r_ij . grad W_ij over a cubic lattice (V = 1 / lattice_sum): the factor by
+    which the SPH gradient of a linear field is off on the particle lattice at rest (1 would be exact;
+    the cubic spline at h = 2 spacings gives 1.0201, Wendland C2 0.950, the spiky gradient 0.947).
+    The accurate solvers divide their pressure accelerations by it, so that a fluid at rest holds
+    exactly the hydrostatic pressure (a constant form of Bonet & Lok 1999's gradient correction)."""
+    reach = int(math.floor(h / spacing)) + 1
+    _, cg = kernel_coefficients(kind, h)
+    volume = 1.0 / lattice_sum(kind, h, spacing)
+    total = 0.0
+    for i in range(-reach, reach + 1):
+        for j in range(-reach, reach + 1):
+            for k in range(-reach, reach + 1):
+                r = spacing * math.sqrt(i * i + j * j + k * k)
+                total -= volume * kernel_gradient_over_r(kind, r, h, cg) * r * r
+    return total / 3.0

@@ -110,14 +110,16 @@ def nonpressure_accelerations(position, velocity, density, cell, cell_start, dim
 
 @nb.njit(**_PARALLEL)
 def pressure_accelerations(position, density, pressure, cell, cell_start, dims, b_position, b_volume,
-                           b_cell_start, use_boundary, mass, rest_density, kind, h, acceleration):
+                           b_cell_start, use_boundary, mass, rest_density, kind, h, correction,
+                           acceleration):
     """acceleration_i += -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the
     symmetric form: grad p / rho, momentum-conserving) - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the
     wall pushes back with the fluid particle's own pressure: Akinci et al. 2012, eq. 10).
 
     Measured on the hydrostatic tank (10 layers): a mirrored wall pressure p_b = p_i (factor 2), with
     or without its hydrostatic part rho_i g.(x_b - x_i), made the resting fluid's kinetic energy grow
-    a hundredfold within 0.5 s; this form settles."""
+    a hundredfold within 0.5 s; this form settles. `correction` = 1 / G0 (kernels.lattice_gradient_norm)
+    scales the whole pressure acceleration."""
     _, cg = kernels.kernel_coefficients(kind, h)
     h2 = h * h
     for i in nb.prange(position.shape[1]):
@@ -161,9 +163,9 @@ def pressure_accelerations(position, density, pressure, cell, cell_start, dims, 
                         ax += s * rx
                         ay += s * ry
                         az += s * rz
-        acceleration[0, i] += ax
-        acceleration[1, i] += ay
-        acceleration[2, i] += az
+        acceleration[0, i] += correction * ax
+        acceleration[1, i] += correction * ay
+        acceleration[2, i] += correction * az
 
 
 # ---- DFSPH (Bender & Koschier 2015, 2017), in density ratios rho_i / rho_0 ---------------------------

@@ -41,6 +41,10 @@ class DFSPHParameters:
     warm_start: bool
     pressure_enabled: bool
     time_step: TimeStepControl
+    # G0 of the kernel on the rest lattice (kernels.lattice_gradient_norm): the solves' stiffness
+    # is the pressure an SPH gradient G0 times too strong balances, so p = G0 kappa rho^2 / rho_0 (the
+    # motion does not change: the density constraint sets it)
+    gradient_norm: float = 1.0
 
 
 class DFSPH:
@@ -186,7 +190,8 @@ class DFSPH:
             iterations += 1
         self.density_iterations = iterations
         self.density_error = error
-        passes.stiffness_pressure(total, state.density, p.rest_density, state.pressure)
+        passes.stiffness_pressure(total, state.density, p.rest_density / p.gradient_norm,
+                                  state.pressure)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average

@@ -28,6 +28,7 @@ class WCSPHParameters:
     density_diffusion: float  # delta-SPH delta (0: summation density)
     pressure_enabled: bool
     time_step: TimeStepControl
+    gradient_correction: float = 1.0  # 1 / G0 of the kernel on the rest lattice (kernels.py)
 
 
 class WCSPH:
@@ -102,7 +103,7 @@ class WCSPH:
             passes.pressure_accelerations(
                 state.position, state.density, state.pressure, grid.sorted_cell, grid.cell_start,
                 self.dims, b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
-                p.rest_density, p.kernel, p.support, state.acceleration)
+                p.rest_density, p.kernel, p.support, p.gradient_correction, state.acceleration)
 
     def choose_time_step(self, state, body_acceleration):
         """CFL on c0 + v_max, the force condition on max |a + g| and the viscous condition."""
