@@ -138,7 +138,7 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     solver.parameters = type(solver.parameters)(**{**solver.parameters.__dict__, "warm_start": False,
                                                    "density_tolerance": 1e-7, "max_iterations": 1000})
     solver._rate(state)
-    passes.dfsph_density_stiffness(state.density, solver.rate, solver.factor, 1000.0, 0.002,
+    passes.dfsph_density_stiffness(state.density, solver.rate, solver.factor, 1000.0, 0.002, 1.0,
                                    solver.stiffness, solver.error)
     before = mean(solver.error)
     solver.density_solve(state, 0.002)

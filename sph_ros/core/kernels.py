@@ -1,7 +1,10 @@
-"""SPH smoothing kernels of Müller, Charypar & Gross 2003 (SCA), 3D, support radius h (the seed's R_eff).
+"""SPH smoothing kernels, 3D, support radius h (the seed's R_eff): the set of Müller, Charypar & Gross
+2003 (SCA: poly6, spiky, viscosity), Monaghan's cubic spline and Wendland C2, and the kernel dispatch of
+the scene key `kernel` used by the accurate solvers (`kernel_value`, `kernel_gradient_over_r`).
 
 Every kernel is written in terms of the distance r = |x_i - x_j| (m) and h (m); the coefficients are
 the only place these constants appear in the project. Units: W in 1/m^3, grad W in 1/m^4, lap W in 1/m^5.
+`lattice_sum` and `lattice_gradient_norm` measure a kernel on the particle lattice at rest.
 """
 import math
 

@@ -286,11 +286,12 @@ def dfsph_density_rate(position, velocity, cell, cell_start, dims, b_position, b
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def dfsph_density_stiffness(density, rate, factor, rest_density, dt, stiffness, error):
+def dfsph_density_stiffness(density, rate, factor, rest_density, dt, relaxation, stiffness, error):
     """Constant-density solve, one Jacobi update: the predicted compression
     s_i = max(rho_i / rho_0 + dt D(rho_i/rho_0)/Dt - 1, 0) and kappa_i = s_i alpha_i / dt^2
-    (Bender & Koschier 2017, Alg. 3). Writes kappa to `stiffness`, s to `error`."""
-    inverse = 1.0 / (dt * dt)
+    (Bender & Koschier 2017, Alg. 3), times the Jacobi `relaxation`. Writes kappa to `stiffness`, s to
+    `error`."""
+    inverse = relaxation / (dt * dt)
     for i in nb.prange(density.shape[0]):
         s = density[i] / rest_density + dt * rate[i] - 1.0
         if s < 0.0:

@@ -17,6 +17,17 @@ from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted
 # start can over-push, and since the solves only ever add compression-relieving stiffness, nothing
 # would take the excess back.
 WARM_START_SHARE = 0.5
+# When the constant-density solve fails (see `DFSPH.density_solve`), the next steps are cut to
+# STEP_CUT of the step and grow back by STEP_RECOVERY per good step. Measured: in the a/48 dam break
+# (48 layers) the mirrored-wall solve diverged in the third step, and its uncorrected compression shot
+# a jet along the floor (front 10% ahead of the experiment).
+STEP_CUT = 0.5
+STEP_RECOVERY = 1.2
+# a solve whose average error exceeds this multiple of its starting error, or grows for GROWING
+# iterations in a row, has diverged; after a fallback the next FALLBACK_STEPS steps use factor 1
+DIVERGED = 4.0
+GROWING = 8
+FALLBACK_STEPS = 50
 # SPlisHSPlasH skips the divergence solve for particles with fewer than 20 neighbours in 3D (the
 # free surface, where the velocity field is legitimately divergent); that count is for h = 2 spacings
 FREE_SURFACE_NEIGHBOURS = 20
@@ -65,6 +76,9 @@ class DFSPH:
         self.min_neighbours = int(round(FREE_SURFACE_NEIGHBOURS * (parameters.support / (2.0 * spacing)) ** 3))
         self._arrays = None
         self._shift = np.zeros(3)
+        self.step_cap = np.inf
+        self.fallbacks = 0
+        self._akinci_steps = 0
 
     def _allocate(self, state):
         n = state.count
@@ -74,6 +88,7 @@ class DFSPH:
         self.rate = np.zeros(n)
         self.stiffness = np.zeros(n)
         self.error = np.zeros(n)
+        self._velocity_before = np.zeros((3, n))
         state.carry("kappa_density")  # accumulated stiffness of the constant-density solve, m^2/s^2
         state.carry("kappa_divergence")  # of the divergence-free solve
 
@@ -88,7 +103,8 @@ class DFSPH:
         return {"density_iterations": self.density_iterations,
                 "divergence_iterations": self.divergence_iterations,
                 "solver_density_error": self.density_error,
-                "solver_divergence_error": self.divergence_error}
+                "solver_divergence_error": self.divergence_error,
+                "solver_fallbacks": self.fallbacks}
 
     def step(self, state, body_acceleration):
         """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
@@ -115,11 +131,18 @@ class DFSPH:
         b = self.boundary
         return b.position, b.volume, b.cell_start, b.contributes
 
+    @property
+    def wall_factor(self):
+        return self._wall_factor()
+
     def _wall_factor(self):
-        """The wall term's factor c: 2 for a mirroring boundary (kappa_b = kappa_i, in the solve;
-        its hydrostatic part is added explicitly by `passes.dfsph_wall_hydrostatic`), 1 for Akinci's.
+        """The wall term's factor c: 2 for a mirroring boundary (kappa_b = kappa_i, in the solve; its
+        hydrostatic part is added explicitly by `passes.dfsph_wall_hydrostatic`), 1 for Akinci's, and
+        1 for FALLBACK_STEPS steps after a diverged solve.
         Measured on the a/16 dam break: with c = 1 plus the mirror part lagged by a step the front ran
         29% ahead of the experiment; with c = 2 in the solve, 1.6%."""
+        if self._akinci_steps > 0:
+            return 1.0
         return 2.0 if getattr(self.boundary, "mirror", False) else 1.0
 
     def density_and_factor(self, state):
@@ -150,7 +173,9 @@ class DFSPH:
         max |a + g| and the viscous limit."""
         speed = max_predicted_speed(state.velocity, state.acceleration, body_acceleration, dt)
         self._shift[:] = body_acceleration
-        return self.parameters.time_step.step(speed, max_norm_shifted(state.acceleration, self._shift))
+        control = self.parameters.time_step
+        dt = control.step(speed, max_norm_shifted(state.acceleration, self._shift))
+        return max(min(dt, self.step_cap), control.minimum) if control.adaptive else dt
 
     def _rate(self, state):
         p, grid = self.parameters, state.sorter
@@ -158,40 +183,78 @@ class DFSPH:
                                   self.dims, *self._walls(), p.particle_mass, p.rest_density,
                                   p.kernel, p.support, self.rate)
 
-    def _apply(self, state, stiffness, total, dt):
+    def _apply(self, state, stiffness, total, dt, wall_factor=None):
         p, grid = self.parameters, state.sorter
+        c = self.wall_factor if wall_factor is None else wall_factor
         passes.dfsph_apply_stiffness(state.position, state.velocity, stiffness, total, grid.sorted_cell,
-                                     grid.cell_start, self.dims, *self._walls(), self._wall_factor(),
+                                     grid.cell_start, self.dims, *self._walls(), c,
                                      p.particle_mass, p.rest_density, p.kernel, p.support, dt)
 
     def density_solve(self, state, dt):
         """Constant-density solve: iterate until the average predicted compression is at most the
-        tolerance (and at least min_iterations times); state.pressure = kappa rho^2 / rho_0."""
+        tolerance (and at least min_iterations times); state.pressure = G0 kappa rho^2 / rho_0.
+
+        With mirrored walls (factor 2) the Jacobi iteration can diverge in a deep column (measured:
+        the a/48 dam break's third step, 48 layers); a solve that diverges (its error grows past
+        DIVERGED x the starting error, or for GROWING iterations in a row) or ends unconverged is redone
+        from the step's velocities with Akinci's factor 1, which converges (`fallbacks` counts them);
+        the next FALLBACK_STEPS steps use factor 1 throughout, and an unconverged step cuts the next."""
+        p = self.parameters
+        mirrored = self.wall_factor != 1.0
+        if mirrored:
+            self._velocity_before[:] = state.velocity
+        converged = self._density_iterations(state, dt, self.wall_factor)
+        if not converged and mirrored:
+            state.velocity[:] = self._velocity_before
+            self.fallbacks += 1
+            self._akinci_steps = FALLBACK_STEPS + 1
+            self._factor(state, 1.0)
+            converged = self._density_iterations(state, dt, 1.0, warm=False)
+        self._akinci_steps = max(self._akinci_steps - 1, 0)
+        if not converged:
+            self.step_cap = STEP_CUT * dt
+        elif self.step_cap < np.inf:
+            self.step_cap *= STEP_RECOVERY
+        passes.stiffness_pressure(state.kappa_density, state.density, p.rest_density / p.gradient_norm,
+                                  state.pressure)
+
+    def _factor(self, state, wall_factor):
+        p, grid = self.parameters, state.sorter
+        passes.dfsph_density_and_factor(state.position, grid.sorted_cell, grid.cell_start, self.dims,
+                                        *self._walls(), wall_factor, p.particle_mass,
+                                        p.rest_density, p.kernel, p.support, state.density,
+                                        self.factor, self.neighbours)
+
+    def _density_iterations(self, state, dt, wall_factor, warm=True):
+        """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""
         p = self.parameters
         total = state.kappa_density
-        if p.warm_start:
+        if p.warm_start and warm:
             np.multiply(total, WARM_START_SHARE, out=self.stiffness)
             total[:] = 0.0
-            self._apply(state, self.stiffness, total, dt)
+            self._apply(state, self.stiffness, total, dt, wall_factor)
         else:
             total[:] = 0.0
         self._rate(state)
         passes.dfsph_density_stiffness(state.density, self.rate, self.factor, p.rest_density, dt,
-                                       self.stiffness, self.error)
-        error = mean(self.error)
+                                       1.0, self.stiffness, self.error)
+        error = first = mean(self.error)
         iterations = 0
+        growing = 0
         while (error > p.density_tolerance or iterations < p.min_iterations) and \
                 iterations < p.max_iterations:
-            self._apply(state, self.stiffness, total, dt)
+            self._apply(state, self.stiffness, total, dt, wall_factor)
             self._rate(state)
             passes.dfsph_density_stiffness(state.density, self.rate, self.factor, p.rest_density, dt,
-                                           self.stiffness, self.error)
-            error = mean(self.error)
+                                           1.0, self.stiffness, self.error)
+            previous, error = error, mean(self.error)
             iterations += 1
+            growing = growing + 1 if error > previous else 0
+            if error > DIVERGED * max(first, p.density_tolerance) or growing >= GROWING:
+                break
         self.density_iterations = iterations
         self.density_error = error
-        passes.stiffness_pressure(total, state.density, p.rest_density / p.gradient_norm,
-                                  state.pressure)
+        return error <= p.density_tolerance
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
