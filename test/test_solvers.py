@@ -195,3 +195,33 @@ def test_disabled_terms_are_not_computed(monkeypatch):
     on = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02})
     on.step()
     assert calls == [1]
+
+
+def test_diagnostics_report_the_adaptive_step_and_iterations():
+    sim = Simulation.from_scene("dam_break", {"solver": "dfsph"})
+    dts = [sim.step() for _ in range(3)]
+    d = sim.diagnostics
+    assert d["dt"] == dts[-1] and sim.time == pytest.approx(sum(dts))
+    assert d["density_iterations"] >= 2 and d["divergence_iterations"] >= 2
+    assert d["solver_density_error"] <= sim.scene.config["dfsph"]["density_tolerance"]
+    # the velocity CFL: the step grows no larger than 0.2 h / v_max (and the force condition)
+    h = sim.scene.config["effective_radius"]
+    assert dts[-1] <= 0.1 * math.sqrt(h / 9.81) + 1e-12
+
+
+def test_wcsph_with_density_diffusion_holds_a_resting_tank():
+    """delta-SPH (continuity density with Molteni & Colagrossi's diffusion, delta = 0.1) holds a
+    tank (5 layers) at rest while gravity is ramped in, and, unlike summation density, has no light
+    free surface: the average |rho - rho_0| / rho_0 measured 0.4% against 1.3%."""
+    errors = {}
+    for delta in (0.0, 0.1):
+        sim = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "density_diffusion": delta})
+        while sim.time < 0.4:
+            sim.gravity = (0.0, 0.0, -9.81 * min(sim.time / 0.1, 1.0))
+            sim.step()
+        d = sim.diagnostics
+        assert d["nonfinite_count"] == 0 and d["outside_count"] == 0
+        assert 0.0 < d["compression_avg"] < 0.01
+        assert np.abs(sim.raw_state.velocity).max() < 0.2 * math.sqrt(9.81 * 0.1)
+        errors[delta] = d["density_error_avg"]
+    assert errors[0.1] < 0.006 < 0.01 < errors[0.0]
