@@ -104,12 +104,22 @@ def markdown_table(results):
         else:
             other = f"damping {m['damping_ratio']:.3f}, omega {m['omega_sim']:.3f}/{m['omega_linear']:.3f}"
         variant = ", ".join(f"{k} {v}" for k, v in r["overrides"].items() if k in VARIANT_KEYS and
-                            k != "cfl_factor") or "default"
+                            k != "cfl_factor") or "default"  # the cfl factor shows in the dt column
         lines.append(
             f"| {r['case']} | {r['solver']} | {variant} | {r['particles']} | {r['dt_mode']} | {r['error']:.4f} | "
             f"{r['error_metric']} | {other} | {r['compression_avg']:.4f} / {r['compression_max']:.4f} | "
             f"{r['wall_per_sim_s']:.2f} | {r['rtf']:.3f} |")
     return "\n".join(lines) + "\n"
+
+
+def _variant(result):
+    """'cfl 0.4', 'wendland_c2', ...: how a run differs from its solver's defaults ('' if not)."""
+    names = {"cfl_factor": "cfl", "kernel": "", "artificial_viscosity": "alpha", "boundary": "walls"}
+    return ", ".join(f"{names[k]} {v}".strip() for k, v in r_items(result) if k in names)
+
+
+def r_items(result):
+    return sorted((k, v) for k, v in result.get("overrides", {}).items() if k in VARIANT_KEYS)
 
 
 def plot_case(results, case, path):
@@ -125,12 +135,18 @@ def plot_case(results, case, path):
     figure, axes = plt.subplots(figsize=(6.4, 4.4))
     markers = {"muller2003": "s", "wcsph": "o", "dfsph": "^"}
     for solver in sorted({r["solver"] for r in runs}):
-        mine = sorted((r for r in runs if r["solver"] == solver), key=lambda r: r["wall_per_sim_s"])
-        axes.plot([r["wall_per_sim_s"] for r in mine], [r["error"] for r in mine],
-                  marker=markers.get(solver, "o"), linestyle="-", label=solver)
+        mine = sorted((r for r in runs if r["solver"] == solver and not _variant(r)),
+                      key=lambda r: r["wall_per_sim_s"])
+        line, = axes.plot([r["wall_per_sim_s"] for r in mine], [r["error"] for r in mine],
+                          marker=markers.get(solver, "o"), linestyle="-", label=solver)
         for r in mine:
             axes.annotate(str(r["particles"]), (r["wall_per_sim_s"], r["error"]), fontsize=6,
                           textcoords="offset points", xytext=(3, 3))
+        for r in (r for r in runs if r["solver"] == solver and _variant(r)):
+            axes.plot([r["wall_per_sim_s"]], [r["error"]], marker=markers.get(solver, "o"),
+                      linestyle="none", markerfacecolor="none", color=line.get_color())
+            axes.annotate(_variant(r), (r["wall_per_sim_s"], r["error"]), fontsize=5,
+                          textcoords="offset points", xytext=(3, -7), color=line.get_color())
     points = [(r["wall_per_sim_s"], r["error"]) for r in runs]
     front = sorted(pareto_front(points), key=lambda i: points[i][0])
     axes.plot([points[i][0] for i in front], [points[i][1] for i in front], color="black",
@@ -144,7 +160,7 @@ def plot_case(results, case, path):
     axes.yaxis.set_minor_formatter(NullFormatter())
     axes.set_xlabel("wall seconds per simulated second (2 cores)")
     axes.set_ylabel(runs[0]["error_metric"].replace("_", " "))
-    axes.set_title(f"{case}: error against cost")
+    axes.set_title(f"{case}: error against cost (hollow: variants at one resolution)")
     axes.grid(True, which="both", alpha=0.3)
     axes.legend(fontsize=8)
     figure.tight_layout()
