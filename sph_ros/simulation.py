@@ -24,10 +24,12 @@ from .core.timestep import TimeStepControl
 
 
 def solver_grid(config, distance_field):
-    """The neighbour grid (cell = kernel support) over the container's distance field."""
+    """The neighbour grid over the container's distance field: cells as wide as the neighbour lists'
+    reach, h + skin, so that every neighbour is in the 27 cells around a particle."""
     lower = distance_field.origin
     upper = distance_field.origin + (np.array(distance_field.phi.shape) - 1) * distance_field.cell_size
-    return NeighbourGrid.covering(lower, upper, config["effective_radius"])
+    return NeighbourGrid.covering(lower, upper,
+                                  config["effective_radius"] * (1.0 + config["neighbour_skin"]))
 
 
 def time_step_control(config, speed_of_sound, viscosity):
@@ -85,6 +87,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             pressure_enabled=terms["pressure"],
             viscosity_enabled=terms["viscosity"],
             time_step_control=control,
+            neighbour_skin=config["neighbour_skin"],
         )
         return Muller2003(parameters, distance_field)
     boundary = make_boundary(config, distance_field, grid, boundary_positions)
@@ -96,7 +99,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             artificial_viscosity=config["artificial_viscosity"],
             density_diffusion=config["density_diffusion"], pressure_enabled=terms["pressure"],
             time_step=time_step_control(config, config["speed_of_sound"], viscosity),
-            gradient_correction=1.0 / gradient_norm(config))
+            gradient_correction=1.0 / gradient_norm(config), neighbour_skin=config["neighbour_skin"])
         return WCSPH(parameters, boundary, grid)
     if config["solver"] == "dfsph":
         settings = config["dfsph"]
@@ -110,7 +113,8 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             min_iterations=settings["min_iterations"], max_iterations=settings["max_iterations"],
             divergence_solver=settings["divergence_solver"], warm_start=settings["warm_start"],
             pressure_enabled=terms["pressure"],
-            time_step=time_step_control(config, 0.0, viscosity), gradient_norm=gradient_norm(config))
+            time_step=time_step_control(config, 0.0, viscosity), gradient_norm=gradient_norm(config),
+            neighbour_skin=config["neighbour_skin"])
         return DFSPH(parameters, boundary, grid)
     raise ValueError(f"scene key 'solver': unknown solver {config['solver']!r}")
 

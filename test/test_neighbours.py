@@ -51,3 +51,27 @@ def test_sort_orders_particles_by_cell():
     assert sorted(sorter.order.tolist()) == list(range(5000))
     counts = np.bincount(sorter.cell, minlength=grid.cell_count)
     assert np.array_equal(np.diff(sorter.cell_start), counts)
+
+
+def test_verlet_lists_are_rebuilt_only_after_half_the_skin_and_give_the_same_step():
+    """With a skin the lists last until some particle has moved skin/2, and a step computed from
+    them equals the step computed from lists rebuilt every step (the passes cut at h)."""
+    from sph_ros.simulation import Simulation
+
+    overrides = {"solver": "wcsph", "particle_spacing": 0.02}
+    with_skin = Simulation.from_scene("tank", {**overrides, "neighbour_skin": 0.3})
+    every_step = Simulation.from_scene("tank", overrides)
+    search = with_skin.solver.neighbours
+    assert search.skin == pytest.approx(0.3 * search.support)
+    assert with_skin.grid.cell_size == pytest.approx(1.3 * every_step.grid.cell_size)
+    for _ in range(300):
+        with_skin.step()
+        every_step.step()
+    assert 2 < search.builds < 150
+    assert every_step.solver.neighbours.builds == 300
+    a, b = with_skin.state, every_step.state
+    assert np.allclose(a.position, b.position, rtol=0, atol=1e-9)
+    # between builds no particle has moved half the skin from where the lists were built
+    from sph_ros.core.grid import max_displacement_squared
+
+    assert max_displacement_squared(with_skin.raw_state.position, search._reference) < (0.5 * search.skin) ** 2

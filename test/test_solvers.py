@@ -8,7 +8,7 @@ import pytest
 
 from sph_ros.core import kernels, passes
 from sph_ros.core.boundary import akinci_volumes
-from sph_ros.core.grid import CellSorter, NeighbourGrid
+from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
 from sph_ros.core.timestep import TimeStepControl, mean
 from sph_ros.scene import SceneError, build_scene, load_scene
 from sph_ros.simulation import Simulation
@@ -41,13 +41,13 @@ def test_resting_lattice_has_rest_density_everywhere_with_wall_particles(kernel)
     sim = Simulation.from_scene("hydrostatic", {"solver": "wcsph", "particle_spacing": 0.01,
                                                 "kernel": kernel})
     state = sim.raw_state
-    state.sort_by_cell()
+    sim.solver.neighbours.update(state)
     sim.solver.density(state)
     assert np.allclose(state.density[state.position[2] < 0.08], 1000.0, rtol=1e-9)
     # the seed's wall rule alone: the layers beside the walls are light (what boundary particles fix)
     bare = Simulation.from_scene("hydrostatic", {"solver": "wcsph", "particle_spacing": 0.01,
                                                  "kernel": kernel, "boundary": "collision"})
-    bare.raw_state.sort_by_cell()
+    bare.solver.neighbours.update(bare.raw_state)
     bare.solver.density(bare.raw_state)
     corner = (np.abs(bare.raw_state.position[0]) > 0.04) & (np.abs(bare.raw_state.position[1]) > 0.04) \
         & (bare.raw_state.position[2] < 0.01)
@@ -112,15 +112,21 @@ def test_wcsph_forces_conserve_momentum(kind):
     n = position.shape[1]
     mass, rho0 = 1000 * 0.01**3, 1000.0
     density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
-    empty = np.zeros((3, 0)), np.zeros(0), np.zeros(grid.cell_count + 1, dtype=np.int64)
-    passes.density_summation(position, sorter.sorted_cell, sorter.cell_start, grid.dims, *empty, False,
-                             mass, rho0, kind, h, density)
+    # lists reaching beyond h (a Verlet skin), which the passes must cut at h
+    grid = NeighbourGrid.covering(position.min(1), position.max(1), 1.2 * h)
+    sorter = CellSorter(grid, n)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    velocity = np.ascontiguousarray(velocity[:, sorter.order])
+    found = NeighbourList().find(position, sorter.sorted_cell, grid.dims, position, sorter.cell_start,
+                                 1.2 * h, True)
+    lists = found.index, found.count
+    empty = np.zeros((3, 0)), np.zeros(0), np.zeros((0, 1), dtype=np.int32), np.zeros(0, dtype=np.int32)
+    passes.density_summation(position, *lists, *empty, False, mass, rho0, kind, h, density)
     passes.tait_pressure(density, rho0, 1000.0 * 20.0**2 / 7.0, pressure)
     assert pressure.max() > 0 and np.count_nonzero(pressure) < n  # clamped somewhere, not everywhere
-    passes.nonpressure_accelerations(position, velocity, density, sorter.sorted_cell, sorter.cell_start,
-                                     grid.dims, mass, kind, h, 1e-3, 0.1, 20.0, acceleration)
-    passes.pressure_accelerations(position, density, pressure, sorter.sorted_cell, sorter.cell_start,
-                                  grid.dims, *empty, False, mass, rho0, kind, h, 0.98, acceleration)
+    passes.wcsph_accelerations(position, velocity, density, pressure, *lists, *empty, False, mass, rho0,
+                               kind, h, 1e-3, 0.1, 20.0, True, 0.98, acceleration)
     force = mass * acceleration
     assert np.all(np.abs(force.sum(axis=1)) < 1e-12 * np.abs(force).sum(axis=1))
 
@@ -132,7 +138,7 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     sim = Simulation.from_scene("hydrostatic", {"solver": "dfsph", "particle_spacing": 0.01})
     solver, state = sim.solver, sim.raw_state
     solver._allocate(state)
-    state.sort_by_cell()
+    solver.neighbours.update(state)
     solver.density_and_factor(state)
     state.velocity[2, :] = -2 * 9.81 * 0.002
     solver.parameters = type(solver.parameters)(**{**solver.parameters.__dict__, "warm_start": False,
@@ -185,14 +191,16 @@ def test_scene_keys_of_the_solvers():
 
 
 def test_disabled_terms_are_not_computed(monkeypatch):
-    """With artificial viscosity 0 and no viscosity the non-pressure pass is skipped."""
+    """dfsph: with artificial viscosity 0 and no viscosity the non-pressure pass is skipped (wcsph
+    sums its viscous terms in the pressure pass, each only when enabled)."""
     calls = []
     original = passes.nonpressure_accelerations
     monkeypatch.setattr(passes, "nonpressure_accelerations", lambda *a: calls.append(1) or original(*a))
-    off = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "artificial_viscosity": 0.0})
+    off = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "artificial_viscosity": 0.0,
+                                                "solver": "dfsph"})
     off.step()
     assert calls == []
-    on = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02})
+    on = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "solver": "dfsph"})
     on.step()
     assert calls == [1]
 

@@ -104,39 +104,163 @@ def row_range(cell_start, dims, cx, cy, cz, dy, dz):
     return cell_start[base + x0], cell_start[base + x1 + 1]
 
 
-@nb.njit(cache=True)
-def _visit_pairs(position, cell, cell_start, dims, radius, pairs):
-    """Count the ordered pairs (i, j), j != i, |x_i - x_j| < radius, through the grid rows; when
-    `pairs` has room, also write them there. Returns the count."""
+_CHUNK = 256  # candidates measured per vectorised block (a row of 3 cells holds about 24)
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def find_neighbours(position, cell, dims, target_position, target_cell_start, radius, exclude_self,
+                    index, count):
+    """For each particle i of `position` (3, N, cell-sorted with cells `cell`), the slots j of the
+    targets (3, M, cell-sorted with `target_cell_start`) with |x_i - x_j| < radius, in slot order:
+    index[i, :count[i]] (j != i if `exclude_self`, for a list of the particles themselves). Rows hold
+    at most index.shape[1]; count[i] is the full number, so a caller sees when rows must grow.
+
+    Each cell row's distances are computed in blocks first (a loop the compiler vectorises) and
+    then compacted: 1.4x faster than testing each candidate as it is computed (measured, 50k)."""
     r2max = radius * radius
-    store = pairs.shape[0] > 0
-    k = 0
-    for i in range(position.shape[1]):
+    width = index.shape[1]
+    last = width - 1
+    tx = target_position[0]
+    ty = target_position[1]
+    tz = target_position[2]
+    for i in nb.prange(position.shape[1]):
+        distance2 = np.empty(_CHUNK)
+        row = index[i]
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
         cx, cy, cz = cell_coordinates(cell[i], dims)
+        k = 0
         for dz in range(-1, 2):
             for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    if j == i:
-                        continue
-                    dx = position[0, i] - position[0, j]
-                    dyv = position[1, i] - position[1, j]
-                    dzv = position[2, i] - position[2, j]
-                    if dx * dx + dyv * dyv + dzv * dzv < r2max:
-                        if store:
-                            pairs[k, 0] = i
-                            pairs[k, 1] = j
-                        k += 1
-    return k
+                begin, end = row_range(target_cell_start, dims, cx, cy, cz, dy, dz)
+                while begin < end:
+                    stop = min(begin + _CHUNK, end)
+                    xs = tx[begin:stop]
+                    ys = ty[begin:stop]
+                    zs = tz[begin:stop]
+                    for m in range(xs.shape[0]):
+                        rx = xi - xs[m]
+                        ry = yi - ys[m]
+                        rz = zi - zs[m]
+                        distance2[m] = rx * rx + ry * ry + rz * rz
+                    for m in range(xs.shape[0]):
+                        if distance2[m] < r2max:
+                            row[min(k, last)] = begin + m
+                            k += 1
+                    begin = stop
+        if exclude_self:  # i is its own candidate: drop it from the row
+            m = 0
+            while m < min(k, width) and row[m] != i:
+                m += 1
+            for n in range(m + 1, min(k, width)):
+                row[n - 1] = row[n]
+            k -= 1
+        count[i] = k
+
+
+class NeighbourList:
+    """The neighbours within a radius of every particle: row i of `index` (int32) holds `count[i]`
+    slots. Rows start `width` wide (26 neighbours on the rest lattice at h = 2 spacings, about 45
+    with a 0.2 h skin) and double when a particle has more. Preallocated: a build allocates only
+    when rows grow or the particle count changes."""
+
+    def __init__(self, width=64):
+        self.width = int(width)
+        self.index = np.zeros((0, self.width), dtype=np.int32)
+        self.count = np.zeros(0, dtype=np.int32)
+
+    def _reserve(self, n):
+        if self.index.shape != (n, self.width):
+            self.index = np.zeros((n, self.width), dtype=np.int32)
+            self.count = np.zeros(n, dtype=np.int32)
+
+    def find(self, position, cell, dims, target_position, target_cell_start, radius, exclude_self):
+        """Fill the list for `position` against the targets (see `find_neighbours`); returns self."""
+        n = position.shape[1]
+        self._reserve(n)
+        while True:
+            find_neighbours(position, cell, dims, target_position, target_cell_start, radius,
+                            exclude_self, self.index, self.count)
+            widest = int(self.count.max()) if n else 0
+            if widest <= self.width:
+                return self
+            self.width = max(2 * self.width, widest)
+            self._reserve(n)
+
+    @property
+    def nbytes(self):
+        return self.index.nbytes + self.count.nbytes
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def max_displacement_squared(position, reference):
+    """max_i |x_i - x_i^ref|^2 (m^2) over (3, N) arrays."""
+    largest = 0.0
+    for i in nb.prange(position.shape[1]):
+        dx = position[0, i] - reference[0, i]
+        dy = position[1, i] - reference[1, i]
+        dz = position[2, i] - reference[2, i]
+        largest = max(largest, dx * dx + dy * dy + dz * dz)
+    return largest
+
+
+class NeighbourSearch:
+    """The neighbour lists a solver's passes read: `fluid` (each particle's other fluid particles) and
+    `wall` (its boundary particles), both within h + `skin` (m) of it. A Verlet list (Verlet 1967):
+    `update` sorts the particles by cell and rebuilds the lists only when some particle has moved
+    more than skin / 2 since the last build, so every pair closer than h is in the lists until then;
+    skin 0 rebuilds every step. `builds` counts the rebuilds."""
+
+    def __init__(self, support, skin, boundary=None):
+        self.support = float(support)
+        self.skin = float(skin)
+        self.boundary = boundary
+        self.fluid = NeighbourList()
+        self.wall = NeighbourList()  # stays empty without wall particles (the passes skip it)
+        self.builds = 0
+        self._state = None
+        self._reference = None
+
+    def update(self, state):
+        """Make the lists valid for `state`'s positions (sorting its arrays by cell when rebuilding)."""
+        if self._state is state and self.skin > 0.0 and self._reference.shape == state.position.shape \
+                and max_displacement_squared(state.position, self._reference) < (0.5 * self.skin) ** 2:
+            return self
+        state.sort_by_cell()
+        sorter = state.sorter
+        dims = sorter.grid.dims
+        # a hair beyond h + skin: pairs at exactly h (the rest lattice has them at h = 2 spacings)
+        # are then cut by each pass's own r < h test, whatever the rounding of the search
+        radius = (self.support + self.skin) * (1.0 + 1e-9)
+        if radius > sorter.grid.cell_size * (1.0 + 1e-6):
+            raise ValueError(f"neighbour radius {radius} m exceeds the grid cell {sorter.grid.cell_size} m")
+        self.fluid.find(state.position, sorter.sorted_cell, dims, state.position, sorter.cell_start,
+                        radius, True)
+        b = self.boundary
+        if b is not None and b.contributes:
+            self.wall.find(state.position, sorter.sorted_cell, dims, b.position, b.cell_start, radius,
+                           False)
+        if self._reference is None or self._reference.shape != state.position.shape:
+            self._reference = np.empty_like(state.position)
+        self._reference[:] = state.position
+        self._state = state
+        self.builds += 1
+        return self
+
+    @property
+    def nbytes(self):
+        return self.fluid.nbytes + self.wall.nbytes + (0 if self._reference is None else
+                                                       self._reference.nbytes)
 
 
 def neighbour_pairs(position, cell, cell_start, dims, radius):
-    """All ordered pairs (i, j), j != i, |x_i - x_j| < radius, found through the grid (positions sorted
-    by cell; for tests and tools: the solver passes iterate the same rows inline)."""
-    count = _visit_pairs(position, cell, cell_start, dims, radius, np.empty((0, 2), dtype=np.int64))
-    pairs = np.empty((count, 2), dtype=np.int64)
-    _visit_pairs(position, cell, cell_start, dims, radius, pairs)
-    return pairs
+    """All ordered pairs (i, j), j != i, |x_i - x_j| < radius (positions sorted by cell), as a (P, 2)
+    array: the neighbour list flattened, for tests and tools."""
+    found = NeighbourList().find(position, cell, dims, position, cell_start, radius, True)
+    filled = np.arange(found.width)[None, :] < found.count[:, None]
+    rows = np.nonzero(filled)[0]
+    return np.stack([rows, found.index[filled].astype(np.int64)], axis=1)
 
 
 class CellSorter:

@@ -1,6 +1,8 @@
-"""Neighbour passes of the accurate solvers (wcsph, dfsph): each loops over the cell-sorted particles
-in parallel, visits the 9 contiguous cell rows of fluid neighbours (and, where `use_boundary`, the 9
-rows of boundary particles sorted on the same grid) and sums one or more terms of `terms.py`.
+"""Neighbour passes of the accurate solvers (wcsph, dfsph): each loops over the particles in
+parallel, visits particle i's fluid neighbours index[i, :count[i]] (and, where `use_boundary`, its
+boundary neighbours b_index[i, :b_count[i]]) from the step's neighbour lists (grid.NeighbourSearch:
+every pair closer than h, perhaps a few beyond, so each pass still tests r < h) and sums one or more
+terms of `terms.py`.
 
 Arrays: fluid position/velocity/acceleration (3, N), scalars (N,); boundary position (3, M), volume
 V_b (M,), cell_start (cells + 1). All fluid particles have the same mass m, so the fluid volume is
@@ -11,39 +13,36 @@ import math
 import numba as nb
 
 from . import kernels, terms
-from .grid import cell_coordinates, row_range
 
 _PARALLEL = dict(parallel=True, fastmath=True, cache=True, nogil=True)
 
 
 @nb.njit(**_PARALLEL)
-def density_summation(position, cell, cell_start, dims, b_position, b_volume, b_cell_start,
+def density_summation(position, index, count, b_position, b_volume, b_index, b_count,
                       use_boundary, mass, rest_density, kind, h, density):
     """rho_i = sum_j m W_ij + sum_b rho_0 V_b W_ib: the SPH density summation with the boundary
     particles' contribution Psi_b = rho_0 V_b (Akinci et al. 2012, eqs. 5-6); self included."""
     cw, _ = kernels.kernel_coefficients(kind, h)
+    own = kernels.kernel_value(kind, 0.0, h, cw)
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
         zi = position[2, i]
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        fluid = 0.0
+        fluid = own
         wall = 0.0
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    fluid += kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
-                if use_boundary:
-                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
-                    for b in range(begin, end):
-                        rx = xi - b_position[0, b]
-                        ry = yi - b_position[1, b]
-                        rz = zi - b_position[2, b]
-                        wall += b_volume[b] * kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            fluid += kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
+        if use_boundary:
+            for n in range(b_count[i]):
+                b = b_index[i, n]
+                rx = xi - b_position[0, b]
+                ry = yi - b_position[1, b]
+                rz = zi - b_position[2, b]
+                wall += b_volume[b] * kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
         density[i] = mass * fluid + rest_density * wall
 
 
@@ -54,17 +53,29 @@ def tait_pressure(density, rest_density, stiffness, pressure):
         pressure[i] = terms.tait_equation_of_state(density[i], rest_density, stiffness)
 
 
+@nb.njit(inline="always", cache=True)
+def viscous_pair(vx, vy, vz, rx, ry, rz, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha,
+                 speed_of_sound, hs):
+    """s_ij with a_i += s_ij grad W_ij: laminar viscosity (Monaghan 2005, if nu > 0) with the
+    symmetric m (1/rho_i + 1/rho_j) / 2, plus artificial viscosity (Monaghan 1992, if alpha > 0)."""
+    s = 0.0
+    if kinematic_viscosity > 0.0:
+        s += mass * 0.5 * (1.0 / rho_i + 1.0 / rho_j) * terms.laminar_viscosity(
+            vx, vy, vz, rx, ry, rz, r2, kinematic_viscosity, hs)
+    if alpha > 0.0:
+        s -= mass * terms.monaghan_artificial_viscosity(
+            vx, vy, vz, rx, ry, rz, r2, 0.5 * (rho_i + rho_j), alpha, speed_of_sound, hs)
+    return s
+
+
 @nb.njit(**_PARALLEL)
-def nonpressure_accelerations(position, velocity, density, cell, cell_start, dims, mass, kind, h,
+def nonpressure_accelerations(position, velocity, density, index, count, mass, kind, h,
                               kinematic_viscosity, alpha, speed_of_sound, acceleration):
-    """acceleration_i = laminar viscosity (Monaghan 2005, if nu > 0) + artificial viscosity
-    (Monaghan 1992, if alpha > 0) from the fluid neighbours; walls are free slip. Overwrites
-    `acceleration`."""
+    """acceleration_i = the viscous accelerations (`viscous_pair`) from the fluid neighbours; walls
+    are free slip. Overwrites `acceleration`."""
     _, cg = kernels.kernel_coefficients(kind, h)
     hs = 0.5 * h
     h2 = h * h
-    laminar = kinematic_viscosity > 0.0
-    artificial = alpha > 0.0
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
@@ -76,96 +87,97 @@ def nonpressure_accelerations(position, velocity, density, cell, cell_start, dim
         ax = 0.0
         ay = 0.0
         az = 0.0
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2 or j == i:
-                        continue
-                    f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                    vx = vxi - velocity[0, j]
-                    vy = vyi - velocity[1, j]
-                    vz = vzi - velocity[2, j]
-                    s = 0.0
-                    if laminar:  # m (1/rho_i + 1/rho_j) / 2: symmetric in i, j
-                        s += mass * 0.5 * (1.0 / rho_i + 1.0 / density[j]) * terms.laminar_viscosity(
-                            vx, vy, vz, rx, ry, rz, r2, kinematic_viscosity, hs)
-                    if artificial:
-                        s -= mass * terms.monaghan_artificial_viscosity(
-                            vx, vy, vz, rx, ry, rz, r2, 0.5 * (rho_i + density[j]), alpha,
-                            speed_of_sound, hs)
-                    s *= f
-                    ax += s * rx
-                    ay += s * ry
-                    az += s * rz
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            s = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg) * viscous_pair(
+                vxi - velocity[0, j], vyi - velocity[1, j], vzi - velocity[2, j], rx, ry, rz, r2,
+                rho_i, density[j], mass, kinematic_viscosity, alpha, speed_of_sound, hs)
+            ax += s * rx
+            ay += s * ry
+            az += s * rz
         acceleration[0, i] = ax
         acceleration[1, i] = ay
         acceleration[2, i] = az
 
 
 @nb.njit(**_PARALLEL)
-def pressure_accelerations(position, density, pressure, cell, cell_start, dims, b_position, b_volume,
-                           b_cell_start, use_boundary, mass, rest_density, kind, h, correction,
-                           acceleration):
-    """acceleration_i += -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the
-    symmetric form: grad p / rho, momentum-conserving) - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the
-    wall pushes back with the fluid particle's own pressure: Akinci et al. 2012, eq. 10).
+def wcsph_accelerations(position, velocity, density, pressure, index, count, b_position, b_volume,
+                        b_index, b_count, use_boundary, mass, rest_density, kind, h,
+                        kinematic_viscosity, alpha, speed_of_sound, pressure_enabled, correction,
+                        acceleration):
+    """acceleration_i = the viscous accelerations (`viscous_pair`) + correction x the pressure
+    acceleration -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the symmetric
+    form: grad p / rho, momentum-conserving) - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the wall
+    pushes back with the fluid particle's own pressure: Akinci et al. 2012, eq. 10), in one pass over
+    the neighbours. Overwrites `acceleration`.
 
     Measured on the hydrostatic tank (10 layers): a mirrored wall pressure p_b = p_i (factor 2), with
     or without its hydrostatic part rho_i g.(x_b - x_i), made the resting fluid's kinetic energy grow
-    a hundredfold within 0.5 s; this form settles. `correction` = 1 / G0 (kernels.lattice_gradient_norm)
-    scales the whole pressure acceleration."""
+    a hundredfold within 0.5 s; this form settles. `correction` = 1 / G0 (kernels.lattice_gradient_norm)."""
     _, cg = kernels.kernel_coefficients(kind, h)
+    hs = 0.5 * h
     h2 = h * h
+    viscous = kinematic_viscosity > 0.0 or alpha > 0.0
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
         zi = position[2, i]
+        vxi = velocity[0, i]
+        vyi = velocity[1, i]
+        vzi = velocity[2, i]
         rho_i = density[i]
-        inverse_rho2 = 1.0 / (rho_i * rho_i)
-        pi = pressure[i] * inverse_rho2
+        pi = pressure[i] / (rho_i * rho_i)
         ax = 0.0
         ay = 0.0
         az = 0.0
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2 or j == i:
-                        continue
-                    rho_j = density[j]
-                    s = -mass * (pi + pressure[j] / (rho_j * rho_j)) * kernels.kernel_gradient_over_r(
-                        kind, math.sqrt(r2), h, cg)
-                    ax += s * rx
-                    ay += s * ry
-                    az += s * rz
-                if use_boundary:
-                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
-                    for b in range(begin, end):
-                        rx = xi - b_position[0, b]
-                        ry = yi - b_position[1, b]
-                        rz = zi - b_position[2, b]
-                        r2 = rx * rx + ry * ry + rz * rz
-                        if r2 >= h2:
-                            continue
-                        s = -rest_density * b_volume[b] * pi * kernels.kernel_gradient_over_r(
-                            kind, math.sqrt(r2), h, cg)
-                        ax += s * rx
-                        ay += s * ry
-                        az += s * rz
-        acceleration[0, i] += correction * ax
-        acceleration[1, i] += correction * ay
-        acceleration[2, i] += correction * az
+        px = 0.0
+        py = 0.0
+        pz = 0.0
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+            rho_j = density[j]
+            if viscous:
+                s = f * viscous_pair(vxi - velocity[0, j], vyi - velocity[1, j], vzi - velocity[2, j],
+                                     rx, ry, rz, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha,
+                                     speed_of_sound, hs)
+                ax += s * rx
+                ay += s * ry
+                az += s * rz
+            if pressure_enabled:
+                s = -mass * (pi + pressure[j] / (rho_j * rho_j)) * f
+                px += s * rx
+                py += s * ry
+                pz += s * rz
+        if use_boundary and pressure_enabled:
+            for n in range(b_count[i]):
+                b = b_index[i, n]
+                rx = xi - b_position[0, b]
+                ry = yi - b_position[1, b]
+                rz = zi - b_position[2, b]
+                r2 = rx * rx + ry * ry + rz * rz
+                if r2 >= h2:
+                    continue
+                s = -rest_density * b_volume[b] * pi * kernels.kernel_gradient_over_r(
+                    kind, math.sqrt(r2), h, cg)
+                px += s * rx
+                py += s * ry
+                pz += s * rz
+        acceleration[0, i] = ax + correction * px
+        acceleration[1, i] = ay + correction * py
+        acceleration[2, i] = az + correction * pz
 
 
 # ---- DFSPH (Bender & Koschier 2015, 2017), in density ratios rho_i / rho_0 ---------------------------
@@ -175,7 +187,7 @@ def pressure_accelerations(position, density, pressure, cell, cell_start, dims, 
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_density_and_factor(position, cell, cell_start, dims, b_position, b_volume, b_cell_start,
+def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
                              use_boundary, wall_factor, mass, rest_density, kind, h, density, factor,
                              neighbours):
     """rho_i (as `density_summation`), the DFSPH factor
@@ -185,12 +197,12 @@ def dfsph_density_and_factor(position, cell, cell_start, dims, b_position, b_vol
     cw, cg = kernels.kernel_coefficients(kind, h)
     h2 = h * h
     volume = mass / rest_density
+    own = kernels.kernel_value(kind, 0.0, h, cw)
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
         zi = position[2, i]
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        fluid = 0.0
+        fluid = own
         wall = 0.0
         gx = 0.0
         gy = 0.0
@@ -199,51 +211,47 @@ def dfsph_density_and_factor(position, cell, cell_start, dims, b_position, b_vol
         by = 0.0
         bz = 0.0
         squares = 0.0
-        count = 0
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2:
-                        continue
-                    fluid += kernels.kernel_value(kind, r2, h, cw)
-                    if j == i:
-                        continue
-                    count += 1
-                    s = volume * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                    gx += s * rx
-                    gy += s * ry
-                    gz += s * rz
-                    squares += s * s * r2
-                if use_boundary:
-                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
-                    for b in range(begin, end):
-                        rx = xi - b_position[0, b]
-                        ry = yi - b_position[1, b]
-                        rz = zi - b_position[2, b]
-                        r2 = rx * rx + ry * ry + rz * rz
-                        if r2 >= h2:
-                            continue
-                        count += 1
-                        wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
-                        s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                        bx += s * rx
-                        by += s * ry
-                        bz += s * rz
+        found = 0
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            fluid += kernels.kernel_value(kind, r2, h, cw)
+            found += 1
+            s = volume * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+            gx += s * rx
+            gy += s * ry
+            gz += s * rz
+            squares += s * s * r2
+        if use_boundary:
+            for n in range(b_count[i]):
+                b = b_index[i, n]
+                rx = xi - b_position[0, b]
+                ry = yi - b_position[1, b]
+                rz = zi - b_position[2, b]
+                r2 = rx * rx + ry * ry + rz * rz
+                if r2 >= h2:
+                    continue
+                found += 1
+                wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
+                s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                bx += s * rx
+                by += s * ry
+                bz += s * rz
         density[i] = mass * fluid + rest_density * wall
         denominator = ((gx + bx) * (gx + wall_factor * bx) + (gy + by) * (gy + wall_factor * by)
                        + (gz + bz) * (gz + wall_factor * bz) + squares)
         factor[i] = 1.0 / denominator if denominator > 1e-9 else 0.0
-        neighbours[i] = count
+        neighbours[i] = found
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_density_rate(position, velocity, cell, cell_start, dims, b_position, b_volume,
-                       b_cell_start, use_boundary, mass, rest_density, kind, h, rate):
+def dfsph_density_rate(position, velocity, index, count, b_position, b_volume, b_index, b_count,
+                       use_boundary, mass, rest_density, kind, h, rate):
     """D(rho_i / rho_0)/Dt = sum_j V v_ij . grad W_ij + sum_b V_b v_i . grad W_ib (1/s): the
     continuity equation in density ratios, walls at rest."""
     _, cg = kernels.kernel_coefficients(kind, h)
@@ -256,32 +264,29 @@ def dfsph_density_rate(position, velocity, cell, cell_start, dims, b_position, b
         vxi = velocity[0, i]
         vyi = velocity[1, i]
         vzi = velocity[2, i]
-        cx, cy, cz = cell_coordinates(cell[i], dims)
         total = 0.0
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2 or j == i:
-                        continue
-                    f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                    total += volume * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
-                                           + (vzi - velocity[2, j]) * rz)
-                if use_boundary:
-                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
-                    for b in range(begin, end):
-                        rx = xi - b_position[0, b]
-                        ry = yi - b_position[1, b]
-                        rz = zi - b_position[2, b]
-                        r2 = rx * rx + ry * ry + rz * rz
-                        if r2 >= h2:
-                            continue
-                        f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                        total += b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+            total += volume * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                                   + (vzi - velocity[2, j]) * rz)
+        if use_boundary:
+            for n in range(b_count[i]):
+                b = b_index[i, n]
+                rx = xi - b_position[0, b]
+                ry = yi - b_position[1, b]
+                rz = zi - b_position[2, b]
+                r2 = rx * rx + ry * ry + rz * rz
+                if r2 >= h2:
+                    continue
+                f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                total += b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
         rate[i] = total
 
 
@@ -315,8 +320,8 @@ def dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, sti
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_apply_stiffness(position, velocity, stiffness, total, cell, cell_start, dims, b_position,
-                          b_volume, b_cell_start, use_boundary, wall_factor, mass, rest_density, kind,
+def dfsph_apply_stiffness(position, velocity, stiffness, total, index, count, b_position,
+                          b_volume, b_index, b_count, use_boundary, wall_factor, mass, rest_density, kind,
                           h, dt):
     """v_i -= dt (sum_j V (kappa_i + kappa_j) grad W_ij + c sum_b V_b kappa_i grad W_ib): the pressure
     acceleration of stiffness `stiffness` over one step; `total` += stiffness (kept for the warm
@@ -332,38 +337,35 @@ def dfsph_apply_stiffness(position, velocity, stiffness, total, cell, cell_start
         ax = 0.0
         ay = 0.0
         az = 0.0
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2 or j == i:
-                        continue
-                    k = ki + stiffness[j]
-                    if k == 0.0:
-                        continue
-                    s = volume * k * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                    ax += s * rx
-                    ay += s * ry
-                    az += s * rz
-                if use_boundary and ki != 0.0:
-                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
-                    for b in range(begin, end):
-                        rx = xi - b_position[0, b]
-                        ry = yi - b_position[1, b]
-                        rz = zi - b_position[2, b]
-                        r2 = rx * rx + ry * ry + rz * rz
-                        if r2 >= h2:
-                            continue
-                        s = wall_factor * b_volume[b] * ki * kernels.kernel_gradient_over_r(
-                            kind, math.sqrt(r2), h, cg)
-                        ax += s * rx
-                        ay += s * ry
-                        az += s * rz
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            k = ki + stiffness[j]
+            if k == 0.0:
+                continue
+            s = volume * k * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+            ax += s * rx
+            ay += s * ry
+            az += s * rz
+        if use_boundary and ki != 0.0:
+            for n in range(b_count[i]):
+                b = b_index[i, n]
+                rx = xi - b_position[0, b]
+                ry = yi - b_position[1, b]
+                rz = zi - b_position[2, b]
+                r2 = rx * rx + ry * ry + rz * rz
+                if r2 >= h2:
+                    continue
+                s = wall_factor * b_volume[b] * ki * kernels.kernel_gradient_over_r(
+                    kind, math.sqrt(r2), h, cg)
+                ax += s * rx
+                ay += s * ry
+                az += s * rz
         velocity[0, i] -= dt * ax
         velocity[1, i] -= dt * ay
         velocity[2, i] -= dt * az
@@ -371,8 +373,8 @@ def dfsph_apply_stiffness(position, velocity, stiffness, total, cell, cell_start
 
 
 @nb.njit(**_PARALLEL)
-def continuity_density_rate(position, velocity, density, cell, cell_start, dims, b_position, b_volume,
-                            b_cell_start, use_boundary, mass, rest_density, kind, h, delta,
+def continuity_density_rate(position, velocity, density, index, count, b_position, b_volume,
+                            b_index, b_count, use_boundary, mass, rest_density, kind, h, delta,
                             speed_of_sound, rate):
     """d rho_i / dt = sum_j m v_ij . grad W_ij + sum_b rho_0 V_b v_i . grad W_ib (the continuity
     equation, walls at rest) + the delta-SPH diffusion sum_j (m / rho_j) D_ij F (Molteni & Colagrossi
@@ -388,41 +390,38 @@ def continuity_density_rate(position, velocity, density, cell, cell_start, dims,
         vyi = velocity[1, i]
         vzi = velocity[2, i]
         rho_i = density[i]
-        cx, cy, cz = cell_coordinates(cell[i], dims)
         total = 0.0
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2 or j == i:
-                        continue
-                    f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                    rho_j = density[j]
-                    total += mass * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
-                                         + (vzi - velocity[2, j]) * rz)
-                    total += mass / rho_j * f * terms.molteni_colagrossi_diffusion(
-                        rho_i, rho_j, r2, delta, hs, speed_of_sound)
-                if use_boundary:
-                    begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
-                    for b in range(begin, end):
-                        rx = xi - b_position[0, b]
-                        ry = yi - b_position[1, b]
-                        rz = zi - b_position[2, b]
-                        r2 = rx * rx + ry * ry + rz * rz
-                        if r2 >= h2:
-                            continue
-                        f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                        total += rest_density * b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+            rho_j = density[j]
+            total += mass * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                                 + (vzi - velocity[2, j]) * rz)
+            total += mass / rho_j * f * terms.molteni_colagrossi_diffusion(
+                rho_i, rho_j, r2, delta, hs, speed_of_sound)
+        if use_boundary:
+            for n in range(b_count[i]):
+                b = b_index[i, n]
+                rx = xi - b_position[0, b]
+                ry = yi - b_position[1, b]
+                rz = zi - b_position[2, b]
+                r2 = rx * rx + ry * ry + rz * rz
+                if r2 >= h2:
+                    continue
+                f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                total += rest_density * b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
         rate[i] = total
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_wall_hydrostatic(position, density, stiffness, lagged, cell, dims, b_position, b_volume,
-                           b_cell_start, body_acceleration, rest_density, kind, h, acceleration):
+def dfsph_wall_hydrostatic(position, density, stiffness, lagged, b_position, b_volume,
+                           b_index, b_count, body_acceleration, rest_density, kind, h, acceleration):
     """acceleration_i += -sum_b V_b dkappa_b grad W_ib with the hydrostatic part of the mirrored wall
     stiffness, dkappa_b = rho_0 / rho_i g.(x_b - x_i) (Adami et al. 2012, in stiffness units), plus
     `lagged` x the last step's kappa_i (`stiffness`), kept kappa_i + dkappa_b >= 0. The pressure
@@ -442,24 +441,21 @@ def dfsph_wall_hydrostatic(position, density, stiffness, lagged, cell, dims, b_p
         ax = 0.0
         ay = 0.0
         az = 0.0
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(b_cell_start, dims, cx, cy, cz, dy, dz)
-                for b in range(begin, end):
-                    rx = xi - b_position[0, b]
-                    ry = yi - b_position[1, b]
-                    rz = zi - b_position[2, b]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2:
-                        continue
-                    dk = ki - scale * (gx * rx + gy * ry + gz * rz)
-                    if dk < floor:
-                        dk = floor
-                    s = -b_volume[b] * dk * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                    ax += s * rx
-                    ay += s * ry
-                    az += s * rz
+        for n in range(b_count[i]):
+            b = b_index[i, n]
+            rx = xi - b_position[0, b]
+            ry = yi - b_position[1, b]
+            rz = zi - b_position[2, b]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            dk = ki - scale * (gx * rx + gy * ry + gz * rz)
+            if dk < floor:
+                dk = floor
+            s = -b_volume[b] * dk * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+            ax += s * rx
+            ay += s * ry
+            az += s * rz
         acceleration[0, i] += ax
         acceleration[1, i] += ay
         acceleration[2, i] += az

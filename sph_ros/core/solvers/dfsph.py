@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import passes
+from ..grid import NeighbourSearch
 from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted,
                         max_predicted_speed, mean)
 
@@ -56,6 +57,7 @@ class DFSPHParameters:
     # is the pressure an SPH gradient G0 times too strong balances, so p = G0 kappa rho^2 / rho_0 (the
     # motion does not change: the density constraint sets it)
     gradient_norm: float = 1.0
+    neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
 
 
 class DFSPH:
@@ -66,7 +68,8 @@ class DFSPH:
     def __init__(self, parameters, boundary, grid):
         self.parameters = parameters
         self.boundary = boundary
-        self.dims = grid.dims
+        self.neighbours = NeighbourSearch(parameters.support,
+                                          parameters.neighbour_skin * parameters.support, boundary)
         self.last_dt = None
         self.density_iterations = 0
         self.divergence_iterations = 0
@@ -84,7 +87,7 @@ class DFSPH:
         n = state.count
         self._arrays = True
         self.factor = np.zeros(n)
-        self.neighbours = np.zeros(n, dtype=np.int64)
+        self.neighbour_count = np.zeros(n, dtype=np.int64)
         self.rate = np.zeros(n)
         self.stiffness = np.zeros(n)
         self.error = np.zeros(n)
@@ -112,7 +115,7 @@ class DFSPH:
         if self._arrays is None:
             self._allocate(state)
         dt = self.time_step(state)
-        state.sort_by_cell()
+        self.neighbours.update(state)
         self.density_and_factor(state)
         if p.divergence_solver and p.pressure_enabled:
             self.divergence_solve(state, dt)
@@ -127,9 +130,11 @@ class DFSPH:
         return dt
 
     # ---- the passes -------------------------------------------------------------------------------
-    def _walls(self):
-        b = self.boundary
-        return b.position, b.volume, b.cell_start, b.contributes
+    def _lists(self):
+        """The fluid list, then the wall particles with their list: the passes' neighbour arguments."""
+        b, found = self.boundary, self.neighbours
+        return (found.fluid.index, found.fluid.count, b.position, b.volume, found.wall.index,
+                found.wall.count, b.contributes)
 
     @property
     def wall_factor(self):
@@ -146,26 +151,22 @@ class DFSPH:
         return 2.0 if getattr(self.boundary, "mirror", False) else 1.0
 
     def density_and_factor(self, state):
-        p, grid = self.parameters, state.sorter
-        passes.dfsph_density_and_factor(state.position, grid.sorted_cell, grid.cell_start, self.dims,
-                                        *self._walls(), self._wall_factor(), p.particle_mass,
-                                        p.rest_density, p.kernel, p.support, state.density,
-                                        self.factor, self.neighbours)
+        self._factor(state, self._wall_factor())
 
     def nonpressure_accelerations(self, state, body_acceleration):
         """Viscosities (if enabled) and the walls' hydrostatic mirror pressure (boundary particles)."""
-        p, grid, b = self.parameters, state.sorter, self.boundary
+        p, b, found = self.parameters, self.boundary, self.neighbours
         if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
             passes.nonpressure_accelerations(
-                state.position, state.velocity, state.density, grid.sorted_cell, grid.cell_start,
-                self.dims, p.particle_mass, p.kernel, p.support, p.kinematic_viscosity,
+                state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
+                p.particle_mass, p.kernel, p.support, p.kinematic_viscosity,
                 p.artificial_viscosity, p.speed_of_sound, state.acceleration)
         else:
             state.acceleration[:] = 0.0
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
             passes.dfsph_wall_hydrostatic(state.position, state.density, state.kappa_density, 0.0,
-                                          grid.sorted_cell, self.dims, b.position, b.volume,
-                                          b.cell_start, body_acceleration, p.rest_density, p.kernel,
+                                          b.position, b.volume, found.wall.index, found.wall.count,
+                                          body_acceleration, p.rest_density, p.kernel,
                                           p.support, state.acceleration)
 
     def choose_time_step(self, state, body_acceleration, dt):
@@ -178,17 +179,15 @@ class DFSPH:
         return max(min(dt, self.step_cap), control.minimum) if control.adaptive else dt
 
     def _rate(self, state):
-        p, grid = self.parameters, state.sorter
-        passes.dfsph_density_rate(state.position, state.velocity, grid.sorted_cell, grid.cell_start,
-                                  self.dims, *self._walls(), p.particle_mass, p.rest_density,
-                                  p.kernel, p.support, self.rate)
+        p = self.parameters
+        passes.dfsph_density_rate(state.position, state.velocity, *self._lists(), p.particle_mass,
+                                  p.rest_density, p.kernel, p.support, self.rate)
 
     def _apply(self, state, stiffness, total, dt, wall_factor=None):
-        p, grid = self.parameters, state.sorter
+        p = self.parameters
         c = self.wall_factor if wall_factor is None else wall_factor
-        passes.dfsph_apply_stiffness(state.position, state.velocity, stiffness, total, grid.sorted_cell,
-                                     grid.cell_start, self.dims, *self._walls(), c,
-                                     p.particle_mass, p.rest_density, p.kernel, p.support, dt)
+        passes.dfsph_apply_stiffness(state.position, state.velocity, stiffness, total, *self._lists(),
+                                     c, p.particle_mass, p.rest_density, p.kernel, p.support, dt)
 
     def density_solve(self, state, dt):
         """Constant-density solve: iterate until the average predicted compression is at most the
@@ -219,11 +218,10 @@ class DFSPH:
                                   state.pressure)
 
     def _factor(self, state, wall_factor):
-        p, grid = self.parameters, state.sorter
-        passes.dfsph_density_and_factor(state.position, grid.sorted_cell, grid.cell_start, self.dims,
-                                        *self._walls(), wall_factor, p.particle_mass,
+        p = self.parameters
+        passes.dfsph_density_and_factor(state.position, *self._lists(), wall_factor, p.particle_mass,
                                         p.rest_density, p.kernel, p.support, state.density,
-                                        self.factor, self.neighbours)
+                                        self.factor, self.neighbour_count)
 
     def _density_iterations(self, state, dt, wall_factor, warm=True):
         """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""
@@ -268,7 +266,7 @@ class DFSPH:
         else:
             total[:] = 0.0
         self._rate(state)
-        passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbours, self.min_neighbours,
+        passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbour_count, self.min_neighbours,
                                           dt, self.stiffness, self.error)
         error = dt * mean(self.error)
         iterations = 0
@@ -276,7 +274,7 @@ class DFSPH:
                 iterations < p.max_iterations:
             self._apply(state, self.stiffness, total, dt)
             self._rate(state)
-            passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbours,
+            passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbour_count,
                                               self.min_neighbours, dt, self.stiffness, self.error)
             error = dt * mean(self.error)
             iterations += 1

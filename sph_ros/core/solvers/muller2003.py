@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import kernels
 from ..boundary import collide
-from ..grid import cell_coordinates, row_range
+from ..grid import NeighbourSearch
 from ..timestep import max_norm, max_norm_shifted
 
 
@@ -34,6 +34,7 @@ class Muller2003Parameters:
     viscosity_enabled: bool = True
     # an adaptive step (core/timestep.py, c0 = sqrt(gas_constant)) instead of `time_step`; None: fixed
     time_step_control: object = None
+    neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
 
 
 @nb.njit(inline="always", cache=True)
@@ -46,35 +47,34 @@ def gas_equation_of_state(density, rest_density, gas_constant, clamp_negative):
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def density_and_pressure(position, cell, cell_start, dims, mass, h, rest_density, gas_constant,
-                         clamp_negative, density, pressure):
-    """rho_i = sum_j m_j W_poly6(x_i - x_j, h) (Müller 2003 eq. 3), self included; then the EOS."""
+def density_and_pressure(position, index, count, mass, h, rest_density, gas_constant, clamp_negative,
+                         density, pressure):
+    """rho_i = sum_j m_j W_poly6(x_i - x_j, h) (Müller 2003 eq. 3) over the neighbour list, plus the
+    particle itself; then the EOS."""
     coefficient = kernels.poly6_coefficient(h)
     h2 = h * h
+    own = kernels.poly6(0.0, h2, coefficient)
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
         zi = position[2, i]
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        total = 0.0
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    total += kernels.poly6(rx * rx + ry * ry + rz * rz, h2, coefficient)
+        total = own
+        for k in range(count[i]):
+            j = index[i, k]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            total += kernels.poly6(rx * rx + ry * ry + rz * rz, h2, coefficient)
         rho = mass * total
         density[i] = rho
         pressure[i] = gas_equation_of_state(rho, rest_density, gas_constant, clamp_negative)
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def internal_accelerations(position, velocity, density, pressure, cell, cell_start, dims, mass, h,
-                           viscosity, rest_density, pressure_enabled, viscosity_enabled,
-                           monaghan_pressure, acceleration):
-    """Pressure and viscous acceleration per particle (force per mass, m/s^2).
+def internal_accelerations(position, velocity, density, pressure, index, count, mass, h, viscosity,
+                           rest_density, pressure_enabled, viscosity_enabled, monaghan_pressure,
+                           acceleration):
+    """Pressure and viscous acceleration per particle (force per mass, m/s^2), over the neighbour list.
 
     Pressure, Müller 2003 eq. (10) divided by rho_i:  -sum_j m_j (p_i + p_j)/(2 rho_i rho_j) grad W_spiky.
     In the bulk sum_j m_j/rho_j grad W = 0, so this is grad p / (2 rho): a resting column holds
@@ -87,8 +87,8 @@ def internal_accelerations(position, velocity, density, pressure, cell, cell_sta
     in i and j, conserves momentum exactly."""
     gradient_coefficient = kernels.spiky_gradient_coefficient(h)
     laplacian_coefficient = kernels.viscosity_laplacian_coefficient(h)
-    h2 = h * h
     mu = rest_density * viscosity
+    h2 = h * h
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
@@ -96,40 +96,37 @@ def internal_accelerations(position, velocity, density, pressure, cell, cell_sta
         vxi = velocity[0, i]
         vyi = velocity[1, i]
         vzi = velocity[2, i]
-        pi = pressure[i]
         inverse_rho_i = 1.0 / density[i]
+        pi = pressure[i] * inverse_rho_i * inverse_rho_i if monaghan_pressure else pressure[i]
         ax = 0.0
         ay = 0.0
         az = 0.0
-        cx, cy, cz = cell_coordinates(cell[i], dims)
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - position[0, j]
-                    ry = yi - position[1, j]
-                    rz = zi - position[2, j]
-                    r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2 or j == i:
-                        continue
-                    r = math.sqrt(r2)
-                    inverse_rho_j = 1.0 / density[j]
-                    if pressure_enabled:
-                        g = kernels.spiky_gradient_over_r(r, h, gradient_coefficient)
-                        if monaghan_pressure:
-                            s = -mass * (pi * inverse_rho_i * inverse_rho_i
-                                         + pressure[j] * inverse_rho_j * inverse_rho_j) * g
-                        else:
-                            s = -mass * (pi + pressure[j]) * 0.5 * inverse_rho_i * inverse_rho_j * g
-                        ax += s * rx
-                        ay += s * ry
-                        az += s * rz
-                    if viscosity_enabled:
-                        lap = kernels.viscosity_laplacian(r, h, laplacian_coefficient)
-                        s = mu * mass * inverse_rho_i * inverse_rho_j * lap
-                        ax += s * (velocity[0, j] - vxi)
-                        ay += s * (velocity[1, j] - vyi)
-                        az += s * (velocity[2, j] - vzi)
+        for k in range(count[i]):
+            j = index[i, k]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            if r2 >= h2:
+                continue
+            r = math.sqrt(r2)
+            inverse_rho_j = 1.0 / density[j]
+            s = 0.0
+            if pressure_enabled:
+                g = kernels.spiky_gradient_over_r(r, h, gradient_coefficient)
+                if monaghan_pressure:
+                    s = -mass * (pi + pressure[j] * inverse_rho_j * inverse_rho_j) * g
+                else:
+                    s = -mass * (pi + pressure[j]) * 0.5 * inverse_rho_i * inverse_rho_j * g
+            ax += s * rx
+            ay += s * ry
+            az += s * rz
+            if viscosity_enabled:
+                s = mu * mass * inverse_rho_i * inverse_rho_j * kernels.viscosity_laplacian(
+                    r, h, laplacian_coefficient)
+                ax += s * (velocity[0, j] - vxi)
+                ay += s * (velocity[1, j] - vyi)
+                az += s * (velocity[2, j] - vzi)
         acceleration[0, i] = ax
         acceleration[1, i] = ay
         acceleration[2, i] = az
@@ -156,6 +153,8 @@ class Muller2003:
     def __init__(self, parameters, distance_field):
         self.parameters = parameters
         self.distance_field = distance_field
+        self.neighbours = NeighbourSearch(parameters.effective_radius,
+                                          parameters.neighbour_skin * parameters.effective_radius)
 
     last_dt = None
 
@@ -172,16 +171,14 @@ class Muller2003:
     def step(self, state, body_acceleration):
         """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
         p = self.parameters
-        state.sort_by_cell()
-        grid = state.sorter
-        density_and_pressure(state.position, grid.sorted_cell, grid.cell_start, grid.grid.dims,
-                             p.particle_mass, p.effective_radius, p.rest_density, p.gas_constant,
+        found = self.neighbours.update(state).fluid
+        density_and_pressure(state.position, found.index, found.count, p.particle_mass,
+                             p.effective_radius, p.rest_density, p.gas_constant,
                              p.clamp_negative_pressure, state.density, state.pressure)
         internal_accelerations(state.position, state.velocity, state.density, state.pressure,
-                               grid.sorted_cell, grid.cell_start, grid.grid.dims, p.particle_mass,
-                               p.effective_radius, p.viscosity, p.rest_density, p.pressure_enabled,
-                               p.viscosity_enabled, p.pressure_gradient == "monaghan",
-                               state.acceleration)
+                               found.index, found.count, p.particle_mass, p.effective_radius,
+                               p.viscosity, p.rest_density, p.pressure_enabled, p.viscosity_enabled,
+                               p.pressure_gradient == "monaghan", state.acceleration)
         if p.time_step_control is None:
             dt = p.time_step
         else:

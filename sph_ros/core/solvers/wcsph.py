@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels, passes, terms
+from ..grid import NeighbourSearch
 from ..timestep import TimeStepControl, drift, kick, max_norm, max_norm_shifted
 
 
@@ -29,6 +30,7 @@ class WCSPHParameters:
     pressure_enabled: bool
     time_step: TimeStepControl
     gradient_correction: float = 1.0  # 1 / G0 of the kernel on the rest lattice (kernels.py)
+    neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
 
 
 class WCSPH:
@@ -39,7 +41,8 @@ class WCSPH:
     def __init__(self, parameters, boundary, grid):
         self.parameters = parameters
         self.boundary = boundary
-        self.dims = grid.dims
+        self.neighbours = NeighbourSearch(parameters.support,
+                                          parameters.neighbour_skin * parameters.support, boundary)
         self.stiffness = terms.tait_stiffness(parameters.rest_density, parameters.speed_of_sound)
         self.last_dt = None
         self._shift = np.zeros(3)
@@ -57,7 +60,7 @@ class WCSPH:
     def step(self, state, body_acceleration):
         """Advance `state` by one adaptive step under the body force per mass `body_acceleration`."""
         p = self.parameters
-        state.sort_by_cell()
+        self.neighbours.update(state)
         self.density(state)
         passes.tait_pressure(state.density, p.rest_density, self.stiffness, state.pressure)
         self.accelerations(state)
@@ -73,37 +76,32 @@ class WCSPH:
     # ---- the passes -------------------------------------------------------------------------------
     def density(self, state):
         """Summation density (Akinci walls included), or, with delta-SPH, the continuity rate."""
-        p, b, grid = self.parameters, self.boundary, state.sorter
+        p, b, found = self.parameters, self.boundary, self.neighbours
+        fluid, wall = found.fluid, found.wall
         if p.density_diffusion > 0.0:
             if self._rate is None:
                 self._rate = np.zeros(state.count)
                 state.carry("continuity_density", p.rest_density)
             state.density[:] = state.continuity_density
             passes.continuity_density_rate(
-                state.position, state.velocity, state.density, grid.sorted_cell, grid.cell_start,
-                self.dims, b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
+                state.position, state.velocity, state.density, fluid.index, fluid.count,
+                b.position, b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
                 p.rest_density, p.kernel, p.support, p.density_diffusion, p.speed_of_sound,
                 self._rate)
             return
-        passes.density_summation(state.position, grid.sorted_cell, grid.cell_start, self.dims,
-                                 b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
+        passes.density_summation(state.position, fluid.index, fluid.count, b.position, b.volume,
+                                 wall.index, wall.count, b.contributes, p.particle_mass,
                                  p.rest_density, p.kernel, p.support, state.density)
 
     def accelerations(self, state):
-        """Non-pressure (viscosities, if enabled) then pressure accelerations into state.acceleration."""
-        p, b, grid = self.parameters, self.boundary, state.sorter
-        if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
-            passes.nonpressure_accelerations(
-                state.position, state.velocity, state.density, grid.sorted_cell, grid.cell_start,
-                self.dims, p.particle_mass, p.kernel, p.support, p.kinematic_viscosity,
-                p.artificial_viscosity, p.speed_of_sound, state.acceleration)
-        else:
-            state.acceleration[:] = 0.0
-        if p.pressure_enabled:
-            passes.pressure_accelerations(
-                state.position, state.density, state.pressure, grid.sorted_cell, grid.cell_start,
-                self.dims, b.position, b.volume, b.cell_start, b.contributes, p.particle_mass,
-                p.rest_density, p.kernel, p.support, p.gradient_correction, state.acceleration)
+        """Viscous (if enabled) and pressure accelerations into state.acceleration, in one pass."""
+        p, b, found = self.parameters, self.boundary, self.neighbours
+        fluid, wall = found.fluid, found.wall
+        passes.wcsph_accelerations(
+            state.position, state.velocity, state.density, state.pressure, fluid.index, fluid.count,
+            b.position, b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
+            p.rest_density, p.kernel, p.support, p.kinematic_viscosity, p.artificial_viscosity,
+            p.speed_of_sound, p.pressure_enabled, p.gradient_correction, state.acceleration)
 
     def choose_time_step(self, state, body_acceleration):
         """CFL on c0 + v_max, the force condition on max |a + g| and the viscous condition."""
