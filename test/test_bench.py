@@ -60,3 +60,24 @@ def test_accuracy_json(capsys):
     assert case["case"] == "dam_break" and case["solver"] == "dfsph" and case["particles"] == 8 * 4 * 8
     assert case["error_metric"] == "front_error_shifted"
     assert 0.0 <= case["error"] < 0.3 and case["sim_s"] == pytest.approx(3.3 / (9.81 / 0.05715) ** 0.5, rel=0.02)
+
+
+def test_speed_json_and_profile(capsys):
+    """`bench speed --json --profile` on one scene: the issue-2 keys plus scene, rtf, density error,
+    dfsph's iterations, and a per-pass breakdown whose passes sum to no more than the step."""
+    assert cli.main(["speed", "--json", "--profile", "--scene", "dam_break", "--seconds", "0.3"]) == 0
+    (case,) = json.loads(capsys.readouterr().out)["cases"]
+    assert {"case", "particles", "solver", "particle_steps_per_s", "compile_s", "scene", "rtf",
+            "density_error_avg", "peak_memory_mb"} <= set(case)
+    assert case["scene"] == "dam_break" and case["particles"] == 1024 and case["rtf"] > 0
+    assert 0 <= case["density_error_avg"] < 0.2 and case["peak_memory_mb"] > 10
+    profile = case["profile_ms"]
+    for name in ("neighbour search", "density", "forces", "integration", "boundary", "message build",
+                 "python", "step"):
+        assert profile[name] >= 0, name
+    passes = sum(v for k, v in profile.items() if k not in ("step", "message build", "python"))
+    assert profile["neighbour search"] > 0 and passes <= profile["step"] * 1.0001
+    assert cli.main(["speed", "--json", "--scene", "splash_dam_break", "--seconds", "0.2"]) == 0
+    (splash,) = json.loads(capsys.readouterr().out)["cases"]
+    assert splash["solver"] == "dfsph" and splash["particles"] == 6859
+    assert splash["density_iterations"] >= 2 and splash["divergence_iterations"] >= 2

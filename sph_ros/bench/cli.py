@@ -17,16 +17,40 @@ def speed(arguments):
         cases = cases[:2]
     results = []
     for label, scene, overrides in cases:
-        result = measure_speed(scene, overrides, min_seconds=arguments.seconds)
+        result = measure_speed(scene, overrides, min_seconds=arguments.seconds,
+                               profile=arguments.profile)
         result["case"] = label
         results.append(result)
         if not arguments.json:
+            iterations = ""
+            if "density_iterations" in result:
+                iterations = (f"  iterations/step {result['density_iterations']:.1f} density "
+                              f"{result['divergence_iterations']:.1f} divergence")
             print(f"{label:>12}  {result['particles']:>8d} particles  {result['solver']:<11}"
                   f"{result['particle_steps_per_s'] / 1e6:7.2f} M particle-steps/s  "
-                  f"rtf {result['rtf']:6.3f}  compile {result['compile_s']:5.1f} s  "
-                  f"(scene build {result['build_s']:.1f} s, {result['steps']} steps)", flush=True)
+                  f"rtf {result['rtf']:6.3f}  density error {result['density_error_avg']:.4f} "
+                  f"(compression {result['compression_avg']:.5f})"
+                  f"{iterations}  compile {result['compile_s']:5.1f} s  (scene build "
+                  f"{result['build_s']:.1f} s, {result['steps']} steps, peak memory "
+                  f"{result['peak_memory_mb']:.0f} MB)", flush=True)
+            if arguments.profile:
+                print("              per step, ms: " + ", ".join(
+                    f"{name} {ms:.2f}" for name, ms in result["profile_ms"].items()), flush=True)
+    output = {"cases": results}
+    if arguments.peer:
+        from .speed import peer_splash
+
+        output["peer"] = peer = peer_splash(arguments.peer_seconds)
+        if not arguments.json:
+            ours = [r for r in results if r["scene"] == "splash_dam_break"]
+            print(f"{'SPlisHSPlasH':>12}  {peer['particles']:>8d} particles  DFSPH      "
+                  f"{peer['particles'] * peer['steps'] / peer['wall_s'] / 1e6:7.2f} M particle-steps/s  "
+                  f"rtf {peer['rtf']:6.3f}  ({peer['steps']} steps for {peer['sim_s']} s in "
+                  f"{peer['wall_s']} s; {peer['peer']})"
+                  + (f"  -> ours {ours[0]['rtf'] / peer['rtf']:.2f}x its real-time factor" if ours else ""),
+                  flush=True)
     if arguments.json:
-        print(json.dumps({"cases": results}))
+        print(json.dumps(output))
     return 0
 
 
@@ -128,6 +152,14 @@ def main(argv=None):
     speed_parser.add_argument("--quick", action="store_true", help="only the first two cases")
     speed_parser.add_argument("--terms", action="store_true",
                               help="the 10k tank with wcsph/dfsph, one term on or off at a time")
+    speed_parser.add_argument("--profile", action="store_true",
+                              help="also time each pass (neighbour search, density, forces, pressure "
+                                   "solve, boundary, integration, message build) per step")
+    speed_parser.add_argument("--peer", action="store_true",
+                              help="also time SPlisHSPlasH's DamBreakModel with ../shared/peers (after "
+                                   "ours, in the same run; use with --scene splash_dam_break)")
+    speed_parser.add_argument("--peer-seconds", type=float, default=1.0,
+                              help="simulated seconds of the peer run (default 1)")
     speed_parser.set_defaults(run=speed)
 
     def common(sub):

@@ -1,16 +1,22 @@
 """Speed of the whole solver step (neighbour search included), compile time apart."""
+import resource
 import time
 
+import numpy as np
+
 from ..simulation import Simulation
+
+_TANK_FIELD = {"container.sdf_cell_size": 0.005}
+
 
 # (label, scene, overrides): the default tank, then the tank refined to about 10k, 50k and 200k particles
 def _refined_tank(spacing):
     """The tank at another particle spacing, its time step scaled with it (the CFL limit ~ h)."""
-    return {"particle_spacing": spacing, "time_step": 0.001 * spacing / 0.01}
+    return {"particle_spacing": spacing, "time_step": 0.001 * spacing / 0.01, **_TANK_FIELD}
 
 
 SPEED_CASES = [
-    ("tank", "tank", {}),
+    ("tank", "tank", _TANK_FIELD),
     ("10k", "tank", _refined_tank(0.0106)),
     ("50k", "tank", _refined_tank(0.0062)),
     ("200k", "tank", _refined_tank(0.0039)),
@@ -18,7 +24,7 @@ SPEED_CASES = [
 
 # "Model only what a scene needs": the tank at 10k particles (laminar viscosity off unless said), one
 # term on or off at a time (`bench speed --terms`); a term that is off is not computed.
-_BASE = {"particle_spacing": 0.0106, "viscosity": 0.0}
+_BASE = {"particle_spacing": 0.0106, "viscosity": 0.0, **_TANK_FIELD}
 TERM_CASES = [
     ("wcsph", "tank", {"solver": "wcsph", **_BASE}),
     ("wcsph -AV", "tank", {"solver": "wcsph", **_BASE, "artificial_viscosity": 0.0}),
@@ -31,11 +37,12 @@ TERM_CASES = [
 ]
 
 
-def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10):
+def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10, profile=False):
     """Build `scene`, time its first step (JIT compile or cache load) apart, then step for at least
-    `min_seconds` of wall time. Returns a dict of the issue-2 keys plus scene and timing details."""
+    `min_seconds` of wall time. Returns a dict of the issue-2 keys plus scene, rtf, the density error
+    averaged over the run (sampled every 10 steps, outside the timing), dfsph's iterations per step,
+    the process's peak memory so far, and with `profile` the per-pass breakdown (bench/profile.py)."""
     overrides = dict(overrides)
-    overrides.setdefault("container.sdf_cell_size", 0.005)
     started = time.perf_counter()
     sim = Simulation.from_scene(scene, overrides)
     build_s = time.perf_counter() - started
@@ -44,22 +51,76 @@ def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10):
     compile_s = time.perf_counter() - started
     steps = 0
     sim_start = sim.time
-    started = time.perf_counter()
-    while steps < min_steps or time.perf_counter() - started < min_seconds:
+    wall_s = 0.0
+    errors = []
+    compressions = []
+    iterations = [0, 0]
+    solver = sim.solver
+    while steps < min_steps or wall_s < min_seconds:
+        started = time.perf_counter()
         sim.step()
+        wall_s += time.perf_counter() - started
         steps += 1
-    wall_s = time.perf_counter() - started
-    return {
+        iterations[0] += getattr(solver, "density_iterations", 0)
+        iterations[1] += getattr(solver, "divergence_iterations", 0)
+        if steps % 10 == 0:
+            diagnostics = sim.diagnostics
+            errors.append(diagnostics["density_error_avg"])
+            compressions.append(diagnostics["compression_avg"])
+    simulated = sim.time - sim_start
+    result = {
         "scene": scene,
         "particles": sim.particle_count,
-        "solver": sim.solver.name,
+        "solver": solver.name,
         "particle_steps_per_s": sim.particle_count * steps / wall_s,
         "compile_s": compile_s,
         "build_s": build_s,
         "steps": steps,
         "wall_s": wall_s,
-        "rtf": (sim.time - sim_start) / wall_s,
-        "dt_s": (sim.time - sim_start) / steps,
-        "density_error_avg": sim.diagnostics["density_error_avg"],
-        "compression_avg": sim.diagnostics["compression_avg"],
+        "sim_s": simulated,
+        "rtf": simulated / wall_s,
+        "dt_s": simulated / steps,
+        "density_error_avg": float(np.mean(errors)) if errors else sim.diagnostics["density_error_avg"],
+        "compression_avg": float(np.mean(compressions)) if compressions else
+        sim.diagnostics["compression_avg"],
+        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
+    if solver.name == "dfsph":
+        result["density_iterations"] = iterations[0] / steps
+        result["divergence_iterations"] = iterations[1] / steps
+    if profile:
+        from .profile import profile_steps
+
+        result["profile_ms"] = profile_steps(sim, max(min_steps, min(steps, 200)))
+    return result
+
+
+def peer_splash(seconds=1.0, peers=None, venv=None):
+    """SPlisHSPlasH's DamBreakModel timed by the shared peer script (../shared/peers), run twice
+    (the first run builds its volume map) in a venv made by its setup_splash.sh: the second run's
+    JSON (particles, steps, wall_s, sim_s, rtf). Raises RuntimeError naming what is missing."""
+    import json
+    import os
+    import subprocess
+    from pathlib import Path
+
+    peers = Path(peers or os.environ.get("SPH_PEERS",
+                                         Path(__file__).resolve().parents[2].parent / "shared" / "peers"))
+    script = peers / "splash_dambreak.py"
+    if not script.is_file():
+        raise RuntimeError(f"peer script {script} not found (set SPH_PEERS to ../shared/peers)")
+    setup = subprocess.run(["bash", str(peers / "setup_splash.sh")], capture_output=True, text=True,
+                           env={**os.environ, **({"SPLASH_VENV": venv} if venv else {})})
+    if setup.returncode != 0:
+        raise RuntimeError(f"{peers / 'setup_splash.sh'} failed: {setup.stderr.strip()[-500:]}")
+    python = Path(setup.stdout.strip().splitlines()[-1]) / "bin" / "python"
+    result = None
+    for _ in range(2):
+        run = subprocess.run([str(python), str(script), str(seconds)], capture_output=True, text=True)
+        if run.returncode != 0:
+            raise RuntimeError(f"{script} failed: {run.stderr.strip()[-500:]}")
+        lines = [line for line in run.stdout.splitlines() if line.startswith("{")]
+        if not lines:
+            raise RuntimeError(f"{script} printed no JSON line: {run.stdout.strip()[-300:]}")
+        result = json.loads(lines[-1])
+    return result

@@ -162,10 +162,10 @@ def find_neighbours(position, cell, dims, target_position, target_cell_start, ra
 class NeighbourList:
     """The neighbours within a radius of every particle: row i of `index` (int32) holds `count[i]`
     slots. Rows start `width` wide (26 neighbours on the rest lattice at h = 2 spacings, about 45
-    with a 0.2 h skin) and double when a particle has more. Preallocated: a build allocates only
-    when rows grow or the particle count changes."""
+    with a 0.2 h skin) and grow to the widest row plus 8 when a particle has more. Preallocated: a
+    build allocates only when rows grow or the particle count changes."""
 
-    def __init__(self, width=64):
+    def __init__(self, width=40):
         self.width = int(width)
         self.index = np.zeros((0, self.width), dtype=np.int32)
         self.count = np.zeros(0, dtype=np.int32)
@@ -185,7 +185,7 @@ class NeighbourList:
             widest = int(self.count.max()) if n else 0
             if widest <= self.width:
                 return self
-            self.width = max(2 * self.width, widest)
+            self.width = widest + 8  # a little room, since a rebuild costs a second search
             self._reserve(n)
 
     @property

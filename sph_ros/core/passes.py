@@ -189,11 +189,13 @@ def wcsph_accelerations(position, velocity, density, pressure, index, count, b_p
 @nb.njit(**_PARALLEL)
 def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
                              use_boundary, wall_factor, mass, rest_density, kind, h, density, factor,
-                             neighbours):
+                             neighbours, gradient, b_gradient):
     """rho_i (as `density_summation`), the DFSPH factor
     alpha_i = 1 / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
     G_b = sum_b V_b grad W_ib (m^2; Bender & Koschier 2017, Sec. 3, in volumes; c the wall factor),
-    and the neighbour count (fluid and wall)."""
+    the neighbour count (fluid and wall), and each pair's V grad W_ij into gradient[:, i, n] (list
+    entry n; 0 beyond h) and V_b grad W_ib into b_gradient: the pressure solve's iterations reuse
+    them, since positions do not change within it (1/m)."""
     cw, cg = kernels.kernel_coefficients(kind, h)
     h2 = h * h
     volume = mass / rest_density
@@ -219,10 +221,16 @@ def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_ind
             rz = zi - position[2, j]
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= h2:
+                gradient[0, i, n] = 0.0
+                gradient[1, i, n] = 0.0
+                gradient[2, i, n] = 0.0
                 continue
             fluid += kernels.kernel_value(kind, r2, h, cw)
             found += 1
             s = volume * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+            gradient[0, i, n] = s * rx
+            gradient[1, i, n] = s * ry
+            gradient[2, i, n] = s * rz
             gx += s * rx
             gy += s * ry
             gz += s * rz
@@ -235,10 +243,16 @@ def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_ind
                 rz = zi - b_position[2, b]
                 r2 = rx * rx + ry * ry + rz * rz
                 if r2 >= h2:
+                    b_gradient[0, i, n] = 0.0
+                    b_gradient[1, i, n] = 0.0
+                    b_gradient[2, i, n] = 0.0
                     continue
                 found += 1
                 wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
                 s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                b_gradient[0, i, n] = s * rx
+                b_gradient[1, i, n] = s * ry
+                b_gradient[2, i, n] = s * rz
                 bx += s * rx
                 by += s * ry
                 bz += s * rz
@@ -250,43 +264,22 @@ def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_ind
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_density_rate(position, velocity, index, count, b_position, b_volume, b_index, b_count,
-                       use_boundary, mass, rest_density, kind, h, rate):
-    """D(rho_i / rho_0)/Dt = sum_j V v_ij . grad W_ij + sum_b V_b v_i . grad W_ib (1/s): the
-    continuity equation in density ratios, walls at rest."""
-    _, cg = kernels.kernel_coefficients(kind, h)
-    h2 = h * h
-    volume = mass / rest_density
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
+def dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate):
+    """D(rho_i / rho_0)/Dt = sum_j v_ij . V grad W_ij + sum_b v_i . V_b grad W_ib (1/s): the
+    continuity equation in density ratios, walls at rest, with the step's pair gradients
+    (`dfsph_density_and_factor`)."""
+    for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
         vyi = velocity[1, i]
         vzi = velocity[2, i]
         total = 0.0
         for n in range(count[i]):
             j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 >= h2:
-                continue
-            f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-            total += volume * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
-                                   + (vzi - velocity[2, j]) * rz)
+            total += ((vxi - velocity[0, j]) * gradient[0, i, n] + (vyi - velocity[1, j]) * gradient[1, i, n]
+                      + (vzi - velocity[2, j]) * gradient[2, i, n])
         if use_boundary:
             for n in range(b_count[i]):
-                b = b_index[i, n]
-                rx = xi - b_position[0, b]
-                ry = yi - b_position[1, b]
-                rz = zi - b_position[2, b]
-                r2 = rx * rx + ry * ry + rz * rz
-                if r2 >= h2:
-                    continue
-                f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                total += b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
+                total += vxi * b_gradient[0, i, n] + vyi * b_gradient[1, i, n] + vzi * b_gradient[2, i, n]
         rate[i] = total
 
 
@@ -320,52 +313,33 @@ def dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, sti
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_apply_stiffness(position, velocity, stiffness, total, index, count, b_position,
-                          b_volume, b_index, b_count, use_boundary, wall_factor, mass, rest_density, kind,
-                          h, dt):
-    """v_i -= dt (sum_j V (kappa_i + kappa_j) grad W_ij + c sum_b V_b kappa_i grad W_ib): the pressure
-    acceleration of stiffness `stiffness` over one step; `total` += stiffness (kept for the warm
-    start and the pressure)."""
-    _, cg = kernels.kernel_coefficients(kind, h)
-    h2 = h * h
-    volume = mass / rest_density
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
+def dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_count, b_gradient,
+                          use_boundary, wall_factor, dt):
+    """v_i -= dt (sum_j (kappa_i + kappa_j) V grad W_ij + c kappa_i sum_b V_b grad W_ib): the pressure
+    acceleration of stiffness `stiffness` over one step, with the step's pair gradients;
+    `total` += stiffness (kept for the warm start and the pressure)."""
+    for i in nb.prange(velocity.shape[1]):
         ki = stiffness[i]
         ax = 0.0
         ay = 0.0
         az = 0.0
         for n in range(count[i]):
-            j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 >= h2:
-                continue
-            k = ki + stiffness[j]
-            if k == 0.0:
-                continue
-            s = volume * k * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-            ax += s * rx
-            ay += s * ry
-            az += s * rz
+            k = ki + stiffness[index[i, n]]
+            ax += k * gradient[0, i, n]
+            ay += k * gradient[1, i, n]
+            az += k * gradient[2, i, n]
         if use_boundary and ki != 0.0:
+            wx = 0.0
+            wy = 0.0
+            wz = 0.0
             for n in range(b_count[i]):
-                b = b_index[i, n]
-                rx = xi - b_position[0, b]
-                ry = yi - b_position[1, b]
-                rz = zi - b_position[2, b]
-                r2 = rx * rx + ry * ry + rz * rz
-                if r2 >= h2:
-                    continue
-                s = wall_factor * b_volume[b] * ki * kernels.kernel_gradient_over_r(
-                    kind, math.sqrt(r2), h, cg)
-                ax += s * rx
-                ay += s * ry
-                az += s * rz
+                wx += b_gradient[0, i, n]
+                wy += b_gradient[1, i, n]
+                wz += b_gradient[2, i, n]
+            k = wall_factor * ki
+            ax += k * wx
+            ay += k * wy
+            az += k * wz
         velocity[0, i] -= dt * ax
         velocity[1, i] -= dt * ay
         velocity[2, i] -= dt * az

@@ -78,6 +78,8 @@ class DFSPH:
         spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
         self.min_neighbours = int(round(FREE_SURFACE_NEIGHBOURS * (parameters.support / (2.0 * spacing)) ** 3))
         self._arrays = None
+        self.pair_gradient = None
+        self.wall_gradient = None
         self._shift = np.zeros(3)
         self.step_cap = np.inf
         self.fallbacks = 0
@@ -136,6 +138,21 @@ class DFSPH:
         return (found.fluid.index, found.fluid.count, b.position, b.volume, found.wall.index,
                 found.wall.count, b.contributes)
 
+    def _gradients(self):
+        """The pair gradients V grad W of the step's lists, as the pressure solve's passes take them
+        (fluid list, its gradients, wall counts, theirs, whether walls contribute)."""
+        found = self.neighbours
+        return (found.fluid.index, found.fluid.count, self.pair_gradient, found.wall.count,
+                self.wall_gradient, self.boundary.contributes)
+
+    def _reserve_gradients(self):
+        """(3, N, width) arrays matching the lists' rows (reallocated only when the rows grow)."""
+        found = self.neighbours
+        for name, rows in (("pair_gradient", found.fluid.index), ("wall_gradient", found.wall.index)):
+            shape = (3,) + rows.shape
+            if getattr(self, name, None) is None or getattr(self, name).shape != shape:
+                setattr(self, name, np.zeros(shape))
+
     @property
     def wall_factor(self):
         return self._wall_factor()
@@ -179,15 +196,11 @@ class DFSPH:
         return max(min(dt, self.step_cap), control.minimum) if control.adaptive else dt
 
     def _rate(self, state):
-        p = self.parameters
-        passes.dfsph_density_rate(state.position, state.velocity, *self._lists(), p.particle_mass,
-                                  p.rest_density, p.kernel, p.support, self.rate)
+        passes.dfsph_density_rate(state.velocity, *self._gradients(), self.rate)
 
     def _apply(self, state, stiffness, total, dt, wall_factor=None):
-        p = self.parameters
         c = self.wall_factor if wall_factor is None else wall_factor
-        passes.dfsph_apply_stiffness(state.position, state.velocity, stiffness, total, *self._lists(),
-                                     c, p.particle_mass, p.rest_density, p.kernel, p.support, dt)
+        passes.dfsph_apply_stiffness(state.velocity, stiffness, total, *self._gradients(), c, dt)
 
     def density_solve(self, state, dt):
         """Constant-density solve: iterate until the average predicted compression is at most the
@@ -219,9 +232,11 @@ class DFSPH:
 
     def _factor(self, state, wall_factor):
         p = self.parameters
+        self._reserve_gradients()
         passes.dfsph_density_and_factor(state.position, *self._lists(), wall_factor, p.particle_mass,
                                         p.rest_density, p.kernel, p.support, state.density,
-                                        self.factor, self.neighbour_count)
+                                        self.factor, self.neighbour_count, self.pair_gradient,
+                                        self.wall_gradient)
 
     def _density_iterations(self, state, dt, wall_factor, warm=True):
         """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""
