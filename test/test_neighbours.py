@@ -12,13 +12,14 @@ def brute_force_pairs(points, radius):
     return set(zip(*np.nonzero(close)))
 
 
-def grid_pairs(points, grid, radius):
+def grid_pairs(points, grid, radius, width=40):
     sorter = CellSorter(grid, len(points))
     position = np.ascontiguousarray(points.T)
     sorter.sort(position)
     order = sorter.order
     sorted_position = np.ascontiguousarray(position[:, order])
-    pairs = neighbour_pairs(sorted_position, sorter.sorted_cell, sorter.cell_start, grid.dims, radius)
+    pairs = neighbour_pairs(sorted_position, sorter.sorted_cell, sorter.cell_start, grid.dims, radius,
+                            width)
     return {(int(order[i]), int(order[j])) for i, j in pairs}
 
 
@@ -39,6 +40,19 @@ def test_grid_neighbours_equal_brute_force(seed):
     found = grid_pairs(points, grid, h)
     assert len(expected) > 5000
     assert found == expected
+
+
+def test_rows_that_start_too_narrow_grow_and_lose_nothing():
+    """Every starting row width, including those that a particle's candidates (itself included)
+    overflow by exactly one, ends in the brute-force neighbour sets."""
+    rng = np.random.default_rng(5)
+    h = 0.1
+    points = rng.uniform(0.0, 0.4, size=(400, 3))
+    grid = NeighbourGrid.covering([0, 0, 0], [0.4, 0.4, 0.4], h)
+    expected = brute_force_pairs(points, h)
+    counts = np.bincount([i for i, _ in expected], minlength=len(points))
+    for width in range(1, int(counts.max()) + 3):
+        assert grid_pairs(points, grid, h, width) == expected, width
 
 
 def test_sort_orders_particles_by_cell():

@@ -149,14 +149,14 @@ def find_neighbours(position, cell, dims, target_position, target_cell_start, ra
                             row[min(k, last)] = begin + m
                             k += 1
                     begin = stop
-        if exclude_self:  # i is its own candidate: drop it from the row
+        if exclude_self and k <= width:  # i is its own candidate: drop it from the row
             m = 0
-            while m < min(k, width) and row[m] != i:
+            while m < k and row[m] != i:
                 m += 1
-            for n in range(m + 1, min(k, width)):
+            for n in range(m + 1, k):
                 row[n - 1] = row[n]
             k -= 1
-        count[i] = k
+        count[i] = k  # > width: the row overflowed (the caller widens the rows and searches again)
 
 
 class NeighbourList:
@@ -254,10 +254,10 @@ class NeighbourSearch:
                                                        self._reference.nbytes)
 
 
-def neighbour_pairs(position, cell, cell_start, dims, radius):
+def neighbour_pairs(position, cell, cell_start, dims, radius, width=40):
     """All ordered pairs (i, j), j != i, |x_i - x_j| < radius (positions sorted by cell), as a (P, 2)
-    array: the neighbour list flattened, for tests and tools."""
-    found = NeighbourList().find(position, cell, dims, position, cell_start, radius, True)
+    array: the neighbour list (rows starting `width` wide) flattened, for tests and tools."""
+    found = NeighbourList(width).find(position, cell, dims, position, cell_start, radius, True)
     filled = np.arange(found.width)[None, :] < found.count[:, None]
     rows = np.nonzero(filled)[0]
     return np.stack([rows, found.index[filled].astype(np.int64)], axis=1)
