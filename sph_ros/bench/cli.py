@@ -13,6 +13,14 @@ def speed(arguments):
     cases = SPEED_CASES if arguments.scene is None else [(arguments.scene, arguments.scene, {})]
     if getattr(arguments, "terms", False):
         cases = TERM_CASES
+    elif arguments.case:
+        known = {label for label, _, _ in SPEED_CASES}
+        unknown = [c for c in arguments.case if c not in known]
+        if unknown:
+            print(f"bench speed: unknown case {unknown[0]!r}; cases: {', '.join(sorted(known))}",
+                  file=sys.stderr)
+            return 2
+        cases = [c for c in SPEED_CASES if c[0] in arguments.case]
     elif arguments.quick:
         cases = cases[:2]
     results = []
@@ -150,6 +158,8 @@ def main(argv=None):
     speed_parser.add_argument("--scene", help="only this scene (a preset name or YAML path)")
     speed_parser.add_argument("--seconds", type=float, default=3.0, help="wall seconds per case (default 3)")
     speed_parser.add_argument("--quick", action="store_true", help="only the first two cases")
+    speed_parser.add_argument("--case", action="append", metavar="LABEL",
+                              help="only this case of the list (repeatable), e.g. --case 1M")
     speed_parser.add_argument("--terms", action="store_true",
                               help="the 10k tank with wcsph/dfsph, one term on or off at a time")
     speed_parser.add_argument("--profile", action="store_true",

@@ -9,17 +9,26 @@ from ..simulation import Simulation
 _TANK_FIELD = {"container.sdf_cell_size": 0.005}
 
 
-# (label, scene, overrides): the default tank, then the tank refined to about 10k, 50k and 200k particles
-def _refined_tank(spacing):
-    """The tank at another particle spacing, its time step scaled with it (the CFL limit ~ h)."""
-    return {"particle_spacing": spacing, "time_step": 0.001 * spacing / 0.01, **_TANK_FIELD}
+# (label, scene, overrides): the default tank, then the tank refined from 12k to 1M particles (spacings
+# that divide the tank's 0.4 x 0.2 x 0.15 m of water, so the wall particles continue the lattice),
+# the 50k tank with each solver, and SPlisHSPlasH's dam break (`--peer` times SPlisHSPlasH itself)
+def _refined_tank(cells_along_x, solver="muller2003"):
+    """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003)
+    scaled with the spacing (the CFL limit ~ h)."""
+    spacing = 0.4 / cells_along_x
+    return {"solver": solver, "particle_spacing": spacing, "time_step": 0.001 * spacing / 0.01,
+            **_TANK_FIELD}
 
 
 SPEED_CASES = [
     ("tank", "tank", _TANK_FIELD),
-    ("10k", "tank", _refined_tank(0.0106)),
-    ("50k", "tank", _refined_tank(0.0062)),
-    ("200k", "tank", _refined_tank(0.0039)),
+    ("12k", "tank", _refined_tank(40)),
+    ("50k", "tank", _refined_tank(64)),
+    ("50k wcsph", "tank", _refined_tank(64, "wcsph")),
+    ("50k dfsph", "tank", _refined_tank(64, "dfsph")),
+    ("166k", "tank", _refined_tank(96)),
+    ("1M", "tank", _refined_tank(176)),
+    ("splash", "splash_dam_break", {}),
 ]
 
 # "Model only what a scene needs": the tank at 10k particles (laminar viscosity off unless said), one
