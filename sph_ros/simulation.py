@@ -142,6 +142,7 @@ class Simulation:
         """Back to the scene's initial particles, gravity and time 0."""
         positions = np.asarray(self.scene.positions, dtype=np.float64)
         self._state = ParticleState(positions, np.zeros_like(positions), self.grid)
+        self.solver.reset()
         self.gravity = self.scene.config["gravity"]
         self.time = 0.0
         self.step_count = 0

@@ -233,3 +233,21 @@ def test_wcsph_with_density_diffusion_holds_a_resting_tank():
         assert np.abs(sim.raw_state.velocity).max() < 0.2 * math.sqrt(9.81 * 0.1)
         errors[delta] = d["density_error_avg"]
     assert errors[0.1] < 0.006 < 0.01 < errors[0.0]
+
+
+@pytest.mark.parametrize("overrides", [{"solver": "muller2003"}, {"solver": "wcsph"},
+                                       {"solver": "wcsph", "density_diffusion": 0.1},
+                                       {"solver": "dfsph"}])
+def test_a_reset_starts_the_run_again_exactly(overrides):
+    """After steps and a reset (what sim_node does at start-up and on ~/reset) the run repeats a
+    fresh simulation's bit for bit: no solver state survives the reset."""
+    used = Simulation.from_scene("dam_break", overrides)
+    used.gravity = (3.0, 0.0, -9.0)
+    for _ in range(15):
+        used.step()
+    used.reset()
+    fresh = Simulation.from_scene("dam_break", overrides)
+    steps = [(used.step(), fresh.step()) for _ in range(15)]
+    assert all(a == b for a, b in steps)
+    assert np.array_equal(used.state.position, fresh.state.position)
+    assert np.array_equal(used.state.velocity, fresh.state.velocity)

@@ -85,6 +85,16 @@ class DFSPH:
         self.fallbacks = 0
         self._akinci_steps = 0
 
+    def reset(self):
+        """Forget the run so far (a new state follows): the next step starts as the first did."""
+        self._arrays = None
+        self.last_dt = None
+        self.step_cap = np.inf
+        self._akinci_steps = 0
+        self.fallbacks = 0
+        self.density_iterations = self.divergence_iterations = 0
+        self.density_error = self.divergence_error = 0.0
+
     def _allocate(self, state):
         n = state.count
         self._arrays = True

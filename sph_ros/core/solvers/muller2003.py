@@ -158,6 +158,10 @@ class Muller2003:
 
     last_dt = None
 
+    def reset(self):
+        """Forget the run so far (a new state follows): the next step starts as the first did."""
+        self.last_dt = None
+
     def time_step(self, state):
         """The fixed step of the seed (s), or the last adaptive step."""
         if self.parameters.time_step_control is None or self.last_dt is None:

@@ -48,6 +48,11 @@ class WCSPH:
         self._shift = np.zeros(3)
         self._rate = None
 
+    def reset(self):
+        """Forget the run so far (a new state follows): the next step starts as the first did."""
+        self.last_dt = None
+        self._rate = None
+
     def time_step(self, state):
         """The last step's dt (s); before the first step, the CFL step of the state at rest."""
         if self.last_dt is None:
