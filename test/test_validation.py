@@ -116,13 +116,17 @@ def test_dfsph_holds_its_tolerance_in_the_dam_break(dam_break):
 # ---- 3. sloshing ----------------------------------------------------------------------------------
 
 def test_dfsph_sloshing_frequency():
-    """Tank L = 0.2 m, still depth 0.1 m, only 10 layers (800 particles): the first mode measured
-    4% above linear theory (the issue's 2% target needs 20 layers, see `bench report`), damping
-    ratio 0.11; the released amplitude is the tilt's projection on the mode (8/pi^2 L/2 tan 4 deg)."""
+    """Tank L = 0.2 m, still depth 0.1 m, only 10 layers (800 particles): the observed (damped)
+    first-mode frequency measured 3.3% above linear theory (the issue's 2% target is not met: see
+    `run_sloshing` and the README), damping ratio 0.11; the released amplitude is the tilt's
+    projection on the mode (8/pi^2 L/2 tan 4 deg). At this resolution no particle leaves the tank
+    and the mirrored-wall solve never falls back (at 20 layers it does, and the run splashes)."""
     r = run_case("sloshing", "dfsph", 10)
     report(r)
     m = r["metrics"]
     assert m["frequency_error"] < 0.06
+    assert m["escaped"] == 0
+    assert m["wall_fallbacks"] == 0
     assert 0.0 < m["damping_ratio"] < 0.2
     assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
     assert m["fit_residual"] < 0.1

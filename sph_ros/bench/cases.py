@@ -295,7 +295,8 @@ def linear_sloshing_frequency(length, depth, mode=1, g=G):
     return math.sqrt(g * k * math.tanh(k * depth))
 
 
-def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.0, periods=4.0):
+def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.0, periods=4.0,
+                 width_spacings=4):
     """The tank `SLOSH_LENGTH` long with still depth `SLOSH_DEPTH`, `resolution` particles per depth,
     is tilted by `tilt_deg` (gravity turned smoothly over `prepare` s, so the surface follows
     quasi-statically) and released (gravity vertical at once). The first mode's free-surface
@@ -303,10 +304,18 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     the fluid's volume on the mode shape cos(k (x + L/2)), k = pi / L: continuous in the particle
     positions, blind to the other modes), is fitted over `periods` periods with a damped cosine: its
     frequency against omega^2 = g k tanh(k h) and its damping ratio. The elevation of a strip L/10
-    wide at that wall is reported too (`wall_strip_amplitude`)."""
+    wide at that wall is reported too (`wall_strip_amplitude`).
+
+    The frequency compared is the observed (damped) one, omega_d = omega sqrt(1 - zeta^2) of the fit
+    (`omega_sim`; the fit's undamped omega is `omega_undamped`): a viscous standing wave oscillates at
+    the inviscid frequency to first order in nu and only decays, at 2 nu k^2 (Lamb, Hydrodynamics,
+    1932, Sec. 348-349), so the undamped omega of the oscillator model would read zeta^2 / 2 high.
+    `escaped` counts the particles outside the tank's cavity at the end and `wall_fallbacks` the
+    dfsph steps whose mirrored-wall solve diverged (`DFSPH.density_solve`): either makes a run suspect.
+    `width_spacings` sets the tank's width (the y-walls, free slip)."""
     length, depth = SLOSH_LENGTH, SLOSH_DEPTH
     s = depth / resolution
-    width = 4 * s
+    width = width_spacings * s
     geometry = {
         "particle_spacing": s,
         "container.size": [length, width, 2 * depth],
@@ -347,13 +356,20 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     run = Run(sim, duration, gravity=gravity, observe=observe).go()
     t, mode, wall = np.array(series).T
     fit = fit_damped_cosine(t, mode, omega)
+    damped = fit["omega"] * math.sqrt(max(1.0 - fit["damping"] ** 2, 0.0))
+    position = sim.raw_state.position
+    outside = ((np.abs(position[0]) > 0.5 * length + 1e-9) | (np.abs(position[1]) > 0.5 * width + 1e-9)
+               | (position[2] < -1e-9))
     metrics = {
-        "frequency_error": abs(fit["omega"] / omega - 1.0),
-        "omega_sim": fit["omega"], "omega_linear": omega,
+        "frequency_error": abs(damped / omega - 1.0),
+        "frequency_error_signed": damped / omega - 1.0,
+        "omega_sim": damped, "omega_undamped": fit["omega"], "omega_linear": omega,
         "damping_ratio": fit["damping"], "amplitude": fit["amplitude"],
         "expected_amplitude": 0.5 * length * math.tan(tilt) * 8.0 / math.pi ** 2,
         "fit_residual": fit["residual"],
         "wall_strip_amplitude": float(0.5 * (wall.max() - wall.min())),
+        "escaped": int(np.count_nonzero(outside)),
+        "wall_fallbacks": int(getattr(sim.solver, "fallbacks", 0)),
     }
     return _result("sloshing", sim, run, s, metrics, metrics["frequency_error"], "frequency_error",
                    overrides)
