@@ -310,7 +310,7 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     (`omega_sim`; the fit's undamped omega is `omega_undamped`): a viscous standing wave oscillates at
     the inviscid frequency to first order in nu and only decays, at 2 nu k^2 (Lamb, Hydrodynamics,
     1932, Sec. 348-349), so the undamped omega of the oscillator model would read zeta^2 / 2 high.
-    `escaped` counts the particles outside the tank's cavity at the end and `wall_fallbacks` the
+    `escaped` counts the particles outside the tank's cavity at the end (by more than s / 10) and `wall_fallbacks` the
     dfsph steps whose mirrored-wall solve diverged (`DFSPH.density_solve`): either makes a run suspect.
     `width_spacings` sets the tank's width (the y-walls, free slip)."""
     length, depth = SLOSH_LENGTH, SLOSH_DEPTH
@@ -358,8 +358,9 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     fit = fit_damped_cosine(t, mode, omega)
     damped = fit["omega"] * math.sqrt(max(1.0 - fit["damping"] ** 2, 0.0))
     position = sim.raw_state.position
-    outside = ((np.abs(position[0]) > 0.5 * length + 1e-9) | (np.abs(position[1]) > 0.5 * width + 1e-9)
-               | (position[2] < -1e-9))
+    slack = 0.1 * s  # as core.boundary.count_outside: a particle pressed onto a wall face is inside
+    outside = ((np.abs(position[0]) > 0.5 * length + slack)
+               | (np.abs(position[1]) > 0.5 * width + slack) | (position[2] < -slack))
     metrics = {
         "frequency_error": abs(damped / omega - 1.0),
         "frequency_error_signed": damped / omega - 1.0,
