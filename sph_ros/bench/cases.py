@@ -309,9 +309,11 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     The frequency compared is the observed (damped) one, omega_d = omega sqrt(1 - zeta^2) of the fit
     (`omega_sim`; the fit's undamped omega is `omega_undamped`): a viscous standing wave oscillates at
     the inviscid frequency to first order in nu and only decays, at 2 nu k^2 (Lamb, Hydrodynamics,
-    1932, Sec. 348; Dias, Dyachenko & Zakharov 2008, arXiv:0704.3352: omega = +-omega_0 - 2 i nu k^2), so the undamped omega of the oscillator model would read zeta^2 / 2 high.
-    `escaped` counts the particles outside the tank's cavity at the end (by more than s / 10) and `wall_fallbacks` the
-    dfsph steps whose mirrored-wall solve diverged (`DFSPH.density_solve`): either makes a run suspect.
+    1932, Sec. 348; Dias, Dyachenko & Zakharov 2008, arXiv:0704.3352: omega = +-omega_0 - 2 i nu
+    k^2), so the undamped omega of the oscillator model would read zeta^2 / 2 high.
+    `escaped` counts the particles outside the tank's cavity at the end (by more than s / 10) and
+    `wall_fallbacks` the dfsph steps whose mirrored-wall solve diverged (`DFSPH.density_solve`):
+    either makes a run suspect.
     `width_spacings` sets the tank's width (the y-walls, free slip)."""
     length, depth = SLOSH_LENGTH, SLOSH_DEPTH
     s = depth / resolution
