@@ -97,7 +97,8 @@ def test_snapshots_hold_time_and_arrays_of_the_same_step(run):
 
 
 def test_statistics_report_the_state():
-    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001})
+    sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
+                                         "time_step": 0.001})
     runner = SolverRunner(sim, real_time_factor=0.0)
     runner.start()
     try:

@@ -46,16 +46,28 @@ def settle(overrides, settle_s=3.0, average_s=1.0, samples=20):
     return sim, start, float(np.mean(bottoms)), float(np.mean(slopes))
 
 
+# The tank with the seed's model (muller2003, no wall particles), weakly compressible at C = 50
+# m^2/s^2, Monaghan's pressure form so that the published pressure is hydrostatic
+SEED_MODEL_TANK = {"solver": "muller2003", "gas_constant": 50.0, "viscosity": 0.002,
+                   "time_step": 0.001, "pressure_gradient": "monaghan"}
+
+
 @pytest.fixture(scope="module")
 def settled_tank():
-    """The default tank, exactly as shipped, settled for 3 s and averaged over 1 s more."""
+    """The default tank, exactly as shipped (dfsph), settled for 3 s and averaged over 1 s more."""
     return settle({})
 
 
 @pytest.fixture(scope="module")
+def settled_monaghan_tank():
+    """The tank with the seed's model and Monaghan's pressure form."""
+    return settle(SEED_MODEL_TANK)
+
+
+@pytest.fixture(scope="module")
 def settled_seed_tank():
-    """The same tank with the seed's own pressure force."""
-    return settle({"pressure_gradient": "muller2003"})
+    """The same with the seed's own pressure force."""
+    return settle({**SEED_MODEL_TANK, "pressure_gradient": "muller2003"})
 
 
 def test_default_tank_has_at_least_8000_particles(settled_tank):
@@ -75,15 +87,30 @@ def test_default_tank_settles(settled_tank):
     assert d["nonfinite_count"] == 0
     # mass: particle count times mass unchanged
     assert sim.particle_count == len(start.position)
-    assert sim.particle_count * sim.scene.config["particle_mass"] == pytest.approx(12.0, rel=1e-12)
+    # 12 kg of water: the cubic spline's mass is rho_0 / lattice sum, 2.8e-5 above rho_0 s^3
+    assert sim.particle_count * sim.scene.config["particle_mass"] == pytest.approx(12.0, rel=1e-4)
 
 
 def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):
-    """The floor carries the fluid's weight: the bottom pressure (the interior profile's fit at z = 0,
-    time-averaged) is within 10% of rho_0 g H, H = mass / (rho_0 floor area) (measured: 0.93); the
-    profile's slope within 20% of -rho_0 g (measured 1.14: the bulk is ~4% denser than rho_0 and the
-    spiky gradient on a near-lattice underestimates grad p; no wall particles in the seed's model)."""
+    """The shipped tank (dfsph, wall particles): the bottom pressure (the interior profile's fit at
+    z = 0, time-averaged) is rho_0 g H within 5%, H = mass / (rho_0 floor area), and the profile's
+    slope -rho_0 g within 10%; its average density error is within 1% (issue 6's bound)."""
     sim, _, bottom, slope = settled_tank
+    config = sim.scene.config
+    assert config["solver"] == "dfsph" and config["boundary"] == "particles"
+    lx, ly = config["container"]["size"][:2]
+    depth = sim.particle_count * config["particle_mass"] / (config["rest_density"] * lx * ly)
+    assert bottom == pytest.approx(config["rest_density"] * G * depth, rel=0.05)
+    assert -slope == pytest.approx(config["rest_density"] * G, rel=0.10)
+    assert sim.diagnostics["density_error_avg"] < 0.01
+
+
+def test_seed_model_tank_bottom_pressure_is_hydrostatic(settled_monaghan_tank):
+    """The seed's model with Monaghan's form: the floor carries the fluid's weight within 10%
+    (measured: 0.93); the profile's slope within 20% of -rho_0 g (measured 1.14: the bulk is ~4%
+    denser than rho_0 and the spiky gradient on a near-lattice underestimates grad p; no wall
+    particles in the seed's model)."""
+    sim, _, bottom, slope = settled_monaghan_tank
     config = sim.scene.config
     assert config["pressure_gradient"] == "monaghan"
     lx, ly = config["container"]["size"][:2]
@@ -92,10 +119,10 @@ def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):
     assert -slope == pytest.approx(config["rest_density"] * G, rel=0.20)
 
 
-def test_seed_pressure_form_doubles_the_resting_pressure(settled_tank, settled_seed_tank):
+def test_seed_pressure_form_doubles_the_resting_pressure(settled_monaghan_tank, settled_seed_tank):
     """The seed's (p_i + p_j)/(2 rho_i rho_j) grad W is grad p / (2 rho) in the bulk: with it the
     resting column's pressure and its gradient are twice those of Monaghan's form (to 5%)."""
-    _, _, bottom, slope = settled_tank
+    _, _, bottom, slope = settled_monaghan_tank
     _, _, seed_bottom, seed_slope = settled_seed_tank
     assert seed_slope / slope == pytest.approx(2.0, rel=0.05)
     assert seed_bottom / bottom == pytest.approx(2.0, rel=0.05)
@@ -109,7 +136,8 @@ def wall_heights(position, lx, band):
 
 
 def test_tilted_gravity_moves_fluid_to_low_side():
-    sim = Simulation.from_scene("tank", {"particle_spacing": 0.015, "time_step": 0.0008})
+    sim = Simulation.from_scene("tank", {**SEED_MODEL_TANK, "particle_spacing": 0.015,
+                                         "time_step": 0.0008})
     sim.advance(1.0)
     before = sim.state.position
     tilt = math.radians(20.0)
@@ -147,7 +175,7 @@ def run_steps(threads, steps=60):
     previous = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:
-        sim = Simulation.from_scene("tank", {"particle_spacing": 0.015})
+        sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
         for _ in range(steps):
             sim.step()
         return sim.state

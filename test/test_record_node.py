@@ -314,23 +314,23 @@ def test_resimulation_with_another_time_step_writes_a_new_bag(run):
 
     output = run["folder"] / "finer"
     result = subprocess.run([sys.executable, "-m", "sph_ros.nodes.replay", str(run["bag"]),
-                             "--resimulate", "--set", "time_step=0.0005", "--output", str(output)],
+                             "--resimulate", "--set", "time_step_max=0.0025", "--output", str(output)],
                             env=ros_environment(DOMAIN), capture_output=True, text=True,
                             timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "overrides {'time_step': 0.0005}" in result.stdout
+    assert "overrides {'time_step_max': 0.0025}" in result.stdout
     summary = [line for line in result.stdout.splitlines() if "frames compared" in line][0]
     assert "(identical)" not in summary
     recorded, finer = load_particles(run["bag"]), load_particles(output)
     assert finer.data.shape == recorded.data.shape
-    # each frame at the first half-step at or after the recorded simulated time
+    # each frame at the first (at most 2.5 ms) step ending at or after the recorded simulated time
     assert np.all(finer.sim_time_ns >= recorded.sim_time_ns)
-    assert np.all(finer.sim_time_ns - recorded.sim_time_ns < 500_000)
+    assert np.all(finer.sim_time_ns - recorded.sim_time_ns <= 2_500_000)
     assert list(finer.stamp_ns) == list(recorded.stamp_ns)
     with BagReader(output) as reader:
         scene = yaml.safe_load([a for a in reader.attachments()
                                 if a.name == "sph_ros/scene.yaml"][0].data)
-    assert scene["time_step"] == 0.0005
+    assert scene["time_step_max"] == 0.0025
 
 
 def test_the_python_api_loads_frames_with_their_simulated_times(run):
@@ -346,9 +346,9 @@ def test_the_python_api_loads_frames_with_their_simulated_times(run):
     for index in (0, len(clouds) - 1):
         np.testing.assert_array_equal(frames.field("z")[index],
                                       np.frombuffer(bytes(clouds[index].data), "<f4")[2::8])
-    # the tilt moved the centre of mass to +y before the reset
+    # the tilt moved the centre of mass to +y before the reset (dfsph tank: 4.9 mm in 0.2 s)
     before_reset = np.argmax(np.diff(frames.sim_time_ns) < 0)
-    assert frames.position[before_reset, :, 1].mean() > frames.position[0, :, 1].mean() + 0.005
+    assert frames.position[before_reset, :, 1].mean() > frames.position[0, :, 1].mean() + 0.003
 
 
 def test_a_bag_started_mid_run_begins_with_the_inputs_since_the_reset(run):

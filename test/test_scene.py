@@ -70,7 +70,8 @@ def test_tank_fills_the_floor_half_full(scenes):
     p = scenes["tank"].positions
     np.testing.assert_allclose(p.min(axis=0), [-0.195, -0.095, 0.005], atol=1e-12)
     np.testing.assert_allclose(p.max(axis=0), [0.195, 0.095, 0.145], atol=1e-12)
-    assert scenes["tank"].config["particle_mass"] == pytest.approx(1000 * 0.01 ** 3)
+    # rho_0 / (the cubic spline's lattice sum), 2.8e-5 above rho_0 s^3
+    assert scenes["tank"].config["particle_mass"] == pytest.approx(1000 * 0.01 ** 3, rel=1e-4)
     assert scenes["tank"].config["effective_radius"] == pytest.approx(0.02)
 
 
@@ -139,7 +140,7 @@ def test_resolved_config_has_every_key(scenes):
     assert set(config["terms"]) == {"pressure", "viscosity", "gravity"}
     assert all(v is not None for v in config.values())
     assert all(v is not None for k, v in config["container"].items())
-    assert config["solver"] == "muller2003" and config["max_particles"] == 2_000_000
+    assert config["solver"] == "dfsph" and config["max_particles"] == 2_000_000
     assert config["clamp_negative_pressure"] is False
     assert config["container"]["sdf_cell_size"] == pytest.approx(0.005)
     assert config["container"]["headroom"] == pytest.approx(0.5 * 0.31)
@@ -166,7 +167,7 @@ def test_overrides():
                                  "fluid[0].box.max": [0.2, 0.1, 0.1]})
     assert scene.positions.shape == (20 * 10 * 5, 3)
     assert scene.config["effective_radius"] == pytest.approx(0.04)
-    assert scene.config["particle_mass"] == pytest.approx(1000 * 0.02 ** 3)
+    assert scene.config["particle_mass"] == pytest.approx(1000 * 0.02 ** 3, rel=1e-4)
     assert scene.config["terms"] == {"pressure": True, "viscosity": False, "gravity": True}
     assert load_scene("tank", {"container.headroom": 0.05})["container"]["headroom"] == 0.05
 

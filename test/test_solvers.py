@@ -179,9 +179,11 @@ def test_scene_keys_of_the_solvers():
     config = load_scene("tank", {"solver": "dfsph"})
     assert (config["kernel"], config["boundary"], config["adaptive_time_step"]) == ("cubic_spline", "particles", True)
     assert config["particle_mass"] == pytest.approx(1000.0 * 0.01**3 / 0.9999724660910423, rel=1e-12)
-    assert load_scene("tank")["boundary"] == "collision"  # the seed's model as it is
+    assert load_scene("tank")["boundary"] == "particles"  # the shipped tank: dfsph
+    seed = {"solver": "muller2003"}
+    assert load_scene("tank", seed)["boundary"] == "collision"  # the seed's model as it is
     with pytest.raises(SceneError, match="boundary"):
-        load_scene("tank", {"boundary": "particles"})  # solver muller2003
+        load_scene("tank", {**seed, "boundary": "particles"})
     with pytest.raises(SceneError, match="density_diffusion"):
         load_scene("tank", {"solver": "dfsph", "density_diffusion": 0.1})
     with pytest.raises(SceneError, match="time_step"):

@@ -8,13 +8,20 @@ fluid:
   - box: {min: [-0.2, -0.1, 0.0], max: [0.2, 0.1, 0.15]}   # the whole floor, 0.15 m deep
 particle_spacing: 0.01          # -> 40 x 20 x 15 = 12000 particles
 rest_density: 1000.0
-gas_constant: 50.0
-# An artificially high kinematic viscosity (water: 1e-6 m^2/s) for a stable, calm interactive fluid.
-viscosity: 0.002
-time_step: 0.001               # CFL: 0.4 h / sqrt(C) = 1.1 ms
+# No laminar viscosity: dfsph's artificial viscosity (alpha 0.1, the default) keeps it calm. (With
+# viscosity 0.002 the measured compression was 0.5%, five times the solve's tolerance: open.)
+viscosity: 0.0
 gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
-# The seed's pressure force carries half the pressure gradient (a resting column holds 2 rho g H);
-# Monaghan's form gives the hydrostatic pressure rho g H that a pressure sensor would read.
+# dfsph keeps the density within 1% (compression 0.1%, its tolerance) at 5 ms steps. Measured on
+# this tank (bench speed, 2 cores): about the real-time factor of the seed's muller2003 at its 1 ms
+# step, whose weakly compressible fluid is 1.9% off the rest density (scene key solver: muller2003
+# with gas_constant: 50, time_step: 0.001, pressure_gradient: monaghan gives that model).
+solver: dfsph
+force_factor: 0.25              # 0.25 sqrt(h / g) = 11 ms: the 5 ms cap (time_step_max) binds at rest
+# The seed's model, for `solver: muller2003`: C = 50 m^2/s^2 (sound speed 7 m/s), a fixed 1 ms step
+# (CFL: 0.4 h / sqrt(C) = 1.1 ms), and Monaghan's pressure form (see the README's finding).
+gas_constant: 50.0
+time_step: 0.001
 pressure_gradient: monaghan
