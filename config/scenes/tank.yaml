@@ -21,7 +21,8 @@ friction: 0.0
 solver: dfsph
 force_factor: 0.25              # 0.25 sqrt(h / g) = 11 ms: the 5 ms cap (time_step_max) binds at rest
 # The seed's model, for `solver: muller2003`: C = 50 m^2/s^2 (sound speed 7 m/s), a fixed 1 ms step
-# (CFL: 0.4 h / sqrt(C) = 1.1 ms), and Monaghan's pressure form (see the README's finding).
+# (CFL: 0.4 h / sqrt(C) = 1.1 ms), and Monaghan's pressure form (see the README's finding); it also
+# needs `viscosity: 0.002` (an artificially high kinematic viscosity: without it, it blows up).
 gas_constant: 50.0
 time_step: 0.001
 pressure_gradient: monaghan

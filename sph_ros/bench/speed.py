@@ -16,8 +16,10 @@ def _refined_tank(cells_along_x, solver="muller2003"):
     """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003)
     scaled with the spacing (the CFL limit ~ h)."""
     spacing = 0.4 / cells_along_x
-    return {"solver": solver, "particle_spacing": spacing, "time_step": 0.001 * spacing / 0.01,
-            **_TANK_FIELD}
+    overrides = {"solver": solver, "particle_spacing": spacing, **_TANK_FIELD}
+    if solver == "muller2003":  # the tank's seed-model settings (config/scenes/tank.yaml)
+        overrides.update(time_step=0.001 * spacing / 0.01, viscosity=0.002)
+    return overrides
 
 
 SPEED_CASES = [
@@ -31,9 +33,9 @@ SPEED_CASES = [
     ("splash", "splash_dam_break", {}),
 ]
 
-# "Model only what a scene needs": the tank at 10k particles (laminar viscosity off unless said), one
+# "Model only what a scene needs": the tank (12k particles) (laminar viscosity off unless said), one
 # term on or off at a time (`bench speed --terms`); a term that is off is not computed.
-_BASE = {"particle_spacing": 0.0106, "viscosity": 0.0, **_TANK_FIELD}
+_BASE = {"particle_spacing": 0.01, "viscosity": 0.0, **_TANK_FIELD}
 TERM_CASES = [
     ("wcsph", "tank", {"solver": "wcsph", **_BASE}),
     ("wcsph -AV", "tank", {"solver": "wcsph", **_BASE, "artificial_viscosity": 0.0}),
