@@ -1,8 +1,9 @@
-"""Uniform neighbour grid with cell size h: counting sort of particles by cell (replacing the seed's
-O(n^2) neighbour map) and the cell-row iteration every SPH pass uses.
+"""Neighbour search: a uniform grid with cells as wide as the search radius (h, plus the Verlet skin
+if any), a counting sort of the particles by cell (replacing the seed's O(n^2) neighbour map), and the
+neighbour lists built from it once per step, which every SPH pass then reads.
 
 Cells are numbered x fastest, so the three cells (cx-1..cx+1, cy, cz) of a row are consecutive and
-their particles form ONE contiguous index range after sorting: a particle's neighbours are 9 ranges.
+their particles form ONE contiguous index range after sorting: a particle's candidates are 9 ranges.
 Positions are structure-of-arrays, shape (3, N), metres.
 """
 import numba as nb

@@ -5,8 +5,9 @@ every pair closer than h, perhaps a few beyond, so each pass still tests r < h) 
 terms of `terms.py`.
 
 Arrays: fluid position/velocity/acceleration (3, N), scalars (N,); boundary position (3, M), volume
-V_b (M,), cell_start (cells + 1). All fluid particles have the same mass m, so the fluid volume is
-V = m / rho_0. Each particle's sums run in a fixed order, so results do not depend on thread counts.
+V_b (M,); lists index (N, width) int32 with count (N,). All fluid particles have the same mass m, so
+the fluid volume is V = m / rho_0. Each particle's sums run in a fixed order, so results do not depend
+on thread counts.
 """
 import math
 
