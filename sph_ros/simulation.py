@@ -111,6 +111,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             density_tolerance=settings["density_tolerance"],
             divergence_tolerance=settings["divergence_tolerance"],
             min_iterations=settings["min_iterations"], max_iterations=settings["max_iterations"],
+            min_divergence_iterations=settings["min_divergence_iterations"],
             divergence_solver=settings["divergence_solver"], warm_start=settings["warm_start"],
             pressure_enabled=terms["pressure"],
             time_step=time_step_control(config, 0.0, viscosity), gradient_norm=gradient_norm(config),

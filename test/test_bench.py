@@ -80,4 +80,5 @@ def test_speed_json_and_profile(capsys):
     assert cli.main(["speed", "--json", "--scene", "splash_dam_break", "--seconds", "0.2"]) == 0
     (splash,) = json.loads(capsys.readouterr().out)["cases"]
     assert splash["solver"] == "dfsph" and splash["particles"] == 6859
-    assert splash["density_iterations"] >= 2 and splash["divergence_iterations"] >= 2
+    # SPlisHSPlasH's minimums: 2 density iterations, 1 divergence iteration
+    assert splash["density_iterations"] >= 2 and splash["divergence_iterations"] >= 1

@@ -253,3 +253,15 @@ def test_a_reset_starts_the_run_again_exactly(overrides):
     assert all(a == b for a, b in steps)
     assert np.array_equal(used.state.position, fresh.state.position)
     assert np.array_equal(used.state.velocity, fresh.state.velocity)
+
+
+def test_divergence_solve_has_its_own_minimum():
+    """dfsph.min_divergence_iterations bounds the divergence-free solve alone (SPlisHSPlasH runs at
+    least 1 there and min_iterations in the constant-density solve)."""
+    sim = Simulation.from_scene("dam_break", {"solver": "dfsph", "dfsph.min_iterations": 3,
+                                              "dfsph.min_divergence_iterations": 1,
+                                              "dfsph.divergence_tolerance": 1.0})
+    for _ in range(3):
+        sim.step()
+    assert sim.diagnostics["divergence_iterations"] == 1
+    assert sim.diagnostics["density_iterations"] >= 3

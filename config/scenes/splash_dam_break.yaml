@@ -5,7 +5,8 @@
 #  - particle radius 0.025 m -> spacing 0.05 m, support 4 radii = 0.1 m (effective_radius 2 spacings);
 #  - its fluid block fills 19 x 19 x 19 = 6859 particles, 0.05 m from the floor and the x = -2 wall;
 #  - DFSPH: maxError 0.05 % and maxErrorV 0.1 % (average density and divergence errors), 2 to 100
-#    iterations, divergence solver on;
+#    iterations of the density solve, 1 to 100 of the divergence solve (its TimeStepDFSPH.cpp runs at
+#    least 1 divergence iteration whatever minIterations says), divergence solver on;
 #  - "Standard" viscosity 0.01 m^2/s (our laminar viscosity is the same model), no artificial viscosity;
 #  - cflMethod 1 with cflFactor 1: dt = 0.4 (2 r) / v_max = 0.2 h / v_max, capped at 5 ms.
 # Walls: SPlisHSPlasH uses volume maps; here the default wall particles.
@@ -28,4 +29,5 @@ dfsph:
   density_tolerance: 0.0005
   divergence_tolerance: 0.001
   min_iterations: 2
+  min_divergence_iterations: 1
   max_iterations: 100

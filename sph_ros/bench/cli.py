@@ -25,8 +25,10 @@ def speed(arguments):
         cases = cases[:2]
     results = []
     for label, scene, overrides in cases:
+        # side by side with SPlisHSPlasH: the same simulated seconds from the same start
+        window = arguments.peer_seconds if arguments.peer and scene == "splash_dam_break" else None
         result = measure_speed(scene, overrides, min_seconds=arguments.seconds,
-                               profile=arguments.profile)
+                               profile=arguments.profile, sim_seconds=window)
         result["case"] = label
         results.append(result)
         if not arguments.json:
@@ -169,7 +171,8 @@ def main(argv=None):
                               help="also time SPlisHSPlasH's DamBreakModel with ../shared/peers (after "
                                    "ours, in the same run; use with --scene splash_dam_break)")
     speed_parser.add_argument("--peer-seconds", type=float, default=1.0,
-                              help="simulated seconds of the peer run (default 1)")
+                              help="simulated seconds of the peer run, and of ours on "
+                                   "splash_dam_break with --peer (default 1)")
     speed_parser.set_defaults(run=speed)
 
     def common(sub):

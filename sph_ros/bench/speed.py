@@ -48,9 +48,9 @@ TERM_CASES = [
 ]
 
 
-def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10, profile=False):
+def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10, profile=False, sim_seconds=None):
     """Build `scene`, time its first step (JIT compile or cache load) apart, then step for at least
-    `min_seconds` of wall time. Returns a dict of the issue-2 keys plus scene, rtf, the density error
+    `min_seconds` of wall time (with `sim_seconds`: until that much simulated time instead). Returns a dict of the issue-2 keys plus scene, rtf, the density error
     averaged over the run (sampled every 10 steps, outside the timing), dfsph's iterations per step,
     the process's peak memory so far, and with `profile` the per-pass breakdown (bench/profile.py)."""
     overrides = dict(overrides)
@@ -67,7 +67,12 @@ def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10, profile=False
     compressions = []
     iterations = [0, 0]
     solver = sim.solver
-    while steps < min_steps or wall_s < min_seconds:
+    def more():
+        if sim_seconds is not None:
+            return sim.time - sim_start < sim_seconds
+        return steps < min_steps or wall_s < min_seconds
+
+    while more():
         started = time.perf_counter()
         sim.step()
         wall_s += time.perf_counter() - started

@@ -390,7 +390,10 @@ _ALL = (
     Key("dfsph.divergence_tolerance", "float", 0.01, minimum=0.0, exclusive_minimum=True,
         description="Divergence-free solve: iterate until the average compression rate times dt, "
                     "dt (D rho / D t) / rho_0, is at most this (relative, per step)."),
-    Key("dfsph.min_iterations", "int", 2, minimum=1, description="Fewest iterations of each solve."),
+    Key("dfsph.min_iterations", "int", 2, minimum=1,
+        description="Fewest iterations of the constant-density solve."),
+    Key("dfsph.min_divergence_iterations", "int", 2, minimum=1,
+        description="Fewest iterations of the divergence-free solve (SPlisHSPlasH 2.19: 1)."),
     Key("dfsph.max_iterations", "int", 100, minimum=1, description="Most iterations of each solve."),
     Key("dfsph.divergence_solver", "bool", True,
         description="Run the divergence-free solve (off: constant-density solve only)."),

@@ -47,7 +47,7 @@ class DFSPHParameters:
     speed_of_sound: float  # only for the artificial viscosity's scale
     density_tolerance: float  # average (rho* - rho_0) / rho_0
     divergence_tolerance: float  # average dt D rho / Dt / rho_0
-    min_iterations: int
+    min_iterations: int  # of the constant-density solve
     max_iterations: int
     divergence_solver: bool
     warm_start: bool
@@ -58,6 +58,7 @@ class DFSPHParameters:
     # motion does not change: the density constraint sets it)
     gradient_norm: float = 1.0
     neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
+    min_divergence_iterations: int = 2
 
 
 class DFSPH:
@@ -295,7 +296,7 @@ class DFSPH:
                                           dt, self.stiffness, self.error)
         error = dt * mean(self.error)
         iterations = 0
-        while (error > p.divergence_tolerance or iterations < p.min_iterations) and \
+        while (error > p.divergence_tolerance or iterations < p.min_divergence_iterations) and \
                 iterations < p.max_iterations:
             self._apply(state, self.stiffness, total, dt)
             self._rate(state)
