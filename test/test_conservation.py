@@ -21,8 +21,8 @@ def test_pressure_and_viscosity_forces_sum_to_zero(monaghan):
     velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, n)))
     density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
     # lists reaching beyond h (a Verlet skin), which the passes must cut at h
-    found = NeighbourList().find(position, sorter.sorted_cell, grid.dims, position, sorter.cell_start,
-                                 1.2 * h, True)
+    found = NeighbourList().find_mutual(position, sorter.sorted_cell, grid.dims, sorter.cell_start,
+                                        1.2 * h)
     density_and_pressure(position, found.index, found.count, mass, h, rest_density, 50.0, False,
                          density, pressure)
     assert pressure.min() < 0 < pressure.max()  # both signs occur, so nothing cancels trivially

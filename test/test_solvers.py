@@ -118,8 +118,8 @@ def test_wcsph_forces_conserve_momentum(kind):
     sorter.sort(position)
     position = np.ascontiguousarray(position[:, sorter.order])
     velocity = np.ascontiguousarray(velocity[:, sorter.order])
-    found = NeighbourList().find(position, sorter.sorted_cell, grid.dims, position, sorter.cell_start,
-                                 1.2 * h, True)
+    found = NeighbourList().find_mutual(position, sorter.sorted_cell, grid.dims, sorter.cell_start,
+                                        1.2 * h)
     lists = found.index, found.count
     empty = np.zeros((3, 0)), np.zeros(0), np.zeros((0, 1), dtype=np.int32), np.zeros(0, dtype=np.int32)
     passes.density_summation(position, *lists, *empty, False, mass, rho0, kind, h, density)

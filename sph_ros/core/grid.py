@@ -108,56 +108,104 @@ def row_range(cell_start, dims, cx, cy, cz, dy, dz):
 _CHUNK = 256  # candidates measured per vectorised block (a row of 3 cells holds about 24)
 
 
-@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def find_neighbours(position, cell, dims, target_position, target_cell_start, radius, exclude_self,
-                    index, count):
-    """For each particle i of `position` (3, N, cell-sorted with cells `cell`), the slots j of the
-    targets (3, M, cell-sorted with `target_cell_start`) with |x_i - x_j| < radius, in slot order:
-    index[i, :count[i]] (j != i if `exclude_self`, for a list of the particles themselves). Rows hold
-    at most index.shape[1]; count[i] is the full number, so a caller sees when rows must grow.
+@nb.njit(inline="always", cache=True)
+def _append_close(xi, yi, zi, tx, ty, tz, begin, end, r2max, distance2, row, k):
+    """Append the slots j in [begin, end) with |x_i - x_j|^2 < r2max to `row` from position k (rows
+    overflowing keep counting, writing their last slot); returns the new k. The distances are computed
+    in blocks first (a loop the compiler vectorises) and then compacted: 1.4x faster than testing each
+    candidate as it is computed (measured, 50k)."""
+    last = row.shape[0] - 1
+    while begin < end:
+        stop = min(begin + _CHUNK, end)
+        xs = tx[begin:stop]
+        ys = ty[begin:stop]
+        zs = tz[begin:stop]
+        for m in range(xs.shape[0]):
+            rx = xi - xs[m]
+            ry = yi - ys[m]
+            rz = zi - zs[m]
+            distance2[m] = rx * rx + ry * ry + rz * rz
+        for m in range(xs.shape[0]):
+            if distance2[m] < r2max:
+                row[min(k, last)] = begin + m
+                k += 1
+        begin = stop
+    return k
 
-    Each cell row's distances are computed in blocks first (a loop the compiler vectorises) and
-    then compacted: 1.4x faster than testing each candidate as it is computed (measured, 50k)."""
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def find_neighbours(position, cell, dims, target_position, target_cell_start, radius, index, count):
+    """For each particle i of `position` (3, N, cell-sorted with cells `cell`), the slots j of the
+    targets (3, M, cell-sorted on the same grid with `target_cell_start`) with |x_i - x_j| < radius,
+    in slot order: index[i, :count[i]]. Rows hold at most index.shape[1]; count[i] is the full
+    number, so a caller sees when rows must grow."""
     r2max = radius * radius
-    width = index.shape[1]
-    last = width - 1
     tx = target_position[0]
     ty = target_position[1]
     tz = target_position[2]
     for i in nb.prange(position.shape[1]):
         distance2 = np.empty(_CHUNK)
-        row = index[i]
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
         cx, cy, cz = cell_coordinates(cell[i], dims)
         k = 0
         for dz in range(-1, 2):
             for dy in range(-1, 2):
                 begin, end = row_range(target_cell_start, dims, cx, cy, cz, dy, dz)
-                while begin < end:
-                    stop = min(begin + _CHUNK, end)
-                    xs = tx[begin:stop]
-                    ys = ty[begin:stop]
-                    zs = tz[begin:stop]
-                    for m in range(xs.shape[0]):
-                        rx = xi - xs[m]
-                        ry = yi - ys[m]
-                        rz = zi - zs[m]
-                        distance2[m] = rx * rx + ry * ry + rz * rz
-                    for m in range(xs.shape[0]):
-                        if distance2[m] < r2max:
-                            row[min(k, last)] = begin + m
-                            k += 1
-                    begin = stop
-        if exclude_self and k <= width:  # i is its own candidate: drop it from the row
-            m = 0
-            while m < k and row[m] != i:
-                m += 1
-            for n in range(m + 1, k):
-                row[n - 1] = row[n]
-            k -= 1
-        count[i] = k  # > width: the row overflowed (the caller widens the rows and searches again)
+                k = _append_close(position[0, i], position[1, i], position[2, i], tx, ty, tz, begin,
+                                  end, r2max, distance2, index[i], k)
+        count[i] = k
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def find_forward_neighbours(position, cell, dims, cell_start, radius, index, count):
+    """Half of the particles' list of each other: for particle i only the slots j > i closer than
+    `radius`, so each pair is found once. With cells numbered x fastest these are the rows
+    (dy, dz) = (1, 0), (-1..1, 1), whole, and the slots after i in its own row (0, 0): 4.5 of the 9
+    rows. index[i, :count[i]] as in `find_neighbours`."""
+    r2max = radius * radius
+    tx = position[0]
+    ty = position[1]
+    tz = position[2]
+    for i in nb.prange(position.shape[1]):
+        distance2 = np.empty(_CHUNK)
+        cx, cy, cz = cell_coordinates(cell[i], dims)
+        begin, end = row_range(cell_start, dims, cx, cy, cz, 0, 0)
+        k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, i + 1, end, r2max, distance2, index[i], 0)
+        for r in range(4):
+            dy, dz = (1, 0) if r == 0 else (r - 2, 1)
+            begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
+            k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, begin, end, r2max, distance2, index[i], k)
+        count[i] = k
+
+
+@nb.njit(cache=True, nogil=True)
+def count_backward(forward, forward_count, backward_count):
+    """backward_count[j] = how many i < j list j forward (serial, hence deterministic)."""
+    backward_count[:] = 0
+    for i in range(forward_count.shape[0]):
+        for k in range(forward_count[i]):
+            backward_count[forward[i, k]] += 1
+
+
+@nb.njit(cache=True, nogil=True)
+def write_backward(forward, forward_count, index, fill):
+    """index[j, :] starts with the i < j that list j forward, ascending (serial: rows of different j
+    are written by the same i)."""
+    fill[:] = 0
+    for i in range(forward_count.shape[0]):
+        for k in range(forward_count[i]):
+            j = forward[i, k]
+            index[j, fill[j]] = i
+            fill[j] += 1
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def append_forward(forward, forward_count, backward_count, index, count):
+    """Complete each row: after its backward_count[i] slots < i, the forward slots > i."""
+    for i in nb.prange(forward_count.shape[0]):
+        base = backward_count[i]
+        for k in range(forward_count[i]):
+            index[i, base + k] = forward[i, k]
+        count[i] = base + forward_count[i]
 
 
 class NeighbourList:
@@ -170,28 +218,57 @@ class NeighbourList:
         self.width = int(width)
         self.index = np.zeros((0, self.width), dtype=np.int32)
         self.count = np.zeros(0, dtype=np.int32)
+        self._forward = None
 
     def _reserve(self, n):
         if self.index.shape != (n, self.width):
             self.index = np.zeros((n, self.width), dtype=np.int32)
             self.count = np.zeros(n, dtype=np.int32)
 
-    def find(self, position, cell, dims, target_position, target_cell_start, radius, exclude_self):
-        """Fill the list for `position` against the targets (see `find_neighbours`); returns self."""
+    def find(self, position, cell, dims, target_position, target_cell_start, radius):
+        """Fill the list for `position` against other targets (see `find_neighbours`); returns self."""
         n = position.shape[1]
         self._reserve(n)
         while True:
             find_neighbours(position, cell, dims, target_position, target_cell_start, radius,
-                            exclude_self, self.index, self.count)
+                            self.index, self.count)
             widest = int(self.count.max()) if n else 0
             if widest <= self.width:
                 return self
             self.width = widest + 8  # a little room, since a rebuild costs a second search
             self._reserve(n)
 
+    def find_mutual(self, position, cell, dims, cell_start, radius):
+        """Fill the list of the particles' neighbours among themselves (j != i, slot order), finding
+        each pair once (`find_forward_neighbours`) and writing it into both rows: measured at 50k,
+        25% faster on 2 threads than searching all 9 rows per particle. Returns self."""
+        n = position.shape[1]
+        if self._forward is None or self._forward.count.shape[0] != n:
+            self._forward = NeighbourList(max(self.width // 2 + 8, 16))
+            self._backward = np.zeros(n, dtype=np.int32)
+        forward = self._forward
+        forward._reserve(n)
+        while True:
+            find_forward_neighbours(position, cell, dims, cell_start, radius, forward.index,
+                                    forward.count)
+            widest = int(forward.count.max()) if n else 0
+            if widest <= forward.width:
+                break
+            forward.width = widest + 8
+            forward._reserve(n)
+        count_backward(forward.index, forward.count, self._backward)
+        widest = int((self._backward + forward.count).max()) if n else 0
+        if widest > self.width:
+            self.width = widest + 8
+        self._reserve(n)
+        write_backward(forward.index, forward.count, self.index, self.count)
+        append_forward(forward.index, forward.count, self._backward, self.index, self.count)
+        return self
+
     @property
     def nbytes(self):
-        return self.index.nbytes + self.count.nbytes
+        extra = 0 if self._forward is None else self._forward.nbytes + self._backward.nbytes
+        return self.index.nbytes + self.count.nbytes + extra
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -236,12 +313,10 @@ class NeighbourSearch:
         radius = (self.support + self.skin) * (1.0 + 1e-9)
         if radius > sorter.grid.cell_size * (1.0 + 1e-6):
             raise ValueError(f"neighbour radius {radius} m exceeds the grid cell {sorter.grid.cell_size} m")
-        self.fluid.find(state.position, sorter.sorted_cell, dims, state.position, sorter.cell_start,
-                        radius, True)
+        self.fluid.find_mutual(state.position, sorter.sorted_cell, dims, sorter.cell_start, radius)
         b = self.boundary
         if b is not None and b.contributes:
-            self.wall.find(state.position, sorter.sorted_cell, dims, b.position, b.cell_start, radius,
-                           False)
+            self.wall.find(state.position, sorter.sorted_cell, dims, b.position, b.cell_start, radius)
         if self._reference is None or self._reference.shape != state.position.shape:
             self._reference = np.empty_like(state.position)
         self._reference[:] = state.position
@@ -258,7 +333,7 @@ class NeighbourSearch:
 def neighbour_pairs(position, cell, cell_start, dims, radius, width=40):
     """All ordered pairs (i, j), j != i, |x_i - x_j| < radius (positions sorted by cell), as a (P, 2)
     array: the neighbour list (rows starting `width` wide) flattened, for tests and tools."""
-    found = NeighbourList(width).find(position, cell, dims, position, cell_start, radius, True)
+    found = NeighbourList(width).find_mutual(position, cell, dims, cell_start, radius)
     filled = np.arange(found.width)[None, :] < found.count[:, None]
     rows = np.nonzero(filled)[0]
     return np.stack([rows, found.index[filled].astype(np.int64)], axis=1)
