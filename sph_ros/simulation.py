@@ -100,7 +100,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             density_diffusion=config["density_diffusion"], pressure_enabled=terms["pressure"],
             time_step=time_step_control(config, config["speed_of_sound"], viscosity),
             gradient_correction=1.0 / gradient_norm(config), neighbour_skin=config["neighbour_skin"])
-        return WCSPH(parameters, boundary, grid)
+        return WCSPH(parameters, boundary)
     if config["solver"] == "dfsph":
         settings = config["dfsph"]
         parameters = DFSPHParameters(
@@ -116,7 +116,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             pressure_enabled=terms["pressure"],
             time_step=time_step_control(config, 0.0, viscosity), gradient_norm=gradient_norm(config),
             neighbour_skin=config["neighbour_skin"])
-        return DFSPH(parameters, boundary, grid)
+        return DFSPH(parameters, boundary)
     raise ValueError(f"scene key 'solver': unknown solver {config['solver']!r}")
 
 

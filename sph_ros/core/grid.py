@@ -179,11 +179,16 @@ def find_forward_neighbours(position, cell, dims, cell_start, radius, index, cou
 
 @nb.njit(cache=True, nogil=True)
 def count_backward(forward, forward_count, backward_count):
-    """backward_count[j] = how many i < j list j forward (serial, hence deterministic)."""
+    """backward_count[j] = how many i < j list j forward (serial, hence deterministic); returns the
+    widest full row, max_j (backward_count[j] + forward_count[j])."""
     backward_count[:] = 0
     for i in range(forward_count.shape[0]):
         for k in range(forward_count[i]):
             backward_count[forward[i, k]] += 1
+    widest = 0
+    for j in range(forward_count.shape[0]):
+        widest = max(widest, backward_count[j] + forward_count[j])
+    return widest
 
 
 @nb.njit(cache=True, nogil=True)
@@ -256,19 +261,13 @@ class NeighbourList:
                 break
             forward.width = widest + 8
             forward._reserve(n)
-        count_backward(forward.index, forward.count, self._backward)
-        widest = int((self._backward + forward.count).max()) if n else 0
+        widest = count_backward(forward.index, forward.count, self._backward)
         if widest > self.width:
             self.width = widest + 8
         self._reserve(n)
         write_backward(forward.index, forward.count, self.index, self.count)
         append_forward(forward.index, forward.count, self._backward, self.index, self.count)
         return self
-
-    @property
-    def nbytes(self):
-        extra = 0 if self._forward is None else self._forward.nbytes + self._backward.nbytes
-        return self.index.nbytes + self.count.nbytes + extra
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -323,11 +322,6 @@ class NeighbourSearch:
         self._state = state
         self.builds += 1
         return self
-
-    @property
-    def nbytes(self):
-        return self.fluid.nbytes + self.wall.nbytes + (0 if self._reference is None else
-                                                       self._reference.nbytes)
 
 
 def neighbour_pairs(position, cell, cell_start, dims, radius, width=40):

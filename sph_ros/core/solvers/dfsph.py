@@ -66,7 +66,7 @@ class DFSPH:
 
     name = "dfsph"
 
-    def __init__(self, parameters, boundary, grid):
+    def __init__(self, parameters, boundary):
         self.parameters = parameters
         self.boundary = boundary
         self.neighbours = NeighbourSearch(parameters.support,

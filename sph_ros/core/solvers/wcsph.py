@@ -38,7 +38,7 @@ class WCSPH:
 
     name = "wcsph"
 
-    def __init__(self, parameters, boundary, grid):
+    def __init__(self, parameters, boundary):
         self.parameters = parameters
         self.boundary = boundary
         self.neighbours = NeighbourSearch(parameters.support,
