@@ -9,5 +9,7 @@ import os
 # 0.69-0.91, libgomp's default 300000 0.42 / 1.07; beside two busy processes, passive 0.20-0.25 /
 # 0.44-0.58, 3000 spins 0.18 / 0.47, 300000 0.10 / 0.29. Set before the OpenMP runtime starts; a
 # user's own setting (or OMP_WAIT_POLICY) wins.
-if "OMP_WAIT_POLICY" not in os.environ:
-    os.environ.setdefault("GOMP_SPINCOUNT", "3000")
+# OPENMP_DEFAULTS: what this set, which other programs (the SPlisHSPlasH peer) must not inherit.
+OPENMP_DEFAULTS = {}
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    OPENMP_DEFAULTS["GOMP_SPINCOUNT"] = os.environ["GOMP_SPINCOUNT"] = "3000"

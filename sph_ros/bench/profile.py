@@ -22,7 +22,7 @@ PASSES = {
     "forces": [(passes, ("nonpressure_accelerations", "wcsph_accelerations",
                          "dfsph_wall_hydrostatic")),
                (muller2003, ("internal_accelerations",))],
-    "pressure solve": [(passes, ("dfsph_density_rate", "dfsph_apply_stiffness",
+    "pressure solve": [(passes, ("dfsph_jacobi", "dfsph_density_rate", "dfsph_apply_stiffness",
                                  "dfsph_density_stiffness", "dfsph_divergence_stiffness",
                                  "stiffness_pressure"))],
     "integration": [(module, ("kick", "drift", "max_norm", "max_norm_shifted", "max_predicted_speed",

@@ -120,6 +120,8 @@ def peer_splash(seconds=1.0, peers=None, venv=None):
     import subprocess
     from pathlib import Path
 
+    from .. import OPENMP_DEFAULTS
+
     peers = Path(peers or os.environ.get("SPH_PEERS",
                                          Path(__file__).resolve().parents[2].parent / "shared" / "peers"))
     script = peers / "splash_dambreak.py"
@@ -130,9 +132,12 @@ def peer_splash(seconds=1.0, peers=None, venv=None):
     if setup.returncode != 0:
         raise RuntimeError(f"{peers / 'setup_splash.sh'} failed: {setup.stderr.strip()[-500:]}")
     python = Path(setup.stdout.strip().splitlines()[-1]) / "bin" / "python"
+    # the peer's OpenMP waits as it would on its own (before this, it inherited our passive waiting)
+    environment = {k: v for k, v in os.environ.items() if k not in OPENMP_DEFAULTS}
     result = None
     for _ in range(2):
-        run = subprocess.run([str(python), str(script), str(seconds)], capture_output=True, text=True)
+        run = subprocess.run([str(python), str(script), str(seconds)], capture_output=True, text=True,
+                             env=environment)
         if run.returncode != 0:
             raise RuntimeError(f"{script} failed: {run.stderr.strip()[-500:]}")
         lines = [line for line in run.stdout.splitlines() if line.startswith("{")]

@@ -441,3 +441,59 @@ def stiffness_pressure(stiffness, density, rest_density, pressure):
     """p_i = kappa_i rho_i^2 / rho_0: the pressure whose Monaghan-form force the stiffness gives."""
     for i in nb.prange(density.shape[0]):
         pressure[i] = stiffness[i] * density[i] * density[i] / rest_density
+
+
+@nb.njit(cache=True, nogil=True)
+def _mean(values):
+    total = 0.0
+    for i in range(values.shape[0]):
+        total += values[i]
+    return total / max(values.shape[0], 1)
+
+
+@nb.njit(cache=True, nogil=True)
+def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
+                 rate, error, index, count, gradient, b_count, b_gradient, use_boundary, wall_factor,
+                 rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
+                 diverged_ratio, growing_limit):
+    """One DFSPH solve's Jacobi iterations, all in compiled code (a Python loop between the parallel
+    passes let the OpenMP threads fall asleep between them): the divergence-free solve
+    (`divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or the
+    constant-density solve (the average predicted compression, `dfsph_density_stiffness`). Starts
+    from `warm_share` x the last step's `total` stiffness (0: from zero), iterates while the error
+    exceeds `tolerance` or fewer than `min_iterations` were made, at most `max_iterations`, and stops
+    early as diverged when the error exceeds `diverged_ratio` x max(its first value, tolerance) or
+    has grown `growing_limit` iterations in a row. `total` ends as the stiffness applied.
+    Returns (iterations, error, diverged)."""
+    if warm_share > 0.0:
+        for i in range(total.shape[0]):
+            stiffness[i] = warm_share * total[i]
+            total[i] = 0.0
+        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_count, b_gradient,
+                              use_boundary, wall_factor, dt)
+    else:
+        total[:] = 0.0
+    scale = dt if divergence else 1.0
+    dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate)
+    if divergence:
+        dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
+    else:
+        dfsph_density_stiffness(density, rate, factor, rest_density, dt, 1.0, stiffness, error)
+    current = first = scale * _mean(error)
+    iterations = 0
+    growing = 0
+    while (current > tolerance or iterations < min_iterations) and iterations < max_iterations:
+        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_count, b_gradient,
+                              use_boundary, wall_factor, dt)
+        dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate)
+        if divergence:
+            dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
+        else:
+            dfsph_density_stiffness(density, rate, factor, rest_density, dt, 1.0, stiffness, error)
+        previous = current
+        current = scale * _mean(error)
+        iterations += 1
+        growing = growing + 1 if current > previous else 0
+        if current > diverged_ratio * max(first, tolerance) or growing >= growing_limit:
+            return iterations, current, True
+    return iterations, current, False

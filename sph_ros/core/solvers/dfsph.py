@@ -12,7 +12,7 @@ import numpy as np
 from .. import passes
 from ..grid import NeighbourSearch
 from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted,
-                        max_predicted_speed, mean)
+                        max_predicted_speed)
 
 # The warm start applies this share of the last step's stiffness (as SPlisHSPlasH does): a full warm
 # start can over-push, and since the solves only ever add compression-relieving stiffness, nothing
@@ -149,13 +149,6 @@ class DFSPH:
         return (found.fluid.index, found.fluid.count, b.position, b.volume, found.wall.index,
                 found.wall.count, b.contributes)
 
-    def _gradients(self):
-        """The pair gradients V grad W of the step's lists, as the pressure solve's passes take them
-        (fluid list, its gradients, wall counts, theirs, whether walls contribute)."""
-        found = self.neighbours
-        return (found.fluid.index, found.fluid.count, self.pair_gradient, found.wall.count,
-                self.wall_gradient, self.boundary.contributes)
-
     def _reserve_gradients(self):
         """(3, N, width) arrays matching the lists' rows (reallocated only when the rows grow)."""
         found = self.neighbours
@@ -206,13 +199,6 @@ class DFSPH:
         dt = control.step(speed, max_norm_shifted(state.acceleration, self._shift))
         return max(min(dt, self.step_cap), control.minimum) if control.adaptive else dt
 
-    def _rate(self, state):
-        passes.dfsph_density_rate(state.velocity, *self._gradients(), self.rate)
-
-    def _apply(self, state, stiffness, total, dt, wall_factor=None):
-        c = self.wall_factor if wall_factor is None else wall_factor
-        passes.dfsph_apply_stiffness(state.velocity, stiffness, total, *self._gradients(), c, dt)
-
     def density_solve(self, state, dt):
         """Constant-density solve: iterate until the average predicted compression is at most the
         tolerance (and at least min_iterations times); state.pressure = G0 kappa rho^2 / rho_0.
@@ -252,57 +238,28 @@ class DFSPH:
     def _density_iterations(self, state, dt, wall_factor, warm=True):
         """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""
         p = self.parameters
-        total = state.kappa_density
-        if p.warm_start and warm:
-            np.multiply(total, WARM_START_SHARE, out=self.stiffness)
-            total[:] = 0.0
-            self._apply(state, self.stiffness, total, dt, wall_factor)
-        else:
-            total[:] = 0.0
-        self._rate(state)
-        passes.dfsph_density_stiffness(state.density, self.rate, self.factor, p.rest_density, dt,
-                                       1.0, self.stiffness, self.error)
-        error = first = mean(self.error)
-        iterations = 0
-        growing = 0
-        while (error > p.density_tolerance or iterations < p.min_iterations) and \
-                iterations < p.max_iterations:
-            self._apply(state, self.stiffness, total, dt, wall_factor)
-            self._rate(state)
-            passes.dfsph_density_stiffness(state.density, self.rate, self.factor, p.rest_density, dt,
-                                           1.0, self.stiffness, self.error)
-            previous, error = error, mean(self.error)
-            iterations += 1
-            growing = growing + 1 if error > previous else 0
-            if error > DIVERGED * max(first, p.density_tolerance) or growing >= GROWING:
-                break
-        self.density_iterations = iterations
-        self.density_error = error
-        return error <= p.density_tolerance
+        share = WARM_START_SHARE if p.warm_start and warm else 0.0
+        self.density_iterations, self.density_error, _ = self._jacobi(
+            state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share, DIVERGED,
+            GROWING)
+        return self.density_error <= p.density_tolerance
+
+    def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
+                diverged_ratio, growing_limit):
+        p, found = self.parameters, self.neighbours
+        total = state.kappa_divergence if divergence else state.kappa_density
+        return passes.dfsph_jacobi(
+            divergence, state.velocity, state.density, self.factor, self.neighbour_count,
+            self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
+            found.fluid.count, self.pair_gradient, found.wall.count, self.wall_gradient,
+            self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
+            p.max_iterations, share, diverged_ratio, growing_limit)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
         compression rate is at most the tolerance."""
         p = self.parameters
-        total = state.kappa_divergence
-        if p.warm_start:
-            np.multiply(total, WARM_START_SHARE, out=self.stiffness)
-            total[:] = 0.0
-            self._apply(state, self.stiffness, total, dt)
-        else:
-            total[:] = 0.0
-        self._rate(state)
-        passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbour_count, self.min_neighbours,
-                                          dt, self.stiffness, self.error)
-        error = dt * mean(self.error)
-        iterations = 0
-        while (error > p.divergence_tolerance or iterations < p.min_divergence_iterations) and \
-                iterations < p.max_iterations:
-            self._apply(state, self.stiffness, total, dt)
-            self._rate(state)
-            passes.dfsph_divergence_stiffness(self.rate, self.factor, self.neighbour_count,
-                                              self.min_neighbours, dt, self.stiffness, self.error)
-            error = dt * mean(self.error)
-            iterations += 1
-        self.divergence_iterations = iterations
-        self.divergence_error = error
+        share = WARM_START_SHARE if p.warm_start else 0.0
+        self.divergence_iterations, self.divergence_error, _ = self._jacobi(
+            state, dt, self.wall_factor, True, p.divergence_tolerance, p.min_divergence_iterations,
+            share, np.inf, p.max_iterations + 1)
