@@ -143,7 +143,10 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     state.velocity[2, :] = -2 * 9.81 * 0.002
     solver.parameters = type(solver.parameters)(**{**solver.parameters.__dict__, "warm_start": False,
                                                    "density_tolerance": 1e-7, "max_iterations": 1000})
-    solver._rate(state)
+    found = solver.neighbours
+    passes.dfsph_density_rate(state.velocity, found.fluid.index, found.fluid.count,
+                              solver.pair_gradient, found.wall.count, solver.wall_gradient,
+                              solver.boundary.contributes, solver.rate)
     passes.dfsph_density_stiffness(state.density, solver.rate, solver.factor, 1000.0, 0.002, 1.0,
                                    solver.stiffness, solver.error)
     before = mean(solver.error)

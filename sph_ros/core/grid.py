@@ -177,40 +177,40 @@ def find_forward_neighbours(position, cell, dims, cell_start, radius, index, cou
         count[i] = k
 
 
-@nb.njit(cache=True, nogil=True)
-def count_backward(forward, forward_count, backward_count):
-    """backward_count[j] = how many i < j list j forward (serial, hence deterministic); returns the
-    widest full row, max_j (backward_count[j] + forward_count[j])."""
-    backward_count[:] = 0
-    for i in range(forward_count.shape[0]):
-        for k in range(forward_count[i]):
-            backward_count[forward[i, k]] += 1
-    widest = 0
-    for j in range(forward_count.shape[0]):
-        widest = max(widest, backward_count[j] + forward_count[j])
-    return widest
-
-
-@nb.njit(cache=True, nogil=True)
-def write_backward(forward, forward_count, index, fill):
-    """index[j, :] starts with the i < j that list j forward, ascending (serial: rows of different j
-    are written by the same i)."""
-    fill[:] = 0
-    for i in range(forward_count.shape[0]):
-        for k in range(forward_count[i]):
-            j = forward[i, k]
-            index[j, fill[j]] = i
-            fill[j] += 1
-
-
 @nb.njit(parallel=True, cache=True, nogil=True)
-def append_forward(forward, forward_count, backward_count, index, count):
-    """Complete each row: after its backward_count[i] slots < i, the forward slots > i."""
-    for i in nb.prange(forward_count.shape[0]):
-        base = backward_count[i]
+def transpose_forward(forward, forward_count, cell, cell_start, dims, chunks, index, count):
+    """The full rows from the forward ones (`find_forward_neighbours`): row j holds first the i < j
+    that list j forward, ascending, then its own forward slots; count[j] its length. Rows wider than
+    index.shape[1] keep counting (writing their last slot). Returns the widest row.
+
+    The rows are split into `chunks` contiguous ranges written in parallel; the sources of a range
+    starting at slot J0 all lie at or after the first slot of cell (cell[J0] - 1 - nx - nx ny), the
+    farthest back a forward row reaches, so each range scans only those sources, in ascending order:
+    the result does not depend on the chunks."""
+    n = forward_count.shape[0]
+    last = index.shape[1] - 1
+    reach = 1 + dims[0] + dims[0] * dims[1]
+    for t in nb.prange(chunks):
+        first = t * n // chunks
+        stop = (t + 1) * n // chunks
+        if first >= stop:
+            continue
+        count[first:stop] = 0
+        for i in range(cell_start[max(cell[first] - reach, 0)], stop):
+            for k in range(forward_count[i]):
+                j = forward[i, k]
+                if first <= j < stop:
+                    index[j, min(count[j], last)] = i
+                    count[j] += 1
+    for i in nb.prange(n):
+        base = count[i]
         for k in range(forward_count[i]):
-            index[i, base + k] = forward[i, k]
+            index[i, min(base + k, last)] = forward[i, k]
         count[i] = base + forward_count[i]
+    widest = 0
+    for i in range(n):
+        widest = max(widest, count[i])
+    return widest
 
 
 class NeighbourList:
@@ -250,7 +250,6 @@ class NeighbourList:
         n = position.shape[1]
         if self._forward is None or self._forward.count.shape[0] != n:
             self._forward = NeighbourList(max(self.width // 2 + 8, 16))
-            self._backward = np.zeros(n, dtype=np.int32)
         forward = self._forward
         forward._reserve(n)
         while True:
@@ -261,12 +260,15 @@ class NeighbourList:
                 break
             forward.width = widest + 8
             forward._reserve(n)
-        widest = count_backward(forward.index, forward.count, self._backward)
-        if widest > self.width:
-            self.width = widest + 8
+        chunks = max(1, min(nb.get_num_threads(), n // 2048))
         self._reserve(n)
-        write_backward(forward.index, forward.count, self.index, self.count)
-        append_forward(forward.index, forward.count, self._backward, self.index, self.count)
+        while True:
+            widest = transpose_forward(forward.index, forward.count, cell, cell_start, dims, chunks,
+                                       self.index, self.count)
+            if widest <= self.width:
+                break
+            self.width = widest + 8
+            self._reserve(n)
         return self
 
 
