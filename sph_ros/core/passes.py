@@ -48,10 +48,13 @@ def density_summation(position, index, count, b_position, b_volume, b_index, b_c
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def tait_pressure(density, rest_density, stiffness, pressure):
-    """p_i from the Tait equation of state (`terms.tait_equation_of_state`) for every particle."""
+def tait_pressure(density, rest_density, stiffness, pressure, reduced):
+    """p_i from the Tait equation of state (`terms.tait_equation_of_state`) for every particle, and
+    p_i / rho_i^2 (m^5/(kg s^2)) into `reduced`, which the pressure force's pairs read."""
     for i in nb.prange(density.shape[0]):
-        pressure[i] = terms.tait_equation_of_state(density[i], rest_density, stiffness)
+        p = terms.tait_equation_of_state(density[i], rest_density, stiffness)
+        pressure[i] = p
+        reduced[i] = p / (density[i] * density[i])
 
 
 @nb.njit(inline="always", cache=True)
@@ -108,13 +111,13 @@ def nonpressure_accelerations(position, velocity, density, index, count, mass, k
 
 
 @nb.njit(**_PARALLEL)
-def wcsph_accelerations(position, velocity, density, pressure, index, count, b_position, b_volume,
+def wcsph_accelerations(position, velocity, density, reduced, index, count, b_position, b_volume,
                         b_index, b_count, use_boundary, mass, rest_density, kind, h,
                         kinematic_viscosity, alpha, speed_of_sound, pressure_enabled, correction,
                         acceleration):
     """acceleration_i = the viscous accelerations (`viscous_pair`) + correction x the pressure
     acceleration -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the symmetric
-    form: grad p / rho, momentum-conserving) - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the wall
+    form: grad p / rho, momentum-conserving; `reduced` = p / rho^2, `tait_pressure`) - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the wall
     pushes back with the fluid particle's own pressure: Akinci et al. 2012, eq. 10), in one pass over
     the neighbours. Overwrites `acceleration`.
 
@@ -133,7 +136,7 @@ def wcsph_accelerations(position, velocity, density, pressure, index, count, b_p
         vyi = velocity[1, i]
         vzi = velocity[2, i]
         rho_i = density[i]
-        pi = pressure[i] / (rho_i * rho_i)
+        pi = reduced[i]
         ax = 0.0
         ay = 0.0
         az = 0.0
@@ -158,7 +161,7 @@ def wcsph_accelerations(position, velocity, density, pressure, index, count, b_p
                 ay += s * ry
                 az += s * rz
             if pressure_enabled:
-                s = -mass * (pi + pressure[j] / (rho_j * rho_j)) * f
+                s = -mass * (pi + reduced[j]) * f
                 px += s * rx
                 py += s * ry
                 pz += s * rz

@@ -47,6 +47,7 @@ class WCSPH:
         self.last_dt = None
         self._shift = np.zeros(3)
         self._rate = None
+        self._reduced = None  # p / rho^2 of the step (`passes.tait_pressure`)
 
     def reset(self):
         """Forget the run so far (a new state follows): the next step starts as the first did."""
@@ -67,7 +68,10 @@ class WCSPH:
         p = self.parameters
         self.neighbours.update(state)
         self.density(state)
-        passes.tait_pressure(state.density, p.rest_density, self.stiffness, state.pressure)
+        if self._reduced is None or self._reduced.shape != state.pressure.shape:
+            self._reduced = np.zeros_like(state.pressure)
+        passes.tait_pressure(state.density, p.rest_density, self.stiffness, state.pressure,
+                             self._reduced)
         self.accelerations(state)
         dt = self.choose_time_step(state, body_acceleration)
         if p.density_diffusion > 0.0:
@@ -103,7 +107,7 @@ class WCSPH:
         p, b, found = self.parameters, self.boundary, self.neighbours
         fluid, wall = found.fluid, found.wall
         passes.wcsph_accelerations(
-            state.position, state.velocity, state.density, state.pressure, fluid.index, fluid.count,
+            state.position, state.velocity, state.density, self._reduced, fluid.index, fluid.count,
             b.position, b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
             p.rest_density, p.kernel, p.support, p.kinematic_viscosity, p.artificial_viscosity,
             p.speed_of_sound, p.pressure_enabled, p.gradient_correction, state.acceleration)
