@@ -84,9 +84,15 @@ def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
             probe.wait_cloud(timeout=300, what="the first cloud")
         except AssertionError:
             raise AssertionError("no cloud from sim_node; its output:\n" + node.output())
-        probe.publisher(Imu, "imu", QoSProfile(depth=10)).publish(resting_imu(TILT))
-        probe.wait_cloud(lambda t, c: unpack_particles(c)["z"].min() < -0.02,
-                         what="a cloud rolled by the IMU orientation")
+        imu = probe.publisher(Imu, "imu", QoSProfile(depth=10))
+        start = probe.clouds.count()
+
+        def rolled():
+            # our publisher can see the node's subscription before the node has matched it, and a
+            # message sent in between is lost: send the (constant) orientation until it shows
+            imu.publish(resting_imu(TILT))
+            return any(unpack_particles(c)["z"].min() < -0.02 for _, c in probe.timed_clouds(start))
+        wait_for(rolled, interval=0.5, what="a cloud rolled by the IMU orientation")
         flushes = int(wait_for(lambda: recorder_values(probe), what="diagnostics")["flushes"])
         status = wait_for(lambda: (v := recorder_values(probe)) and
                           int(v["flushes"]) >= flushes + 2 and v,

@@ -23,6 +23,7 @@ import time
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
@@ -204,6 +205,10 @@ def main(argv=None):
             rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        # a SIGINT/SIGTERM that shuts the context down while a timer callback publishes
+        if rclpy.ok():
+            raise
     finally:
         keyboard.restore()
         if node is not None:
