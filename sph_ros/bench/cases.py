@@ -287,6 +287,10 @@ def front_error(T, Z, T_exp, Z_exp, shift=True, max_shift=0.5, t_max=3.0):
 
 SLOSH_LENGTH = 0.2  # m, tank length L of config/scenes/sloshing.yaml
 SLOSH_DEPTH = 0.1  # m, still depth h (h / L = 0.5, as the reference's unit tank)
+# m, the tank's width W (free-slip y-walls): the same tank at every resolution, 4 spacings at 10 layers.
+# (At 4 spacings and 20 layers, every particle within a kernel support of a y-wall, dfsph's
+# mirrored-wall Jacobi solve diverged on a mode of the two inner rows; at 8 spacings it converges.)
+SLOSH_WIDTH = 0.04
 
 
 def linear_sloshing_frequency(length, depth, mode=1, g=G):
@@ -296,7 +300,7 @@ def linear_sloshing_frequency(length, depth, mode=1, g=G):
 
 
 def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.0, periods=4.0,
-                 width_spacings=4):
+                 width=SLOSH_WIDTH):
     """The tank `SLOSH_LENGTH` long with still depth `SLOSH_DEPTH`, `resolution` particles per depth,
     is tilted by `tilt_deg` (gravity turned smoothly over `prepare` s, so the surface follows
     quasi-statically) and released (gravity vertical at once). The first mode's free-surface
@@ -314,10 +318,9 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     `escaped` counts the particles outside the tank's cavity at the end (by more than s / 10) and
     `wall_fallbacks` the dfsph steps whose mirrored-wall solve diverged (`DFSPH.density_solve`):
     either makes a run suspect.
-    `width_spacings` sets the tank's width (the y-walls, free slip)."""
+    `width` (m) sets the tank's width (the y-walls, free slip)."""
     length, depth = SLOSH_LENGTH, SLOSH_DEPTH
     s = depth / resolution
-    width = width_spacings * s
     geometry = {
         "particle_spacing": s,
         "container.size": [length, width, 2 * depth],
