@@ -14,6 +14,7 @@ import math
 import numba as nb
 
 from . import kernels, terms
+from .timestep import mean
 
 _PARALLEL = dict(parallel=True, fastmath=True, cache=True, nogil=True)
 
@@ -447,14 +448,6 @@ def stiffness_pressure(stiffness, density, rest_density, pressure):
 
 
 @nb.njit(cache=True, nogil=True)
-def _mean(values):
-    total = 0.0
-    for i in range(values.shape[0]):
-        total += values[i]
-    return total / max(values.shape[0], 1)
-
-
-@nb.njit(cache=True, nogil=True)
 def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
                  rate, error, index, count, gradient, b_count, b_gradient, use_boundary, wall_factor,
                  rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
@@ -482,7 +475,7 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
         dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
     else:
         dfsph_density_stiffness(density, rate, factor, rest_density, dt, 1.0, stiffness, error)
-    current = first = scale * _mean(error)
+    current = first = scale * mean(error)
     iterations = 0
     growing = 0
     while (current > tolerance or iterations < min_iterations) and iterations < max_iterations:
@@ -494,7 +487,7 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
         else:
             dfsph_density_stiffness(density, rate, factor, rest_density, dt, 1.0, stiffness, error)
         previous = current
-        current = scale * _mean(error)
+        current = scale * mean(error)
         iterations += 1
         growing = growing + 1 if current > previous else 0
         if current > diverged_ratio * max(first, tolerance) or growing >= growing_limit:
