@@ -118,9 +118,9 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
                         acceleration):
     """acceleration_i = the viscous accelerations (`viscous_pair`) + correction x the pressure
     acceleration -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the symmetric
-    form: grad p / rho, momentum-conserving; `reduced` = p / rho^2, `tait_pressure`) - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the wall
-    pushes back with the fluid particle's own pressure: Akinci et al. 2012, eq. 10), in one pass over
-    the neighbours. Overwrites `acceleration`.
+    form: grad p / rho, momentum-conserving; `reduced` = p / rho^2 from `tait_pressure`)
+    - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the wall pushes back with the fluid particle's own
+    pressure: Akinci et al. 2012, eq. 10), in one pass over the neighbours. Overwrites `acceleration`.
 
     Measured on the hydrostatic tank (10 layers): a mirrored wall pressure p_b = p_i (factor 2), with
     or without its hydrostatic part rho_i g.(x_b - x_i), made the resting fluid's kinetic energy grow

@@ -246,6 +246,8 @@ class DFSPH:
 
     def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
                 diverged_ratio, growing_limit):
+        """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients:
+        (iterations, final error, diverged)."""
         p, found = self.parameters, self.neighbours
         total = state.kappa_divergence if divergence else state.kappa_density
         return passes.dfsph_jacobi(
