@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from sph_ros.core.grid import CellSorter, NeighbourGrid, neighbour_pairs
+from sph_ros.core.grid import (CellSorter, NeighbourGrid, NeighbourList, find_forward_neighbours,
+                               neighbour_pairs, transpose_forward)
 
 
 def brute_force_pairs(points, radius):
@@ -53,6 +54,43 @@ def test_rows_that_start_too_narrow_grow_and_lose_nothing():
     counts = np.bincount([i for i, _ in expected], minlength=len(points))
     for width in range(1, int(counts.max()) + 3):
         assert grid_pairs(points, grid, h, width) == expected, width
+
+
+def test_the_parallel_transpose_writes_the_same_rows_for_any_split():
+    """The full rows built from the forward ones are the same, slot for slot, whether one range or
+    several are written (the threads' split), and hold the brute-force neighbour sets; points
+    outside the grid (clamped into its border cells) included."""
+    rng = np.random.default_rng(11)
+    h = 0.1
+    lower, upper = np.zeros(3), np.array([1.6, 1.0, 0.8])
+    points = np.vstack([rng.uniform(lower, upper, size=(5000, 3)),
+                        rng.uniform(lower - 0.2, upper + 0.2, size=(200, 3))])
+    grid = NeighbourGrid.covering(lower, upper, h)
+    sorter = CellSorter(grid, len(points))
+    position = np.ascontiguousarray(points.T)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    forward = NeighbourList(64)
+    forward._reserve(len(points))
+    find_forward_neighbours(position, sorter.sorted_cell, grid.dims, sorter.cell_start, h,
+                            forward.index, forward.count)
+    assert forward.count.max() <= forward.width
+    rows = []
+    for chunks in (1, 2, 3, 7, 64):
+        index = np.full((len(points), 128), -1, dtype=np.int32)
+        count = np.zeros(len(points), dtype=np.int32)
+        widest = transpose_forward(forward.index, forward.count, sorter.sorted_cell,
+                                   sorter.cell_start, grid.dims, chunks, index, count)
+        assert widest == count.max() <= index.shape[1]
+        rows.append((index, count))
+    for index, count in rows[1:]:
+        assert np.array_equal(count, rows[0][1]) and np.array_equal(index, rows[0][0])
+    index, count = rows[0]
+    found = {(int(sorter.order[i]), int(sorter.order[j]))
+             for i in range(len(points)) for j in index[i, :count[i]]}
+    assert found == brute_force_pairs(points, h)
+    # each row ascending: the slots before i, then after
+    assert all(np.all(np.diff(index[i, :count[i]]) > 0) for i in range(len(points)))
 
 
 def test_sort_orders_particles_by_cell():
