@@ -20,7 +20,7 @@ from .core.solvers.dfsph import DFSPH, DFSPHParameters
 from .core.solvers.muller2003 import Muller2003, Muller2003Parameters
 from .core.solvers.wcsph import WCSPH, WCSPHParameters
 from .core.state import ParticleState
-from .core.timestep import TimeStepControl
+from .core.timestep import TimeStepControl, max_norm
 
 
 def solver_grid(config, distance_field):
@@ -120,6 +120,11 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
     raise ValueError(f"scene key 'solver': unknown solver {config['solver']!r}")
 
 
+class SimulationUnstable(RuntimeError):
+    """The run has blown up: a particle faster than the scene's speed_of_sound, or a non-finite
+    velocity. The state is left as it was; `Simulation.reset()` starts over."""
+
+
 class Simulation:
     """A running fluid: `step()`, `advance(seconds)`, `gravity`, `state`, `diagnostics`, `reset()`."""
 
@@ -171,10 +176,25 @@ class Simulation:
         return self._state.count
 
     def step(self):
-        """One solver step; returns its dt (s)."""
+        """One solver step; returns its dt (s). Raises `SimulationUnstable` when the step leaves a
+        particle faster than the scene's speed_of_sound (10 x its expected maximum speed by
+        default): such a run has blown up, and its CFL step would shrink towards zero instead of
+        ending. Measured: the tank with time_step_max 0.01 and dfsph.density_tolerance 0.005 went
+        from 0.5 to 250 m/s within 4 steps, then ran on at 1e-5 s steps while its neighbour lists
+        grew."""
         dt = self.solver.step(self._state, self._body_acceleration)
         self.time += dt
         self.step_count += 1
+        velocity = self._state.velocity
+        speed = max_norm(velocity) if np.isfinite(velocity.sum()) else math.nan
+        limit = self.scene.config["speed_of_sound"]
+        if not speed <= limit:
+            raise SimulationUnstable(
+                f"the simulation became unstable at t = {self.time:.4g} s (step {self.step_count}): "
+                f"a particle moves at {speed:.3g} m/s, above speed_of_sound {limit:.3g} m/s (the "
+                f"scene's bound on fluid speeds); try a smaller time_step_max or cfl_factor, a "
+                f"tighter dfsph.density_tolerance, or a larger speed_of_sound if the flow is that "
+                f"fast")
         return dt
 
     def advance(self, seconds):

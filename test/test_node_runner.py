@@ -97,8 +97,9 @@ def test_snapshots_hold_time_and_arrays_of_the_same_step(run):
 
 
 def test_statistics_report_the_state():
+    # the seed's model with its viscosity (without it this tank blows up at 0.18 s)
     sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
-                                         "time_step": 0.001})
+                                         "time_step": 0.001, "viscosity": 0.002})
     runner = SolverRunner(sim, real_time_factor=0.0)
     runner.start()
     try:
@@ -109,3 +110,20 @@ def test_statistics_report_the_state():
     finally:
         assert runner.stop(5.0)
     assert not runner.running
+
+
+def test_a_blown_up_run_is_reported_and_the_thread_ends():
+    """The seed's model without its viscosity blows up on this tank (at 0.18 s): the solver thread
+    hands SimulationUnstable to on_error, puts it in its statistics and stops stepping."""
+    sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
+                                         "time_step": 0.001, "viscosity": 0.0})
+    rec = Recorder()
+    runner = SolverRunner(sim, real_time_factor=0.0, on_error=rec.error)
+    runner.start()
+    try:
+        wait_for(lambda: rec.errors, what="the solver error")
+        assert type(rec.errors[0]).__name__ == "SimulationUnstable"
+        assert "speed_of_sound" in runner.statistics()["error"]
+        wait_for(lambda: not runner.running, what="the solver thread to end")
+    finally:
+        runner.stop(5.0)

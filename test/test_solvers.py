@@ -11,7 +11,7 @@ from sph_ros.core.boundary import akinci_volumes
 from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
 from sph_ros.core.timestep import TimeStepControl, mean
 from sph_ros.scene import SceneError, build_scene, load_scene
-from sph_ros.simulation import Simulation
+from sph_ros.simulation import Simulation, SimulationUnstable
 
 H = 0.02
 
@@ -270,3 +270,20 @@ def test_divergence_solve_has_its_own_minimum():
         sim.step()
     assert sim.diagnostics["divergence_iterations"] == 1
     assert sim.diagnostics["density_iterations"] >= 3
+
+
+def test_a_blown_up_run_stops_with_the_reason():
+    """The tank with 10 ms steps and a 0.5% density tolerance blows up within a few steps (measured:
+    0.5 -> 250 m/s in 4 steps); the step that leaves a particle faster than speed_of_sound raises
+    SimulationUnstable naming the speed, the bound and the keys to change, instead of running on
+    at ever smaller steps."""
+    sim = Simulation.from_scene("tank", {"time_step_max": 0.01, "dfsph.density_tolerance": 0.005})
+    limit = sim.scene.config["speed_of_sound"]
+    with pytest.raises(SimulationUnstable, match="speed_of_sound") as raised:
+        for _ in range(50):
+            sim.step()
+    assert f"{limit:.3g} m/s" in str(raised.value) and "time_step_max" in str(raised.value)
+    assert sim.step_count < 20
+    sim.reset()  # and it can start over
+    sim.step()
+    assert np.isfinite(sim.raw_state.velocity).all()
