@@ -192,9 +192,9 @@ class Simulation:
             raise SimulationUnstable(
                 f"the simulation became unstable at t = {self.time:.4g} s (step {self.step_count}): "
                 f"a particle moves at {speed:.3g} m/s, above speed_of_sound {limit:.3g} m/s (the "
-                f"scene's bound on fluid speeds); try a smaller time_step_max or cfl_factor, a "
-                f"tighter dfsph.density_tolerance, or a larger speed_of_sound if the flow is that "
-                f"fast")
+                f"scene's bound on fluid speeds); try smaller steps (time_step; time_step_max or "
+                f"cfl_factor when adaptive), a tighter dfsph.density_tolerance, more viscosity, or a "
+                f"larger speed_of_sound if the flow is that fast")
         return dt
 
     def advance(self, seconds):

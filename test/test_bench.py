@@ -6,7 +6,8 @@ import json
 import pytest
 
 from sph_ros.bench import cli
-from sph_ros.bench.report import COLUMNS, markdown_table, pareto_front, plan, write_report
+from sph_ros.bench.report import (COLUMNS, markdown_table, pareto_front, plan, run_plan,
+                                  write_report)
 
 
 def test_pareto_front():
@@ -21,6 +22,23 @@ def _fake(case, solver, particles, cost, error, metrics):
             "steps": 100, "error": error, "error_metric": "front_error_shifted",
             "density_error_avg": 0.01, "density_error_max": 0.1, "compression_avg": 0.001,
             "compression_max": 0.01, "metrics": metrics, "overrides": {"cfl_factor": 0.1}}
+
+
+def test_a_run_that_blows_up_is_listed_and_the_report_goes_on(tmp_path):
+    """The seed's model with C = 500 and no viscosity blows up in its first step on the 10-layer
+    tank: the report logs it, leaves it out of the table, lists it with the reason, and runs the
+    next run."""
+    unstable, lines = [], []
+    runs = [("hydrostatic", "muller2003", 10, {"viscosity": 0.0, "gas_constant": 500.0}),
+            ("dam_break", "dfsph", 10, {})]
+    results = run_plan(runs, log=lambda line, **_: lines.append(line), unstable=unstable)
+    assert [(r["case"], r["solver"]) for r in results] == [("dam_break", "dfsph")]
+    assert [u[:3] for u in unstable] == [("hydrostatic", "muller2003", 10)]
+    assert "speed_of_sound" in unstable[0][4] and "blew up" in lines[0]
+    write_report(results, tmp_path, unstable=unstable)
+    table = (tmp_path / "table.md").read_text()
+    assert "Runs that blew up" in table and "hydrostatic muller2003 res 10" in table
+    assert table.count("| hydrostatic |") == 0 and table.count("| dam_break |") == 1
 
 
 def test_report_files(tmp_path):

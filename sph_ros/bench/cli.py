@@ -144,9 +144,10 @@ def report(arguments):
     started = time.perf_counter()
     runs = plan(quick=arguments.quick, solvers=_solvers(arguments), cases=arguments.case)
     print(f"bench report: {len(runs)} runs -> {arguments.out}", flush=True)
-    results = run_plan(runs)
+    unstable = []
+    results = run_plan(runs, unstable=unstable)
     elapsed = time.perf_counter() - started
-    plots = write_report(results, arguments.out, elapsed, arguments.quick)
+    plots = write_report(results, arguments.out, elapsed, arguments.quick, unstable)
     print(f"wrote {arguments.out}/runs.csv, table.md, {', '.join(p + '.png' for p in plots)} "
           f"in {elapsed / 60:.1f} min", flush=True)
     return 0

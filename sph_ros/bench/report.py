@@ -10,6 +10,7 @@ import math
 import time
 from pathlib import Path
 
+from ..simulation import SimulationUnstable
 from .cases import SOLVERS, run_case
 
 # (case, solver, resolution, overrides, label): resolutions are particles per depth (hydrostatic,
@@ -49,11 +50,21 @@ def plan(quick=False, solvers=SOLVERS, cases=None):
     return runs
 
 
-def run_plan(runs, log=print):
+def run_plan(runs, log=print, unstable=None):
+    """Run each (case, solver, resolution, overrides); a run that blows up (`SimulationUnstable`)
+    is logged and appended to `unstable` as (case, solver, resolution, overrides, reason) instead
+    of ending the report."""
     results = []
     for case, solver, resolution, overrides in runs:
         started = time.perf_counter()
-        result = run_case(case, solver, resolution, dict(overrides))
+        try:
+            result = run_case(case, solver, resolution, dict(overrides))
+        except SimulationUnstable as error:
+            log(f"{case:<12} {solver:<11} res {resolution:>3} {overrides or ''} blew up: {error}",
+                flush=True)
+            if unstable is not None:
+                unstable.append((case, solver, resolution, dict(overrides), str(error)))
+            continue
         result["resolution"] = resolution
         result["wall_per_sim_s"] = result["wall_s"] / result["sim_s"]
         results.append(result)
@@ -169,7 +180,7 @@ def plot_case(results, case, path):
     return True
 
 
-def write_report(results, folder, elapsed_s=None, quick=False):
+def write_report(results, folder, elapsed_s=None, quick=False, unstable=()):
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     write_csv(results, folder / "runs.csv")
@@ -181,7 +192,11 @@ def write_report(results, folder, elapsed_s=None, quick=False):
               "(compilation); rtf = simulated seconds per wall second.\n\n")
     if elapsed_s is not None:
         header += f"The report took {elapsed_s / 60:.1f} minutes.\n\n"
-    (folder / "table.md").write_text(header + markdown_table(results))
+    failures = "".join(f"- {case} {solver} res {resolution} {overrides or ''}: {reason}\n"
+                       for case, solver, resolution, overrides, reason in unstable)
+    if failures:
+        failures = "\n## Runs that blew up (not in the table)\n\n" + failures
+    (folder / "table.md").write_text(header + markdown_table(results) + failures)
     plots = [case for case in ("hydrostatic", "dam_break", "sloshing")
              if plot_case(results, case, folder / f"{case}.png")]
     return plots
