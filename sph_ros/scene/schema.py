@@ -346,7 +346,9 @@ _ALL = (
     Key("speed_of_sound", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m/s",
         default_text="10 x expected_max_speed",
         description="Numerical sound speed c0 of wcsph: Tait stiffness B = rho_0 c0^2 / 7 and the CFL "
-                    "step h / (c0 + v_max); the density varies by about (v_max / c0)^2."),
+                    "step h / (c0 + v_max); the density varies by about (v_max / c0)^2. Also the "
+                    "speed bound of every solver: a particle faster than c0 stops the run "
+                    "(SimulationUnstable)."),
     Key("artificial_viscosity", "float", COMPUTED, minimum=0.0, maximum=10.0,
         default_text="0.1 for wcsph and dfsph, 0 (off) for muller2003",
         description="alpha of Monaghan's artificial viscosity (Monaghan 1992; c = speed_of_sound, "
