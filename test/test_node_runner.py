@@ -8,7 +8,7 @@ import pytest
 
 from conftest import wait_for
 from sph_ros.nodes.runner import SolverRunner
-from sph_ros.simulation import Simulation
+from sph_ros.simulation import Simulation, SimulationUnstable
 
 
 class Recorder:
@@ -122,7 +122,7 @@ def test_a_blown_up_run_is_reported_and_the_thread_ends():
     runner.start()
     try:
         wait_for(lambda: rec.errors, what="the solver error")
-        assert type(rec.errors[0]).__name__ == "SimulationUnstable"
+        assert isinstance(rec.errors[0], SimulationUnstable)
         assert "speed_of_sound" in runner.statistics()["error"]
         wait_for(lambda: not runner.running, what="the solver thread to end")
     finally:

@@ -149,7 +149,7 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     passes.dfsph_density_rate(state.velocity, found.fluid.index, found.fluid.count,
                               solver.pair_gradient, found.wall.count, solver.wall_gradient,
                               solver.boundary.contributes, solver.rate)
-    passes.dfsph_density_stiffness(state.density, solver.rate, solver.factor, 1000.0, 0.002, 1.0,
+    passes.dfsph_density_stiffness(state.density, solver.rate, solver.factor, 1000.0, 0.002,
                                    solver.stiffness, solver.error)
     before = mean(solver.error)
     solver.density_solve(state, 0.002)

@@ -315,9 +315,9 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     the inviscid frequency to first order in nu and only decays, at 2 nu k^2 (Lamb, Hydrodynamics,
     1932, Sec. 348; Dias, Dyachenko & Zakharov 2008, arXiv:0704.3352: omega = +-omega_0 - 2 i nu
     k^2), so the undamped omega of the oscillator model would read zeta^2 / 2 high.
-    `escaped` counts the particles outside the tank's cavity at the end (by more than s / 10) and
-    `wall_fallbacks` the dfsph steps whose mirrored-wall solve diverged (`DFSPH.density_solve`):
-    either makes a run suspect.
+    `escaped` counts the particles outside the tank's cavity at the end (the diagnostics'
+    outside_count) and `wall_fallbacks` the dfsph steps whose mirrored-wall solve diverged
+    (`DFSPH.density_solve`): either makes a run suspect.
     `width` (m) sets the tank's width (the y-walls, free slip)."""
     length, depth = SLOSH_LENGTH, SLOSH_DEPTH
     s = depth / resolution
@@ -362,10 +362,6 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     t, mode, wall = np.array(series).T
     fit = fit_damped_cosine(t, mode, omega)
     damped = fit["omega"] * math.sqrt(max(1.0 - fit["damping"] ** 2, 0.0))
-    position = sim.raw_state.position
-    slack = 0.1 * s  # as core.boundary.count_outside: a particle pressed onto a wall face is inside
-    outside = ((np.abs(position[0]) > 0.5 * length + slack)
-               | (np.abs(position[1]) > 0.5 * width + slack) | (position[2] < -slack))
     metrics = {
         "frequency_error": abs(damped / omega - 1.0),
         "frequency_error_signed": damped / omega - 1.0,
@@ -374,7 +370,7 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
         "expected_amplitude": 0.5 * length * math.tan(tilt) * 8.0 / math.pi ** 2,
         "fit_residual": fit["residual"],
         "wall_strip_amplitude": float(0.5 * (wall.max() - wall.min())),
-        "escaped": int(np.count_nonzero(outside)),
+        "escaped": int(sim.diagnostics["outside_count"]),
         "wall_fallbacks": int(getattr(sim.solver, "fallbacks", 0)),
     }
     return _result("sloshing", sim, run, s, metrics, metrics["frequency_error"], "frequency_error",

@@ -22,9 +22,8 @@ PASSES = {
     "forces": [(passes, ("nonpressure_accelerations", "wcsph_accelerations",
                          "dfsph_wall_hydrostatic")),
                (muller2003, ("internal_accelerations",))],
-    "pressure solve": [(passes, ("dfsph_jacobi", "dfsph_density_rate", "dfsph_apply_stiffness",
-                                 "dfsph_density_stiffness", "dfsph_divergence_stiffness",
-                                 "stiffness_pressure"))],
+    # dfsph_jacobi runs the solve's passes inside compiled code, where no wrapper sees them
+    "pressure solve": [(passes, ("dfsph_jacobi", "stiffness_pressure"))],
     "integration": [(module, ("kick", "drift", "max_norm", "max_norm_shifted", "max_predicted_speed",
                               "mean", "symplectic_euler"))
                     for module in (timestep, muller2003, wcsph, dfsph)],

@@ -50,9 +50,10 @@ TERM_CASES = [
 
 def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10, profile=False, sim_seconds=None):
     """Build `scene`, time its first step (JIT compile or cache load) apart, then step for at least
-    `min_seconds` of wall time (with `sim_seconds`: until that much simulated time instead). Returns a dict of the issue-2 keys plus scene, rtf, the density error
-    averaged over the run (sampled every 10 steps, outside the timing), dfsph's iterations per step,
-    the process's peak memory so far, and with `profile` the per-pass breakdown (bench/profile.py)."""
+    `min_seconds` of wall time (with `sim_seconds`: until that much simulated time instead).
+    Returns a dict of the issue-2 keys plus scene, rtf, the density error averaged over the run
+    (sampled every 10 steps, outside the timing), dfsph's iterations per step, the process's peak
+    memory so far, and with `profile` the per-pass breakdown (bench/profile.py)."""
     overrides = dict(overrides)
     started = time.perf_counter()
     sim = Simulation.from_scene(scene, overrides)
@@ -67,6 +68,7 @@ def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10, profile=False
     compressions = []
     iterations = [0, 0]
     solver = sim.solver
+
     def more():
         if sim_seconds is not None:
             return sim.time - sim_start < sim_seconds

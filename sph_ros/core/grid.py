@@ -230,18 +230,24 @@ class NeighbourList:
             self.index = np.zeros((n, self.width), dtype=np.int32)
             self.count = np.zeros(n, dtype=np.int32)
 
-    def find(self, position, cell, dims, target_position, target_cell_start, radius):
-        """Fill the list for `position` against other targets (see `find_neighbours`); returns self."""
-        n = position.shape[1]
+    def _fill(self, n, write):
+        """Rows for n particles by `write(index, count)` (which returns the widest row, writing the
+        overflowing rows' last slot), rewritten wider until every row fits; returns self."""
         self._reserve(n)
         while True:
-            find_neighbours(position, cell, dims, target_position, target_cell_start, radius,
-                            self.index, self.count)
-            widest = int(self.count.max()) if n else 0
+            widest = write(self.index, self.count)
             if widest <= self.width:
                 return self
             self.width = widest + 8  # a little room, since a rebuild costs a second search
             self._reserve(n)
+
+    def find(self, position, cell, dims, target_position, target_cell_start, radius):
+        """Fill the list for `position` against other targets (see `find_neighbours`); returns self."""
+        def write(index, count):
+            find_neighbours(position, cell, dims, target_position, target_cell_start, radius, index,
+                            count)
+            return int(count.max()) if count.shape[0] else 0
+        return self._fill(position.shape[1], write)
 
     def find_mutual(self, position, cell, dims, cell_start, radius):
         """Fill the list of the particles' neighbours among themselves (j != i, slot order), finding
@@ -251,25 +257,14 @@ class NeighbourList:
         if self._forward is None or self._forward.count.shape[0] != n:
             self._forward = NeighbourList(max(self.width // 2 + 8, 16))
         forward = self._forward
-        forward._reserve(n)
-        while True:
-            find_forward_neighbours(position, cell, dims, cell_start, radius, forward.index,
-                                    forward.count)
-            widest = int(forward.count.max()) if n else 0
-            if widest <= forward.width:
-                break
-            forward.width = widest + 8
-            forward._reserve(n)
+
+        def write_forward(index, count):
+            find_forward_neighbours(position, cell, dims, cell_start, radius, index, count)
+            return int(count.max()) if n else 0
+        forward._fill(n, write_forward)
         chunks = max(1, min(nb.get_num_threads(), n // 2048))
-        self._reserve(n)
-        while True:
-            widest = transpose_forward(forward.index, forward.count, cell, cell_start, dims, chunks,
-                                       self.index, self.count)
-            if widest <= self.width:
-                break
-            self.width = widest + 8
-            self._reserve(n)
-        return self
+        return self._fill(n, lambda index, count: transpose_forward(
+            forward.index, forward.count, cell, cell_start, dims, chunks, index, count))
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)

@@ -289,12 +289,11 @@ def dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, us
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def dfsph_density_stiffness(density, rate, factor, rest_density, dt, relaxation, stiffness, error):
+def dfsph_density_stiffness(density, rate, factor, rest_density, dt, stiffness, error):
     """Constant-density solve, one Jacobi update: the predicted compression
     s_i = max(rho_i / rho_0 + dt D(rho_i/rho_0)/Dt - 1, 0) and kappa_i = s_i alpha_i / dt^2
-    (Bender & Koschier 2017, Alg. 3), times the Jacobi `relaxation`. Writes kappa to `stiffness`, s to
-    `error`."""
-    inverse = relaxation / (dt * dt)
+    (Bender & Koschier 2017, Alg. 3). Writes kappa to `stiffness`, s to `error`."""
+    inverse = 1.0 / (dt * dt)
     for i in nb.prange(density.shape[0]):
         s = density[i] / rest_density + dt * rate[i] - 1.0
         if s < 0.0:
@@ -448,6 +447,18 @@ def stiffness_pressure(stiffness, density, rest_density, pressure):
 
 
 @nb.njit(cache=True, nogil=True)
+def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours, stiffness, rate,
+                   error, index, count, gradient, b_count, b_gradient, use_boundary, rest_density, dt):
+    """The rates of the current velocities, the next stiffness from them, and the solve's error."""
+    dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate)
+    if divergence:
+        dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
+        return dt * mean(error)
+    dfsph_density_stiffness(density, rate, factor, rest_density, dt, stiffness, error)
+    return mean(error)
+
+
+@nb.njit(cache=True, nogil=True)
 def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
                  rate, error, index, count, gradient, b_count, b_gradient, use_boundary, wall_factor,
                  rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
@@ -458,9 +469,9 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
     constant-density solve (the average predicted compression, `dfsph_density_stiffness`). Starts
     from `warm_share` x the last step's `total` stiffness (0: from zero), iterates while the error
     exceeds `tolerance` or fewer than `min_iterations` were made, at most `max_iterations`, and stops
-    early as diverged when the error exceeds `diverged_ratio` x max(its first value, tolerance) or
+    early (diverged) when the error exceeds `diverged_ratio` x max(its first value, tolerance) or
     has grown `growing_limit` iterations in a row. `total` ends as the stiffness applied.
-    Returns (iterations, error, diverged)."""
+    Returns (iterations, error)."""
     if warm_share > 0.0:
         for i in range(total.shape[0]):
             stiffness[i] = warm_share * total[i]
@@ -469,27 +480,20 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
                               use_boundary, wall_factor, dt)
     else:
         total[:] = 0.0
-    scale = dt if divergence else 1.0
-    dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate)
-    if divergence:
-        dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
-    else:
-        dfsph_density_stiffness(density, rate, factor, rest_density, dt, 1.0, stiffness, error)
-    current = first = scale * mean(error)
+    current = first = _jacobi_update(divergence, velocity, density, factor, neighbours,
+                                     min_neighbours, stiffness, rate, error, index, count, gradient,
+                                     b_count, b_gradient, use_boundary, rest_density, dt)
     iterations = 0
     growing = 0
     while (current > tolerance or iterations < min_iterations) and iterations < max_iterations:
         dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_count, b_gradient,
                               use_boundary, wall_factor, dt)
-        dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate)
-        if divergence:
-            dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
-        else:
-            dfsph_density_stiffness(density, rate, factor, rest_density, dt, 1.0, stiffness, error)
         previous = current
-        current = scale * mean(error)
+        current = _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours,
+                                 stiffness, rate, error, index, count, gradient, b_count, b_gradient,
+                                 use_boundary, rest_density, dt)
         iterations += 1
         growing = growing + 1 if current > previous else 0
         if current > diverged_ratio * max(first, tolerance) or growing >= growing_limit:
-            return iterations, current, True
-    return iterations, current, False
+            break
+    return iterations, current

@@ -71,20 +71,12 @@ class DFSPH:
         self.boundary = boundary
         self.neighbours = NeighbourSearch(parameters.support,
                                           parameters.neighbour_skin * parameters.support, boundary)
-        self.last_dt = None
-        self.density_iterations = 0
-        self.divergence_iterations = 0
-        self.density_error = 0.0
-        self.divergence_error = 0.0
         spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
         self.min_neighbours = int(round(FREE_SURFACE_NEIGHBOURS * (parameters.support / (2.0 * spacing)) ** 3))
-        self._arrays = None
         self.pair_gradient = None
         self.wall_gradient = None
         self._shift = np.zeros(3)
-        self.step_cap = np.inf
-        self.fallbacks = 0
-        self._akinci_steps = 0
+        self.reset()
 
     def reset(self):
         """Forget the run so far (a new state follows): the next step starts as the first did."""
@@ -239,7 +231,7 @@ class DFSPH:
         """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""
         p = self.parameters
         share = WARM_START_SHARE if p.warm_start and warm else 0.0
-        self.density_iterations, self.density_error, _ = self._jacobi(
+        self.density_iterations, self.density_error = self._jacobi(
             state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share, DIVERGED,
             GROWING)
         return self.density_error <= p.density_tolerance
@@ -247,7 +239,7 @@ class DFSPH:
     def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
                 diverged_ratio, growing_limit):
         """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients:
-        (iterations, final error, diverged)."""
+        (iterations, final error)."""
         p, found = self.parameters, self.neighbours
         total = state.kappa_divergence if divergence else state.kappa_density
         return passes.dfsph_jacobi(
@@ -262,6 +254,6 @@ class DFSPH:
         compression rate is at most the tolerance."""
         p = self.parameters
         share = WARM_START_SHARE if p.warm_start else 0.0
-        self.divergence_iterations, self.divergence_error, _ = self._jacobi(
+        self.divergence_iterations, self.divergence_error = self._jacobi(
             state, dt, self.wall_factor, True, p.divergence_tolerance, p.min_divergence_iterations,
             share, np.inf, p.max_iterations + 1)

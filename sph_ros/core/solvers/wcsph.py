@@ -44,10 +44,9 @@ class WCSPH:
         self.neighbours = NeighbourSearch(parameters.support,
                                           parameters.neighbour_skin * parameters.support, boundary)
         self.stiffness = terms.tait_stiffness(parameters.rest_density, parameters.speed_of_sound)
-        self.last_dt = None
         self._shift = np.zeros(3)
-        self._rate = None
         self._reduced = None  # p / rho^2 of the step (`passes.tait_pressure`)
+        self.reset()
 
     def reset(self):
         """Forget the run so far (a new state follows): the next step starts as the first did."""
