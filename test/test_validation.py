@@ -119,10 +119,10 @@ def test_dfsph_holds_its_tolerance_in_the_dam_break(dam_break):
 
 def test_dfsph_sloshing_frequency():
     """Tank L = 0.2 m, still depth 0.1 m, only 10 layers (800 particles): the observed (damped)
-    first-mode frequency measured 3.3% above linear theory (the issue's 2% target is not met: see
-    `run_sloshing` and the README), damping ratio 0.11; the released amplitude is the tilt's
-    projection on the mode (8/pi^2 L/2 tan 4 deg). At this resolution no particle leaves the tank
-    and the mirrored-wall solve never falls back (at 20 layers it does, and the run splashes)."""
+    first-mode frequency measured 2.1% above linear theory (the issue's 2% target is not met: see
+    `run_sloshing` and docs/sloshing_study.md), damping ratio 0.10; the released amplitude is the
+    tilt's projection on the mode (8/pi^2 L/2 tan 4 deg). No particle leaves the tank and the
+    mirrored-wall solve never falls back."""
     r = run_case("sloshing", "dfsph", 10)
     report(r)
     m = r["metrics"]
@@ -130,5 +130,21 @@ def test_dfsph_sloshing_frequency():
     assert m["escaped"] == 0
     assert m["wall_fallbacks"] == 0
     assert 0.0 < m["damping_ratio"] < 0.2
+    assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
+    assert m["fit_residual"] < 0.1
+
+
+def test_dfsph_sloshing_stays_in_the_tank_at_a_tight_tolerance():
+    """The same tank at density_tolerance 2e-4: the mirrored-wall solve no longer converges in
+    max_iterations on some steps and falls back to Akinci's wall factor. Switching the factor back
+    to 2 at once kicked the fluid that had settled against the softer walls (measured: 36 of 800
+    particles out of the tank); the ramp over RAMP_STEPS keeps every particle in, and the wave
+    intact."""
+    r = run_case("sloshing", "dfsph", 10, {"dfsph.density_tolerance": 2e-4})
+    report(r)
+    m = r["metrics"]
+    assert m["wall_fallbacks"] >= 1  # the case exercises the fallback and its ramp
+    assert m["escaped"] == 0
+    assert m["frequency_error"] < 0.06
     assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
     assert m["fit_residual"] < 0.1

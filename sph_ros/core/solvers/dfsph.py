@@ -25,10 +25,18 @@ WARM_START_SHARE = 0.5
 STEP_CUT = 0.5
 STEP_RECOVERY = 1.2
 # a solve whose average error exceeds this multiple of its starting error, or grows for GROWING
-# iterations in a row, has diverged; after a fallback the next FALLBACK_STEPS steps use factor 1
+# iterations in a row, has diverged; after a fallback the next FALLBACK_STEPS steps use factor 1.
+# Measured (20-layer sloshing tank, density_tolerance 5e-4): with GROWING = 8 the clamped Jacobi's
+# error, which can rise for a few iterations before it falls, was taken for a divergence 4 times
+# (each fallback softens the walls for FALLBACK_STEPS steps; then, before RAMP_STEPS, 40 particles
+# left the tank); with 40, never. No default run of `bench report` reaches 8 either way.
 DIVERGED = 4.0
-GROWING = 8
+GROWING = 40
 FALLBACK_STEPS = 50
+# ... and the factor then returns from 1 to 2 over RAMP_STEPS steps. Measured on the sloshing tank
+# (10 layers, density_tolerance 2e-4): snapping back at once kicked the fluid that had settled
+# against the softer walls, and 36 of 800 particles left the tank; over 20 steps, none.
+RAMP_STEPS = 20
 # SPlisHSPlasH skips the divergence solve for particles with fewer than 20 neighbours in 3D (the
 # free surface, where the velocity field is legitimately divergent); that count is for h = 2 spacings
 FREE_SURFACE_NEIGHBOURS = 20
@@ -156,12 +164,14 @@ class DFSPH:
     def _wall_factor(self):
         """The wall term's factor c: 2 for a mirroring boundary (kappa_b = kappa_i, in the solve; its
         hydrostatic part is added explicitly by `passes.dfsph_wall_hydrostatic`), 1 for Akinci's, and
-        1 for FALLBACK_STEPS steps after a diverged solve.
+        1 for FALLBACK_STEPS steps after a diverged solve, then back to 2 in RAMP_STEPS even steps.
         Measured on the a/16 dam break: with c = 1 plus the mirror part lagged by a step the front ran
         29% ahead of the experiment; with c = 2 in the solve, 1.6%."""
-        if self._akinci_steps > 0:
+        if not getattr(self.boundary, "mirror", False):
             return 1.0
-        return 2.0 if getattr(self.boundary, "mirror", False) else 1.0
+        if self._akinci_steps > RAMP_STEPS:
+            return 1.0
+        return 2.0 - self._akinci_steps / RAMP_STEPS
 
     def density_and_factor(self, state):
         self._factor(state, self._wall_factor())
@@ -199,7 +209,9 @@ class DFSPH:
         the a/48 dam break's third step, 48 layers); a solve that diverges (its error grows past
         DIVERGED x the starting error, or for GROWING iterations in a row) or ends unconverged is redone
         from the step's velocities with Akinci's factor 1, which converges (`fallbacks` counts them);
-        the next FALLBACK_STEPS steps use factor 1 throughout, and an unconverged step cuts the next."""
+        the next FALLBACK_STEPS steps use factor 1 throughout, and an unconverged step cuts the next.
+        (Keeping an unconverged solve's result instead made the a/48 dam break blow up: its last
+        iterates were 4-6 x the tolerance.)"""
         p = self.parameters
         mirrored = self.wall_factor != 1.0
         if mirrored:
@@ -208,7 +220,7 @@ class DFSPH:
         if not converged and mirrored:
             state.velocity[:] = self._velocity_before
             self.fallbacks += 1
-            self._akinci_steps = FALLBACK_STEPS + 1
+            self._akinci_steps = FALLBACK_STEPS + RAMP_STEPS + 1
             self._factor(state, 1.0)
             converged = self._density_iterations(state, dt, 1.0, warm=False)
         self._akinci_steps = max(self._akinci_steps - 1, 0)
