@@ -318,13 +318,15 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
     `escaped` counts the particles outside the tank's cavity at the end (the diagnostics'
     outside_count) and `wall_fallbacks` the dfsph steps whose mirrored-wall solve diverged
     (`DFSPH.density_solve`): either makes a run suspect.
-    `width` (m) sets the tank's width (the y-walls, free slip)."""
+    `width` (m) sets the tank's width (the y-walls, free slip); the walls are at least as thick as
+    the kernel support (an `effective_radius` override widens them)."""
     length, depth = SLOSH_LENGTH, SLOSH_DEPTH
     s = depth / resolution
+    support = (overrides or {}).get("effective_radius", 2 * s)
     geometry = {
         "particle_spacing": s,
         "container.size": [length, width, 2 * depth],
-        "container.wall_thickness": 2 * s,
+        "container.wall_thickness": s * max(2, math.ceil(support / s - 1e-9)),  # >= the support
         "fluid[0].box.min": [-0.5 * length, -0.5 * width, 0.0],
         "fluid[0].box.max": [0.5 * length, 0.5 * width, depth],
     }

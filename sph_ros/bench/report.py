@@ -17,17 +17,19 @@ from .cases import SOLVERS, run_case
 # sloshing) or per column side a (dam break).
 QUICK_RESOLUTIONS = {"hydrostatic": (10,), "dam_break": (10, 16, 24), "sloshing": (10,)}
 FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), "sloshing": (10, 20)}
-# variants at one resolution (full report, the adaptive solvers): time-step factors, kernels,
-# artificial viscosity, and the seed's wall rule instead of wall particles
+# variants at one resolution (full report, the adaptive solvers, or only those named): time-step
+# factors, kernels, artificial viscosity, the seed's wall rule instead of wall particles, and dfsph's
+# sloshing tank at 40 layers with a support of 2.5 spacings (docs/sloshing_study.md, section 5)
 VARIANTS = [
     ("dam_break", 16, {"cfl_factor": 0.1}), ("dam_break", 16, {"cfl_factor": 0.4}),
     ("dam_break", 16, {"kernel": "wendland_c2"}), ("dam_break", 16, {"kernel": "muller2003"}),
     ("dam_break", 16, {"artificial_viscosity": 0.03}),
     ("hydrostatic", 10, {"boundary": "collision"}),
     ("sloshing", 10, {"artificial_viscosity": 0.03}),
+    ("sloshing", 40, {"effective_radius": 2.5 * 0.1 / 40}, ("dfsph",)),
 ]
 
-VARIANT_KEYS = ("cfl_factor", "kernel", "artificial_viscosity", "boundary")
+VARIANT_KEYS = ("cfl_factor", "kernel", "artificial_viscosity", "boundary", "effective_radius")
 COLUMNS = ("case", "solver", "kernel", "boundary", "particles", "spacing", "resolution", "dt_mode",
            "wall_s", "sim_s", "rtf", "wall_per_sim_s", "compile_s", "steps", "error", "error_metric",
            "density_error_avg", "density_error_max", "compression_avg", "compression_max",
@@ -45,8 +47,8 @@ def plan(quick=False, solvers=SOLVERS, cases=None):
             for resolution in levels:
                 runs.append((case, solver, resolution, {}))
             if not quick and solver != "muller2003":
-                runs += [(case, solver, level, dict(extra)) for name, level, extra in VARIANTS
-                         if name == case]
+                runs += [(case, solver, level, dict(extra)) for name, level, extra, *only in VARIANTS
+                         if name == case and solver in (only[0] if only else (solver,))]
     return runs
 
 
@@ -125,7 +127,8 @@ def markdown_table(results):
 
 def _variant(result):
     """'cfl 0.4', 'wendland_c2', ...: how a run differs from its solver's defaults ('' if not)."""
-    names = {"cfl_factor": "cfl", "kernel": "", "artificial_viscosity": "alpha", "boundary": "walls"}
+    names = {"cfl_factor": "cfl", "kernel": "", "artificial_viscosity": "alpha", "boundary": "walls",
+             "effective_radius": "h"}
     return ", ".join(f"{names[k]} {v}".strip() for k, v in r_items(result) if k in names)
 
 
