@@ -148,3 +148,16 @@ def test_dfsph_sloshing_stays_in_the_tank_at_a_tight_tolerance():
     assert m["frequency_error"] < 0.06
     assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
     assert m["fit_residual"] < 0.1
+
+
+def test_dfsph_does_not_take_a_slow_solve_for_a_diverging_one():
+    """20 layers (6400 particles) at density_tolerance 5e-4: the clamped Jacobi's error can rise for
+    several iterations before it falls. With GROWING = 8 that was taken for a divergence (measured:
+    4 fallbacks to the softer walls, then 40 particles out of the tank; 1 fallback with the ramp);
+    with 40 the solve carries on and never falls back."""
+    r = run_case("sloshing", "dfsph", 20, {"dfsph.density_tolerance": 5e-4})
+    report(r)
+    m = r["metrics"]
+    assert m["wall_fallbacks"] == 0
+    assert m["escaped"] == 0
+    assert m["frequency_error"] < 0.06

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from ..simulation import SimulationUnstable
-from .cases import SOLVERS, run_case
+from .cases import SLOSH_DEPTH, SOLVERS, run_case
 
 # (case, solver, resolution, overrides, label): resolutions are particles per depth (hydrostatic,
 # sloshing) or per column side a (dam break).
@@ -27,7 +27,7 @@ VARIANTS = [
     ("dam_break", 16, {"artificial_viscosity": 0.03}),
     ("hydrostatic", 10, {"boundary": "collision"}),
     ("sloshing", 10, {"artificial_viscosity": 0.03}),
-    ("sloshing", 40, {"effective_radius": 2.5 * 0.1 / 40}, ("dfsph",)),
+    ("sloshing", 40, {"effective_radius": 2.5 * SLOSH_DEPTH / 40}, ("dfsph",)),
 ]
 
 VARIANT_KEYS = ("cfl_factor", "kernel", "artificial_viscosity", "boundary", "effective_radius")

@@ -159,9 +159,6 @@ class DFSPH:
 
     @property
     def wall_factor(self):
-        return self._wall_factor()
-
-    def _wall_factor(self):
         """The wall term's factor c: 2 for a mirroring boundary (kappa_b = kappa_i, in the solve; its
         hydrostatic part is added explicitly by `passes.dfsph_wall_hydrostatic`), 1 for Akinci's, and
         1 for FALLBACK_STEPS steps after a diverged solve, then back to 2 in RAMP_STEPS even steps.
@@ -174,7 +171,7 @@ class DFSPH:
         return 2.0 - self._akinci_steps / RAMP_STEPS
 
     def density_and_factor(self, state):
-        self._factor(state, self._wall_factor())
+        self._factor(state, self.wall_factor)
 
     def nonpressure_accelerations(self, state, body_acceleration):
         """Viscosities (if enabled) and the walls' hydrostatic mirror pressure (boundary particles)."""
