@@ -113,7 +113,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             min_iterations=settings["min_iterations"], max_iterations=settings["max_iterations"],
             min_divergence_iterations=settings["min_divergence_iterations"],
             divergence_solver=settings["divergence_solver"], warm_start=settings["warm_start"],
-            pressure_enabled=terms["pressure"],
+            relaxation=settings["relaxation"], pressure_enabled=terms["pressure"],
             time_step=time_step_control(config, 0.0, viscosity), gradient_norm=gradient_norm(config),
             neighbour_skin=config["neighbour_skin"])
         return DFSPH(parameters, boundary)

@@ -62,3 +62,41 @@ def test_viscosity_laplacian_matches_finite_difference(fraction):
     laplacian_3d = second + 2.0 / r * first
     expected = kernels.viscosity_laplacian(r, H, kernels.viscosity_laplacian_coefficient(H))
     assert expected == pytest.approx(laplacian_3d, rel=1e-5)
+
+
+def periodic_jacobi_eigenvalue(kind, support_ratio, n=14, iterations=200):
+    """D^-1 A's largest eigenvalue by power iteration on a periodic n^3 lattice (spacing 1), with A
+    applied in real space as the DFSPH solve does: dv_i = -sum_j (kappa_i + kappa_j) G_ij, then
+    the rate change sum_j (dv_i - dv_j) . G_ij; D_ii = sum_j |G_ij|^2."""
+    _, cg = kernels.kernel_coefficients(kind, support_ratio)
+    reach = int(support_ratio) + 1
+    offsets = np.array([(i, j, k) for i in range(-reach, reach + 1) for j in range(-reach, reach + 1)
+                        for k in range(-reach, reach + 1)
+                        if 0 < i * i + j * j + k * k < support_ratio ** 2], dtype=float)
+    gradient = np.array([kernels.kernel_gradient_over_r(kind, math.sqrt(o @ o), support_ratio, cg)
+                         for o in offsets])[:, None] * offsets
+    cells = np.indices((n, n, n)).reshape(3, -1).T
+    neighbour = np.array([np.ravel_multi_index(((cells - o.astype(int)) % n).T, (n, n, n))
+                          for o in offsets]).T
+    diagonal = (gradient * gradient).sum()
+    x = np.random.default_rng(1).standard_normal(len(cells))
+    value = 0.0
+    for _ in range(iterations):
+        kappa = x / diagonal
+        dv = -((kappa[:, None] + kappa[neighbour])[:, :, None] * gradient[None]).sum(1)
+        y = ((dv[:, None, :] - dv[neighbour]) * gradient[None]).sum(2).sum(1)
+        value = np.linalg.norm(y) / np.linalg.norm(x)
+        x = y / np.linalg.norm(y)
+    return value
+
+
+@pytest.mark.parametrize("name, support_ratio", [("cubic_spline", 2.0), ("cubic_spline", 2.5),
+                                                 ("wendland_c2", 3.0)])
+def test_lattice_jacobi_eigenvalue_matches_a_power_iteration(name, support_ratio):
+    """The Fourier-symbol maximum equals the largest eigenvalue found by iterating the real-space
+    operator on a periodic lattice (which holds only the modes that fit it: at most equal)."""
+    kind = kernels.KERNELS[name]
+    symbol = kernels.lattice_jacobi_eigenvalue(kind, support_ratio)
+    iterated = periodic_jacobi_eigenvalue(kind, support_ratio)
+    assert iterated == pytest.approx(symbol, rel=0.02)
+    assert iterated <= symbol * (1.0 + 1e-6)

@@ -287,3 +287,23 @@ def test_a_blown_up_run_stops_with_the_reason():
     sim.reset()  # and it can start over
     sim.step()
     assert np.isfinite(sim.raw_state.velocity).all()
+
+
+def test_dfsph_relaxation_defaults_to_one_at_two_spacings_and_keeps_wider_supports_as_stable():
+    """omega lambda_max = 2.82 (the cubic spline at 2 spacings, where omega = 1) for every kernel and
+    support; a scene's own dfsph.relaxation wins."""
+    from sph_ros.core.solvers.dfsph import default_relaxation
+    reference = kernels.lattice_jacobi_eigenvalue(kernels.CUBIC_SPLINE, 2.0)
+    assert reference == pytest.approx(2.82, abs=0.01)
+    assert default_relaxation(kernels.CUBIC_SPLINE, 2.0) == 1.0
+    assert default_relaxation(kernels.WENDLAND_C2, 2.0) == 1.0  # its lambda_max is 2.61
+    for kind, ratio in ((kernels.CUBIC_SPLINE, 2.5), (kernels.WENDLAND_C2, 3.0)):
+        omega = default_relaxation(kind, ratio)
+        assert omega < 0.7
+        assert omega * kernels.lattice_jacobi_eigenvalue(kind, ratio) == pytest.approx(reference)
+    assert load_scene("tank")["dfsph"]["relaxation"] == 1.0
+    assert load_scene("tank", {"effective_radius": 0.025})["dfsph"]["relaxation"] == \
+        pytest.approx(default_relaxation(kernels.CUBIC_SPLINE, 2.5))
+    wide = {"effective_radius": 0.025, "dfsph.relaxation": 0.9}
+    assert load_scene("tank", wide)["dfsph"]["relaxation"] == 0.9
+    assert Simulation.from_scene("tank", wide).solver.parameters.relaxation == 0.9

@@ -150,6 +150,25 @@ def test_dfsph_sloshing_stays_in_the_tank_at_a_tight_tolerance():
     assert m["fit_residual"] < 0.1
 
 
+def test_dfsph_relaxes_its_jacobi_update_for_a_wide_support():
+    """The 10-layer tank with a support of 2.5 spacings, where D^-1 A's largest eigenvalue on the
+    rest lattice is 4.38 against 2.82 at the default 2 spacings: with the plain update (omega = 1)
+    an overshooting solve leaves under-density that the clamped solve never takes back, so the
+    fluid spreads (measured: 2.0% average density error, the wave 13% too high); the default
+    relaxation (omega = 2.82 / 4.38 = 0.64) keeps it water (0.56%, as at 2 spacings: 0.47%)."""
+    wide = {"effective_radius": 2.5 * 0.01}
+    plain = run_case("sloshing", "dfsph", 10, {**wide, "dfsph.relaxation": 1.0})
+    relaxed = run_case("sloshing", "dfsph", 10, wide)
+    report(plain)
+    report(relaxed)
+    assert plain["density_error_avg"] > 0.012
+    assert relaxed["density_error_avg"] < 0.008
+    m = relaxed["metrics"]
+    assert m["escaped"] == 0 and m["wall_fallbacks"] == 0
+    assert m["frequency_error"] < 0.04
+    assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.05)
+
+
 def test_dfsph_does_not_take_a_slow_solve_for_a_diverging_one():
     """20 layers (6400 particles) at density_tolerance 5e-4: the clamped Jacobi's error can rise for
     several iterations before it falls. With GROWING = 8 that was taken for a divergence (measured:

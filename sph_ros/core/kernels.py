@@ -4,8 +4,10 @@ the scene key `kernel` used by the accurate solvers (`kernel_value`, `kernel_gra
 
 Every kernel is written in terms of the distance r = |x_i - x_j| (m) and h (m); the coefficients are
 the only place these constants appear in the project. Units: W in 1/m^3, grad W in 1/m^4, lap W in 1/m^5.
-`lattice_sum` and `lattice_gradient_norm` measure a kernel on the particle lattice at rest.
+`lattice_sum`, `lattice_gradient_norm` and `lattice_jacobi_eigenvalue` measure a kernel on the particle
+lattice at rest.
 """
+import functools
 import math
 
 import numba as nb
@@ -224,3 +226,49 @@ def lattice_gradient_norm(kind, h, spacing):
                 r = spacing * math.sqrt(i * i + j * j + k * k)
                 total -= volume * kernel_gradient_over_r(kind, r, h, cg) * r * r
     return total / 3.0
+
+
+@functools.lru_cache(maxsize=None)
+def lattice_jacobi_eigenvalue(kind, support_ratio, samples=33):
+    """The largest eigenvalue of DFSPH's pressure system scaled by its diagonal, D^-1 A, on an
+    unbounded cubic lattice at rest (dimensionless). A maps the stiffnesses kappa to the change of
+    the predicted density ratio they cause (Bender & Koschier 2017, eqs. 8-9); the diagonal
+    D = 1 / alpha_i = sum_o |G_o|^2 with G_o = V grad W at lattice offset o (sum_o G_o = 0 in the
+    bulk). A is translation invariant there, so each Fourier mode kappa_j = exp(i q.x_j) is an
+    eigenvector, of eigenvalue |sum_o G_o sin(q.o)|^2 / sum_o |G_o|^2; it is maximised over
+    q in [0, pi / spacing]^3 (a grid of `samples` per axis, refined twice around its best point). It
+    depends only on the kernel and `support_ratio` = h / spacing (cached per pair).
+
+    The Jacobi update kappa_i += omega alpha_i s_i reduces every mode only while
+    0 < omega lambda < 2 (Saad 2003, Iterative Methods for Sparse Linear Systems, Sec. 4.2.1). Values:
+    cubic spline 2.82 at h = 2 spacings, 4.38 at 2.5, 7.47 at 3; Wendland C2 2.61 at 2, 6.25 at 3."""
+    h = float(support_ratio)  # in spacings
+    _, cg = kernel_coefficients(kind, h)
+    reach = int(math.floor(h)) + 1
+    steps = np.arange(-reach, reach + 1)
+    offsets = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), -1).reshape(-1, 3)
+    r = np.sqrt((offsets * offsets).sum(1))
+    offsets = offsets[(r > 0.0) & (r < h)].astype(np.float64)
+    gradient = np.array([kernel_gradient_over_r(kind, math.sqrt(o @ o), h, cg)
+                         for o in offsets])[:, None] * offsets
+    diagonal = float((gradient * gradient).sum())
+
+    def largest(axis_values):
+        q = np.stack(np.meshgrid(*axis_values, indexing="ij"), -1).reshape(-1, 3)
+        best, best_q = -1.0, None
+        for start in range(0, len(q), 4096):
+            block = q[start:start + 4096]
+            s = np.sin(block @ offsets.T) @ gradient
+            values = (s * s).sum(1)
+            k = int(np.argmax(values))
+            if values[k] > best:
+                best, best_q = float(values[k]), block[k]
+        return best, best_q
+
+    width = math.pi / (samples - 1)
+    value, centre = largest([np.linspace(0.0, math.pi, samples)] * 3)
+    for _ in range(2):
+        value, centre = largest([np.clip(c + np.linspace(-width, width, 11), 0.0, math.pi)
+                                 for c in centre])
+        width /= 5.0
+    return value / diagonal

@@ -193,10 +193,10 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
 
 @nb.njit(**_PARALLEL)
 def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
-                             use_boundary, wall_factor, mass, rest_density, kind, h, density, factor,
-                             neighbours, gradient, b_gradient):
-    """rho_i (as `density_summation`), the DFSPH factor
-    alpha_i = 1 / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
+                             use_boundary, wall_factor, relaxation, mass, rest_density, kind, h,
+                             density, factor, neighbours, gradient, b_gradient):
+    """rho_i (as `density_summation`), the DFSPH factor times the Jacobi relaxation omega,
+    alpha_i = omega / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
     G_b = sum_b V_b grad W_ib (m^2; Bender & Koschier 2017, Sec. 3, in volumes; c the wall factor),
     the neighbour count (fluid and wall), and each pair's V grad W_ij into gradient[:, i, n] (list
     entry n; 0 beyond h) and V_b grad W_ib into b_gradient: the pressure solve's iterations reuse
@@ -264,7 +264,7 @@ def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_ind
         density[i] = mass * fluid + rest_density * wall
         denominator = ((gx + bx) * (gx + wall_factor * bx) + (gy + by) * (gy + wall_factor * by)
                        + (gz + bz) * (gz + wall_factor * bz) + squares)
-        factor[i] = 1.0 / denominator if denominator > 1e-9 else 0.0
+        factor[i] = relaxation / denominator if denominator > 1e-9 else 0.0
         neighbours[i] = found
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import yaml
 
 from ..core.kernels import KERNELS, lattice_sum
+from ..core.solvers.dfsph import default_relaxation
 from .errors import SceneError
 from .schema import (COMPUTED, FLUID_KINDS, GROUPS, REQUIRED, SCHEMA, TOP_LEVEL,
                      Invalid, children, container_keys)
@@ -330,6 +331,9 @@ def validate(raw, ctx, stem="scene"):
         ctx.fail(("effective_radius",), f"must exceed particle_spacing ({spacing:g} m), "
                                         f"got {config['effective_radius']:g}")
     _solver_defaults(ctx, config)
+    if config["solver"] == "dfsph" and config["dfsph"]["relaxation"] is None:
+        config["dfsph"]["relaxation"] = default_relaxation(KERNELS[config["kernel"]],
+                                                           config["effective_radius"] / spacing)
     if config["particle_mass"] is None:
         if config["solver"] == "muller2003":
             config["particle_mass"] = config["rest_density"] * spacing ** 3

@@ -401,6 +401,14 @@ _ALL = (
         description="Run the divergence-free solve (off: constant-density solve only)."),
     Key("dfsph.warm_start", "bool", True,
         description="Start each solve from the previous step's pressure (fewer iterations)."),
+    Key("dfsph.relaxation", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, maximum=1.0,
+        default_text="1 at the default support; less for wider ones",
+        description="Relaxation omega of both solves' Jacobi updates. By default the largest that "
+                    "keeps the update as stable on the rest lattice as the plain one (omega = 1) is "
+                    "for the cubic spline at effective_radius = 2 spacings: 1 there, 0.64 for the "
+                    "cubic spline at 2.5 spacings, 0.45 for Wendland C2 at 3 (measured: at 2.5 "
+                    "spacings omega = 1 let the fluid expand, 7% average density error). Smaller "
+                    "values take more iterations."),
 )
 
 SCHEMA = {key.name: key for key in _ALL}

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import passes
+from .. import kernels, passes
 from ..grid import NeighbourSearch
 from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted,
                         max_predicted_speed)
@@ -40,6 +40,25 @@ RAMP_STEPS = 20
 # SPlisHSPlasH skips the divergence solve for particles with fewer than 20 neighbours in 3D (the
 # free surface, where the velocity field is legitimately divergent); that count is for h = 2 spacings
 FREE_SURFACE_NEIGHBOURS = 20
+# Both solves' Jacobi updates are relaxed by omega (`default_relaxation`) so that omega lambda_max of
+# D^-1 A on the rest lattice (`kernels.lattice_jacobi_eigenvalue`) stays at most its value for the
+# cubic spline at h = 2 spacings, 2.82, where the plain update (omega = 1) is measured to work.
+# Measured (20-layer sloshing tank, support 2.5 spacings, lambda_max 4.38): with omega = 1 the fluid
+# kept expanding (0.9 s after gravity: rho / rho_0 0.73-0.92 over the top 3 cm, 7.2% average density
+# error; Wendland C2 at 3 spacings, 0.66-0.97), since an overshooting update leaves under-density that
+# the clamped solve never takes back; with omega = 0.8 it settled slowly, with 0.65 and 0.5 it held.
+JACOBI_REFERENCE_KERNEL = "cubic_spline"
+JACOBI_REFERENCE_SUPPORT = 2.0  # spacings
+
+
+def default_relaxation(kernel, support_ratio):
+    """omega = min(1, lambda_ref / lambda_max) for the kernel id `kernel` at h = `support_ratio`
+    spacings (see JACOBI_REFERENCE_KERNEL): 1 at the default support, 0.64 for the cubic spline at
+    2.5 spacings, 0.45 for Wendland C2 at 3."""
+    reference = kernels.lattice_jacobi_eigenvalue(kernels.KERNELS[JACOBI_REFERENCE_KERNEL],
+                                                  JACOBI_REFERENCE_SUPPORT)
+    largest = kernels.lattice_jacobi_eigenvalue(kernel, round(float(support_ratio), 9))
+    return min(1.0, reference / largest)
 
 
 @dataclass(frozen=True)
@@ -67,6 +86,7 @@ class DFSPHParameters:
     gradient_norm: float = 1.0
     neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
     min_divergence_iterations: int = 2
+    relaxation: float = 1.0  # omega of both solves' Jacobi updates (`default_relaxation`)
 
 
 class DFSPH:
@@ -231,8 +251,9 @@ class DFSPH:
     def _factor(self, state, wall_factor):
         p = self.parameters
         self._reserve_gradients()
-        passes.dfsph_density_and_factor(state.position, *self._lists(), wall_factor, p.particle_mass,
-                                        p.rest_density, p.kernel, p.support, state.density,
+        passes.dfsph_density_and_factor(state.position, *self._lists(), wall_factor, p.relaxation,
+                                        p.particle_mass, p.rest_density, p.kernel, p.support,
+                                        state.density,
                                         self.factor, self.neighbour_count, self.pair_gradient,
                                         self.wall_gradient)
 
