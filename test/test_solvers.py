@@ -9,6 +9,7 @@ import pytest
 from sph_ros.core import kernels, passes
 from sph_ros.core.boundary import akinci_volumes
 from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
+from sph_ros.core.solvers.dfsph import default_relaxation
 from sph_ros.core.timestep import TimeStepControl, mean
 from sph_ros.scene import SceneError, build_scene, load_scene
 from sph_ros.simulation import Simulation, SimulationUnstable
@@ -292,7 +293,6 @@ def test_a_blown_up_run_stops_with_the_reason():
 def test_dfsph_relaxation_defaults_to_one_at_two_spacings_and_keeps_wider_supports_as_stable():
     """omega lambda_max = 2.82 (the cubic spline at 2 spacings, where omega = 1) for every kernel and
     support; a scene's own dfsph.relaxation wins."""
-    from sph_ros.core.solvers.dfsph import default_relaxation
     reference = kernels.lattice_jacobi_eigenvalue(kernels.CUBIC_SPLINE, 2.0)
     assert reference == pytest.approx(2.82, abs=0.01)
     assert default_relaxation(kernels.CUBIC_SPLINE, 2.0) == 1.0

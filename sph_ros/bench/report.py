@@ -19,8 +19,8 @@ QUICK_RESOLUTIONS = {"hydrostatic": (10,), "dam_break": (10, 16, 24), "sloshing"
 FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), "sloshing": (10, 20)}
 # variants at one resolution (full report, the adaptive solvers, or only those named): time-step
 # factors, kernels, artificial viscosity, the seed's wall rule instead of wall particles, and dfsph's
-# sloshing tank at 40 layers with a support of 2.5 spacings (within 2%, but its surface layers
-# expand: docs/sloshing_study.md, section 5)
+# sloshing tank at 40 layers with a support of 2.5 spacings (1.9%, density error 0.18%, since its
+# Jacobi update is relaxed: docs/sloshing_study.md, section 6)
 VARIANTS = [
     ("dam_break", 16, {"cfl_factor": 0.1}), ("dam_break", 16, {"cfl_factor": 0.4}),
     ("dam_break", 16, {"kernel": "wendland_c2"}), ("dam_break", 16, {"kernel": "muller2003"}),
