@@ -232,15 +232,15 @@ def lattice_gradient_norm(kind, h, spacing):
 def lattice_jacobi_eigenvalue(kind, support_ratio, samples=33):
     """The largest eigenvalue of DFSPH's pressure system scaled by its diagonal, D^-1 A, on an
     unbounded cubic lattice at rest (dimensionless). A maps the stiffnesses kappa to the change of
-    the predicted density ratio they cause (Bender & Koschier 2017, eqs. 8-9); the diagonal
-    D = 1 / alpha_i = sum_o |G_o|^2 with G_o = V grad W at lattice offset o (sum_o G_o = 0 in the
-    bulk). A is translation invariant there, so each Fourier mode kappa_j = exp(i q.x_j) is an
+    the predicted density ratio they cause (Bender & Koschier 2017, the constant-density solve);
+    the diagonal D = 1 / alpha_i = sum_o |G_o|^2 with G_o = V grad W at lattice offset o
+    (sum_o G_o = 0 in the bulk). A is translation invariant there, so each Fourier mode kappa_j = exp(i q.x_j) is an
     eigenvector, of eigenvalue |sum_o G_o sin(q.o)|^2 / sum_o |G_o|^2; it is maximised over
     q in [0, pi / spacing]^3 (a grid of `samples` per axis, refined twice around its best point). It
     depends only on the kernel and `support_ratio` = h / spacing (cached per pair).
 
     The Jacobi update kappa_i += omega alpha_i s_i reduces every mode only while
-    0 < omega lambda < 2 (Saad 2003, Iterative Methods for Sparse Linear Systems, Sec. 4.2.1). Values:
+    0 < omega lambda < 2 (e.g. Saad 2003, Iterative Methods for Sparse Linear Systems, ch. 4). Values:
     cubic spline 2.82 at h = 2 spacings, 4.38 at 2.5, 7.47 at 3; Wendland C2 2.61 at 2, 6.25 at 3."""
     h = float(support_ratio)  # in spacings
     _, cg = kernel_coefficients(kind, h)
