@@ -234,8 +234,8 @@ def lattice_jacobi_eigenvalue(kind, support_ratio, samples=33):
     unbounded cubic lattice at rest (dimensionless). A maps the stiffnesses kappa to the change of
     the predicted density ratio they cause (Bender & Koschier 2017, the constant-density solve);
     the diagonal D = 1 / alpha_i = sum_o |G_o|^2 with G_o = V grad W at lattice offset o
-    (sum_o G_o = 0 in the bulk). A is translation invariant there, so each Fourier mode kappa_j = exp(i q.x_j) is an
-    eigenvector, of eigenvalue |sum_o G_o sin(q.o)|^2 / sum_o |G_o|^2; it is maximised over
+    (sum_o G_o = 0 in the bulk). A is translation invariant there, so each Fourier mode
+    kappa_j = exp(i q.x_j) is an eigenvector, of eigenvalue |sum_o G_o sin(q.o)|^2 / sum_o |G_o|^2; it is maximised over
     q in [0, pi / spacing]^3 (a grid of `samples` per axis, refined twice around its best point). It
     depends only on the kernel and `support_ratio` = h / spacing (cached per pair).
 

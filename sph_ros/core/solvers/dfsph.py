@@ -57,6 +57,7 @@ def default_relaxation(kernel, support_ratio):
     2.5 spacings, 0.45 for Wendland C2 at 3."""
     reference = kernels.lattice_jacobi_eigenvalue(kernels.KERNELS[JACOBI_REFERENCE_KERNEL],
                                                   JACOBI_REFERENCE_SUPPORT)
+    # rounded, so that ratios differing only by float rounding (0.025 / 0.01) share the cache entry
     largest = kernels.lattice_jacobi_eigenvalue(kernel, round(float(support_ratio), 9))
     return min(1.0, reference / largest)
 
