@@ -73,6 +73,26 @@ def test_wall_particles_of_the_tank():
     assert np.allclose((b[:, :2] + 0.005) / s, np.round((b[:, :2] + 0.005) / s))
 
 
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_akinci_layer_lies_behind_the_wall_face_and_the_tank_runs(solver):
+    """boundary: akinci samples one layer half a spacing behind each wall face, so the resting
+    fluid beside a wall is 6.4% over-dense with the cubic spline at h = 2 spacings (on the face
+    itself it was 54%, and the tank blew up in its second step), and the default tank runs."""
+    sim = Simulation.from_scene("tank", {"solver": solver, "boundary": "akinci"})
+    b = sim.solver.boundary
+    assert set(np.round(b.position[2][b.position[2] < 0.0], 6)) == {-0.005}
+    assert np.abs(b.position[0]).max() == pytest.approx(0.205)
+    sim.step()  # its density pass sees the resting lattice
+    state = sim.raw_state
+    beside = (np.abs(state.position[0]) > 0.19) & (np.abs(state.position[1]) < 0.08) \
+        & (state.position[2] > 0.03) & (state.position[2] < 0.12)
+    assert beside.sum() > 100
+    assert np.allclose(state.density[beside] / 1000.0, 1.064, atol=0.005)
+    for _ in range(40):
+        sim.step()
+    assert sim.diagnostics["outside_count"] == 0
+
+
 def test_akinci_volume_of_a_flat_layer():
     """V_b = 1 / sum_k W_bk (Akinci et al. 2012, eq. 4) on a square layer of pitch s: the analytic
     lattice sum for the cubic spline with h = 2s is 1/s^3 (1 + 4 x 1/4 + 4 x (2 (1 - 1/sqrt 2)^3)) / pi."""

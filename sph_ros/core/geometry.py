@@ -526,10 +526,11 @@ def container_distance_field(vertices, faces, cell_size, fluid_side="outside", h
 
 
 @nb.njit(cache=True)
-def _surface_feet(vertices, faces, points, max_distance, tolerance, out, count_only):
+def _surface_feet(vertices, faces, points, max_distance, tolerance, offset, out, count_only):
     """Feet of the perpendiculars from each point to every face closer than `max_distance` (the
     closest point of the face, kept only where p - q is along the face normal within `tolerance`, so
-    that a face seen past its edge adds nothing). Returns the number of feet; fills `out` (K, 3)."""
+    that a face seen past its edge adds nothing), moved `offset` (m) on beyond the face. Returns the
+    number of feet; fills `out` (K, 3)."""
     k = 0
     r2max = max_distance * max_distance
     for p in range(points.shape[0]):
@@ -562,21 +563,23 @@ def _surface_feet(vertices, faces, points, max_distance, tolerance, out, count_o
             if across2 > tolerance * tolerance:
                 continue
             if not count_only:
-                out[k, 0] = qx
-                out[k, 1] = qy
-                out[k, 2] = qz
+                beyond = offset / math.sqrt(d2) if d2 > 0.0 else 0.0
+                out[k, 0] = qx - beyond * dx
+                out[k, 1] = qy - beyond * dy
+                out[k, 2] = qz - beyond * dz
             k += 1
     return k
 
 
-def surface_feet(vertices, faces, points, max_distance, tolerance):
+def surface_feet(vertices, faces, points, max_distance, tolerance, offset=0.0):
     """(K, 3): the perpendicular feet on the mesh of every point (N, 3) on each face within
-    `max_distance` (m) of it; a point near a concave edge has a foot on each of its faces."""
+    `max_distance` (m) of it, each moved `offset` (m) on along the perpendicular, beyond the face;
+    a point near a concave edge has a foot on each of its faces."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     points = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
     scratch = np.empty((0, 3))
-    count = _surface_feet(vertices, faces, points, max_distance, tolerance, scratch, True)
+    count = _surface_feet(vertices, faces, points, max_distance, tolerance, offset, scratch, True)
     out = np.empty((count, 3))
-    _surface_feet(vertices, faces, points, max_distance, tolerance, out, False)
+    _surface_feet(vertices, faces, points, max_distance, tolerance, offset, out, False)
     return out

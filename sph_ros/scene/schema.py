@@ -337,8 +337,11 @@ _ALL = (
                     "particle of one particle's volume: a resting fluid beside a wall has the bulk's "
                     "density; wcsph pushes back with p_i as Akinci's, dfsph with the mirrored "
                     "pressure and its hydrostatic part, Adami et al. 2012); "
-                    "akinci (Akinci et al. 2012: one layer on the wall surface with volumes "
-                    "1 / sum W, pushing back with p_i; over-dense at the wall). Walls are free slip; "
+                    "akinci (Akinci et al. 2012: one layer along the wall surface, half a spacing "
+                    "behind it, with volumes 1 / sum W, pushing back with p_i; 6% over-dense at the "
+                    "wall at rest, kept for comparison: measured, bottom pressures 5-11% off and "
+                    "dam-break fronts 10-27% (time-shifted), and dfsph's 10-layer hydrostatic tank "
+                    "blows up). Walls are free slip; "
                     "the seed's rule stays as the last guard against penetration."),
     Key("expected_max_speed", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m/s",
         default_text="sqrt(2 |gravity| H), H the height of the initial fluid",

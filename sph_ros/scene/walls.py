@@ -10,11 +10,14 @@ stands for one particle volume. A wall thinner than h gets layers up to half a s
 outer face only (points further out, in the open air, are never wall particles: they would grow
 walls above the rim); with h = 2 spacings the missing layer adds nothing to a fluid at rest.
 
-`akinci` (Akinci et al. 2012 as published): one layer on the wall surface: every lattice point in
-the container within one spacing of a wall is dropped perpendicularly onto each wall face within that
-distance (exact mesh geometry, `core.geometry.surface_feet`), with the volumes 1 / sum W of Akinci's
-eq. 4 (computed by the solver, `core.boundary.AkinciBoundary`). Measured: the fluid layer beside the
-wall is 54% over-dense at rest with the cubic spline and h = 2 spacings (`particles`: exact).
+`akinci` (Akinci et al. 2012): one layer along the wall surface: every lattice point in the container
+within one spacing of a wall is dropped perpendicularly onto each wall face within that distance
+(exact mesh geometry, `core.geometry.surface_feet`) and on, half a spacing behind the face (where the
+first layer of `particles` lies), with the volumes 1 / sum W of Akinci's eq. 4 (computed by the
+solver, `core.boundary.AkinciBoundary`). One layer stands in for the wall's share of the kernel, so
+the fluid layer beside the wall is 6.4% over-dense at rest with the cubic spline and h = 2 spacings
+(`particles`: exact). On the face itself, half a spacing from the first fluid layer, it was 54%
+over-dense, and the default tank blew up in its second step with either solver.
 """
 import numpy as np
 
@@ -23,6 +26,9 @@ from .fill import _block_chunks, sample_inside, sample_phi
 
 # feet closer than this fraction of the spacing are one particle (akinci)
 MERGE_FRACTION = 0.01
+# akinci: the layer lies this fraction of the spacing behind the wall face (a lattice point's own
+# distance from it), so that the first fluid layer sits one spacing from it
+AKINCI_DEPTH = 0.5
 # relative slack of the "phi >= spacing / 2" test of fluid-capable points (as the fill's)
 PHI_SLACK = 1e-6
 
@@ -87,7 +93,8 @@ def _surface_layer(field, container, lattice):
         points = points[sample_inside(field, points)]
         if len(points) == 0:
             continue
-        found = surface_feet(vertices, faces, points, spacing * (1.0 - 1e-9), 1e-6 * spacing)
+        found = surface_feet(vertices, faces, points, spacing * (1.0 - 1e-9), 1e-6 * spacing,
+                             AKINCI_DEPTH * spacing)
         if len(found):
             feet.append(found)
     if not feet:
