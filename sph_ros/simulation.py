@@ -12,7 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary
+from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary, mark_outside
 from .core.diagnostics import state_diagnostics
 from .core.grid import NeighbourGrid
 from .core.kernels import KERNELS, lattice_gradient_norm
@@ -148,6 +148,8 @@ class Simulation:
         """Back to the scene's initial particles, gravity and time 0."""
         positions = np.asarray(self.scene.positions, dtype=np.float64)
         self._state = ParticleState(positions, np.zeros_like(positions), self.grid)
+        self._outside = np.zeros(len(positions), dtype=np.bool_)
+        self.spilled_count = 0
         self.solver.reset()
         self.gravity = self.scene.config["gravity"]
         self.time = 0.0
@@ -181,10 +183,17 @@ class Simulation:
         default): such a run has blown up, and its CFL step would shrink towards zero instead of
         ending. Measured: the tank with time_step_max 0.01 and dfsph.density_tolerance 0.005 went
         from 0.5 to 250 m/s within 4 steps, then ran on at 1e-5 s steps while its neighbour lists
-        grew."""
+        grew.
+
+        Particles that end the step outside the container (over its rim, off the distance field's
+        grid, or through a wall: `mark_outside`) are removed from the run and counted in
+        `spilled_count`: the field models nothing out there, and spilled fluid that piled up in the
+        field's margin beside the walls blew the run up (measured: the tank shaken sideways at 3
+        m/s^2 and 1 Hz spilled 885 particles by t = 1.45 s and blew up at 1.8 s)."""
         dt = self.solver.step(self._state, self._body_acceleration)
         self.time += dt
         self.step_count += 1
+        self._remove_spilled()
         velocity = self._state.velocity
         speed = max_norm(velocity) if np.isfinite(velocity.sum()) else math.nan
         limit = self.scene.config["speed_of_sound"]
@@ -196,6 +205,16 @@ class Simulation:
                 f"cfl_factor when adaptive), a tighter dfsph.density_tolerance, more viscosity, or a "
                 f"larger speed_of_sound if the flow is that fast")
         return dt
+
+    def _remove_spilled(self):
+        state, field = self._state, self.scene.distance_field
+        outside = self._outside[:state.count]
+        mark_outside(state.position, field.phi, field.inside, field.origin, field.cell_size, outside)
+        spilled = int(outside.sum())
+        if spilled:
+            state.remove(outside)
+            self.solver.particles_removed()
+            self.spilled_count += spilled
 
     def advance(self, seconds):
         """Step until simulated time has advanced by `seconds` (the last step is not shortened).
@@ -221,11 +240,13 @@ class Simulation:
     @property
     def diagnostics(self):
         """time (s), steps, dt (s: the last step's, or the next fixed one), particles,
-        density_error_avg/max (relative), kinetic_energy (J), outside_count, nonfinite_count, and the
+        density_error_avg/max (relative), kinetic_energy (J), outside_count, nonfinite_count,
+        spilled_count (particles removed since the start: `step`), and the
         solver's own figures (dfsph: density_iterations, divergence_iterations,
         solver_density_error, solver_divergence_error of the last step)."""
         config = self.scene.config
         figures = state_diagnostics(self._state, config["particle_mass"], config["rest_density"],
                                     self.scene.distance_field)
         return {"time": self.time, "steps": self.step_count, "dt": self.time_step,
-                "particles": self.particle_count, **figures, **self.solver.statistics()}
+                "particles": self.particle_count, "spilled_count": self.spilled_count, **figures,
+                **self.solver.statistics()}

@@ -9,6 +9,7 @@ import pytest
 from sph_ros.core import kernels, passes
 from sph_ros.core.boundary import akinci_volumes
 from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
+from sph_ros.core.state import ParticleState
 from sph_ros.core.solvers.dfsph import default_relaxation
 from sph_ros.core.timestep import TimeStepControl, mean
 from sph_ros.scene import SceneError, build_scene, load_scene
@@ -327,3 +328,52 @@ def test_dfsph_relaxation_defaults_to_one_at_two_spacings_and_keeps_wider_suppor
     wide = {"effective_radius": 0.025, "dfsph.relaxation": 0.9}
     assert load_scene("tank", wide)["dfsph"]["relaxation"] == 0.9
     assert Simulation.from_scene("tank", wide).solver.parameters.relaxation == 0.9
+
+
+def test_particle_state_removes_particles_and_keeps_the_rest():
+    """`ParticleState.remove` drops the masked particles from every array, the carried ones too,
+    and keeps the others' values and ids; `in_id_order` then lists the survivors by id."""
+    grid = NeighbourGrid(np.zeros(3), 0.1, np.array([4, 4, 4]))
+    rng = np.random.default_rng(3)
+    position = rng.uniform(0.0, 0.4, (10, 3))
+    state = ParticleState(position, -position, grid)
+    state.sort_by_cell()
+    state.density[:] = 1000.0 + state.particle_id
+    kept = state.carry("kappa", 0.0)
+    kept[:] = state.particle_id * 2.0
+    gone = np.isin(state.particle_id, [1, 4, 7])
+    state.remove(gone)
+    assert state.count == 7 and sorted(state.particle_id) == [0, 2, 3, 5, 6, 8, 9]
+    assert np.allclose(state.position.T, position[state.particle_id])
+    assert np.allclose(state.velocity.T, -position[state.particle_id])
+    assert np.allclose(state.density, 1000.0 + state.particle_id)
+    assert np.allclose(state.kappa, 2.0 * state.particle_id)
+    assert state.carry("kappa") is state.kappa  # carried again: its values stay
+    state.sort_by_cell()
+    assert np.allclose(state.kappa, 2.0 * state.particle_id)
+    ordered = state.in_id_order()
+    assert np.allclose(ordered["position"], position[[0, 2, 3, 5, 6, 8, 9]])
+
+
+def test_fluid_that_leaves_the_container_is_removed_and_counted():
+    """The tank (2 cm spacing) shaken sideways near its first mode spills over the rim: the
+    particles that leave it are removed and counted, none is left outside, and the run goes on."""
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
+    start = sim.particle_count
+    checks = 0
+    while sim.time < 2.0:
+        sim.gravity = (6.0 * math.sin(2.0 * math.pi * 1.26 * sim.time), 0.0, -9.81)
+        sim.step()
+        if sim.step_count % 20 == 0:
+            d = sim.diagnostics
+            assert d["outside_count"] == 0
+            assert d["particles"] + d["spilled_count"] == start
+            assert sim.raw_state.kappa_density.shape == (sim.particle_count,)
+            checks += 1
+    assert checks > 10
+    assert sim.spilled_count > 50
+    ids = sim.raw_state.particle_id
+    assert len(np.unique(ids)) == sim.particle_count and ids.max() < start
+    assert sim.state.position.shape == (sim.particle_count, 3)
+    sim.reset()
+    assert sim.particle_count == start and sim.diagnostics["spilled_count"] == 0

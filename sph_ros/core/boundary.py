@@ -119,15 +119,15 @@ def collide(position, velocity, phi, origin, cell_size, restitution, friction):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def count_outside(position, phi, inside, origin, cell_size):
-    """Particles in wall material (phi < -0.1 cell) or off the container's interior, or off the grid.
+def mark_outside(position, phi, inside, origin, cell_size, outside):
+    """outside[i] = particle i lies in wall material (phi < -0.1 cell) or off the container's
+    interior, or off the grid.
 
     Near a wall (0 <= phi < cell diagonal) the nearest node may lie in the wall, so there the particle
     counts as inside; further out the nearest node tells cavity from exterior unambiguously."""
     inverse_cell_size = 1.0 / cell_size
     nx, ny, nz = phi.shape
     near = 0.8660254037844386 * cell_size
-    total = 0
     for i in nb.prange(position.shape[1]):
         x = position[0, i]
         y = position[1, i]
@@ -136,14 +136,18 @@ def count_outside(position, phi, inside, origin, cell_size):
         gy = (y - origin[1]) * inverse_cell_size
         gz = (z - origin[2]) * inverse_cell_size
         if not (gx >= 0.0 and gy >= 0.0 and gz >= 0.0 and gx <= nx - 1 and gy <= ny - 1 and gz <= nz - 1):
-            total += 1
+            outside[i] = True
             continue
         d, _, _, _ = sample_distance(phi, origin, inverse_cell_size, x, y, z)
-        if d < -0.1 * cell_size:
-            total += 1
-        elif d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0:
-            total += 1
-    return total
+        outside[i] = d < -0.1 * cell_size or (
+            d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0)
+
+
+def count_outside(position, phi, inside, origin, cell_size):
+    """The number of particles `mark_outside` marks."""
+    outside = np.empty(position.shape[1], dtype=np.bool_)
+    mark_outside(position, phi, inside, origin, cell_size, outside)
+    return int(outside.sum())
 
 
 # ---- boundary variants behind one interface --------------------------------------------------------

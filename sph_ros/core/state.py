@@ -26,12 +26,28 @@ class ParticleState:
 
     def carry(self, name, value=0.0):
         """Add a per-particle float array `name` (N,) that a solver keeps from step to step (it is
-        reordered with the particles by `sort_by_cell`); returns it."""
+        reordered with the particles by `sort_by_cell` and thinned by `remove`), filled with
+        `value`; one already carried keeps its values. Returns it."""
+        if name in self._carried:
+            return getattr(self, name)
         array = np.full(self.count, value, dtype=np.float64)
         setattr(self, name, array)
-        if name not in self._carried:
-            self._carried.append(name)
+        self._carried.append(name)
         return array
+
+    def remove(self, gone):
+        """Drop the particles where the bool mask `gone` (N,) is set, keeping the others' order,
+        values and particle_id (so ids then have gaps)."""
+        keep = ~np.asarray(gone, dtype=np.bool_)
+        for name in ("position", "velocity", "acceleration"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, keep]))
+        for name in ("density", "pressure", "particle_id", *self._carried):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
+        n = self.count
+        self.sorter = CellSorter(self.sorter.grid, n)
+        self._vector_scratch = np.empty((3, n))
+        self._id_scratch = np.empty(n, dtype=np.int64)
+        self._scalar_scratch = np.empty(n)
 
     @property
     def count(self):
@@ -54,8 +70,7 @@ class ParticleState:
 
     def in_id_order(self):
         """Copies of the per-particle arrays ordered by particle_id: position/velocity (N, 3)."""
-        rank = np.empty_like(self.particle_id)
-        rank[self.particle_id] = np.arange(self.count)
+        rank = np.argsort(self.particle_id, kind="stable")
         return {
             "position": self.position[:, rank].T.copy(),
             "velocity": self.velocity[:, rank].T.copy(),

@@ -418,6 +418,7 @@ class SimNode(Node):
             "density_error_max": repr(float(s.get("density_error_max", float("nan")))),
             "kinetic_energy_j": repr(float(s.get("kinetic_energy", float("nan")))),
             "particles_outside": str(s.get("outside_count", 0)),
+            "particles_spilled": str(s.get("spilled_count", 0)),
             "nonfinite_values": str(s.get("nonfinite_count", 0)),
             "rejected_inputs": str(sum(self._rejected.values())),
             "rejected_gravity": str(self._rejected[layout.GRAVITY_TOPIC]),

@@ -117,6 +117,11 @@ class DFSPH:
         self.density_iterations = self.divergence_iterations = 0
         self.density_error = self.divergence_error = 0.0
 
+    def particles_removed(self):
+        """The state lost particles (`ParticleState.remove`): the solves' arrays are reallocated on the
+        next step; the stiffness kept for the warm start was thinned with the state."""
+        self._arrays = None
+
     def _allocate(self, state):
         n = state.count
         self._arrays = True

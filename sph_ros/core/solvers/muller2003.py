@@ -162,6 +162,10 @@ class Muller2003:
         """Forget the run so far (a new state follows): the next step starts as the first did."""
         self.last_dt = None
 
+    def particles_removed(self):
+        """The state lost particles (`ParticleState.remove`): nothing to do, the seed's model keeps
+        no per-particle arrays of its own."""
+
     def time_step(self, state):
         """The fixed step of the seed (s), or the last adaptive step."""
         if self.parameters.time_step_control is None or self.last_dt is None:

@@ -53,6 +53,11 @@ class WCSPH:
         self.last_dt = None
         self._rate = None
 
+    def particles_removed(self):
+        """The state lost particles (`ParticleState.remove`): the continuity rate is reallocated on the
+        next step (the carried continuity density was thinned with the state)."""
+        self._rate = None
+
     def time_step(self, state):
         """The last step's dt (s); before the first step, the CFL step of the state at rest."""
         if self.last_dt is None:
