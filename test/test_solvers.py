@@ -211,6 +211,10 @@ def test_scene_keys_of_the_solvers():
     assert load_scene("tank", seed)["boundary"] == "collision"  # the seed's model as it is
     with pytest.raises(SceneError, match="boundary"):
         load_scene("tank", {**seed, "boundary": "particles"})
+    # dfsph's pressure solve needs the walls in it
+    with pytest.raises(SceneError, match="boundary.*dfsph needs wall particles"):
+        load_scene("tank", {"boundary": "collision"})
+    assert load_scene("tank", {"boundary": "collision", "solver": "wcsph"})["boundary"] == "collision"
     with pytest.raises(SceneError, match="density_diffusion"):
         load_scene("tank", {"solver": "dfsph", "density_diffusion": 0.1})
     with pytest.raises(SceneError, match="time_step"):

@@ -25,7 +25,7 @@ VARIANTS = [
     ("dam_break", 16, {"cfl_factor": 0.1}), ("dam_break", 16, {"cfl_factor": 0.4}),
     ("dam_break", 16, {"kernel": "wendland_c2"}), ("dam_break", 16, {"kernel": "muller2003"}),
     ("dam_break", 16, {"artificial_viscosity": 0.03}),
-    ("hydrostatic", 10, {"boundary": "collision"}),
+    ("hydrostatic", 10, {"boundary": "collision"}, ("wcsph",)),  # dfsph refuses it (loader)
     ("sloshing", 10, {"artificial_viscosity": 0.03}),
     ("sloshing", 40, {"effective_radius": 2.5 * SLOSH_DEPTH / 40}, ("dfsph",)),
 ]

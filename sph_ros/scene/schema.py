@@ -332,7 +332,8 @@ _ALL = (
     Key("boundary", "str", COMPUTED, choices=BOUNDARY_METHODS,
         default_text="collision for solver muller2003, particles for wcsph and dfsph",
         description="Wall model (wcsph, dfsph): collision (the seed's wall rule only: no wall "
-                    "contribution to density, so the fluid near walls is under-dense); particles "
+                    "contribution to density, so the fluid near walls is under-dense; wcsph only, "
+                    "since dfsph's pressure solve must see the walls); particles "
                     "(the fluid's lattice continued into the walls to the kernel support, each wall "
                     "particle of one particle's volume: a resting fluid beside a wall has the bulk's "
                     "density; wcsph pushes back with p_i as Akinci's, dfsph with the mirrored "
