@@ -70,10 +70,10 @@ class ParticleState:
 
     def in_id_order(self):
         """Copies of the per-particle arrays ordered by particle_id: position/velocity (N, 3)."""
-        rank = np.argsort(self.particle_id, kind="stable")
+        order = np.argsort(self.particle_id, kind="stable")
         return {
-            "position": self.position[:, rank].T.copy(),
-            "velocity": self.velocity[:, rank].T.copy(),
-            "density": self.density[rank],
-            "pressure": self.pressure[rank],
+            "position": self.position[:, order].T.copy(),
+            "velocity": self.velocity[:, order].T.copy(),
+            "density": self.density[order],
+            "pressure": self.pressure[order],
         }
