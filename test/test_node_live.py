@@ -201,6 +201,31 @@ def test_imu_tilt_moves_the_fluid_to_the_low_side(probe):
     imu.publish(level)
 
 
+def test_spilled_fluid_leaves_the_clouds_and_is_counted(probe):
+    """Gravity tipped 70 degrees pours the tank over its rim: /diagnostics counts the spilled
+    particles, later clouds carry only those still in the container (within its walls, or in
+    the column above it), and a reset brings every particle back."""
+    gravity = probe.publisher(Vector3Stamped, "gravity")
+    tipped = (G * math.sin(math.radians(70.0)), 0.0, -G * math.cos(math.radians(70.0)))
+    _, cloud0 = restart_from_initial_state(probe, lambda: gravity.publish(gravity_msg(tipped)))
+    start = cloud0.width * cloud0.height
+    values = probe.wait_diagnostics(lambda v: int(v["particles_spilled"]) > 100,
+                                    what="more than 100 particles spilled")
+    assert int(values["particles"]) + int(values["particles_spilled"]) == start
+    assert values["particles_outside"] == "0"
+    _, cloud = probe.wait_cloud(lambda t, c: c.width * c.height < start - 100,
+                                what="a cloud without the spilled particles")
+    p = positions(cloud)
+    assert np.all(np.abs(p[:, 0]) <= 0.2 + 1e-6) and np.all(np.abs(p[:, 1]) <= 0.1 + 1e-6)
+    assert np.all(p[:, 2] >= -1e-6)
+    gravity.publish(gravity_msg((0.0, 0.0, -G)))
+    pause(probe, True)
+    reset(probe)
+    probe.wait_diagnostics(lambda v: v["particles_spilled"] == "0" and int(v["particles"]) == start,
+                           what="every particle back after the reset")
+    pause(probe, False)
+
+
 def test_world_output_rotates_the_points_by_the_imu_orientation(probe):
     imu = probe.publisher(Imu, "imu", QoSProfile(depth=10,
                                                  reliability=ReliabilityPolicy.RELIABLE))
