@@ -185,11 +185,14 @@ class Simulation:
         from 0.5 to 250 m/s within 4 steps, then ran on at 1e-5 s steps while its neighbour lists
         grew.
 
-        Particles that end the step outside the container (over its rim, off the distance field's
-        grid, or through a wall: `mark_outside`) are removed from the run and counted in
+        Particles that end the step off the container's interior (over its rim, off the distance
+        field's grid, or through a wall: `mark_outside`) are removed from the run and counted in
         `spilled_count`: the field models nothing out there, and spilled fluid that piled up in the
         field's margin beside the walls blew the run up (measured: the tank shaken sideways at 3
-        m/s^2 and 1 Hz spilled 885 particles by t = 1.45 s and blew up at 1.8 s)."""
+        m/s^2 and 1 Hz spilled 885 particles by t = 1.45 s and blew up at 1.8 s). A particle still
+        in wall material stays: the guard's projection can leave one there at a corner, where the
+        trilinear field is inexact (the seed model's tank: 0.7 mm deep at its 4 floor corners),
+        and the next step's guard takes it out."""
         dt = self.solver.step(self._state, self._body_acceleration)
         self.time += dt
         self.step_count += 1
@@ -209,7 +212,8 @@ class Simulation:
     def _remove_spilled(self):
         state, field = self._state, self.scene.distance_field
         outside = self._outside[:state.count]
-        mark_outside(state.position, field.phi, field.inside, field.origin, field.cell_size, outside)
+        mark_outside(state.position, field.phi, field.inside, field.origin, field.cell_size, False,
+                     outside)
         spilled = int(outside.sum())
         if spilled:
             state.remove(outside)

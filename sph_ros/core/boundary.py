@@ -119,9 +119,9 @@ def collide(position, velocity, phi, origin, cell_size, restitution, friction):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def mark_outside(position, phi, inside, origin, cell_size, outside):
-    """outside[i] = particle i lies in wall material (phi < -0.1 cell) or off the container's
-    interior, or off the grid.
+def mark_outside(position, phi, inside, origin, cell_size, in_walls, outside):
+    """outside[i] = particle i lies off the container's interior or off the grid, or, with
+    `in_walls`, in wall material (phi < -0.1 cell).
 
     Near a wall (0 <= phi < cell diagonal) the nearest node may lie in the wall, so there the particle
     counts as inside; further out the nearest node tells cavity from exterior unambiguously."""
@@ -139,14 +139,14 @@ def mark_outside(position, phi, inside, origin, cell_size, outside):
             outside[i] = True
             continue
         d, _, _, _ = sample_distance(phi, origin, inverse_cell_size, x, y, z)
-        outside[i] = d < -0.1 * cell_size or (
+        outside[i] = (in_walls and d < -0.1 * cell_size) or (
             d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0)
 
 
 def count_outside(position, phi, inside, origin, cell_size):
-    """The number of particles `mark_outside` marks."""
+    """The number of particles off the interior, off the grid or in wall material (`mark_outside`)."""
     outside = np.empty(position.shape[1], dtype=np.bool_)
-    mark_outside(position, phi, inside, origin, cell_size, outside)
+    mark_outside(position, phi, inside, origin, cell_size, True, outside)
     return int(outside.sum())
 
 
