@@ -12,7 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary, mark_outside
+from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary
 from .core.diagnostics import state_diagnostics
 from .core.grid import NeighbourGrid
 from .core.kernels import KERNELS, lattice_gradient_norm
@@ -80,8 +80,6 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             effective_radius=config["effective_radius"],
             particle_mass=config["particle_mass"],
             time_step=config["time_step"] if config["time_step"] is not None else config["time_step_max"],
-            restitution=config["restitution"],
-            friction=config["friction"],
             clamp_negative_pressure=config["clamp_negative_pressure"],
             pressure_gradient=config.get("pressure_gradient", "muller2003"),
             pressure_enabled=terms["pressure"],
@@ -89,7 +87,7 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
             time_step_control=control,
             neighbour_skin=config["neighbour_skin"],
         )
-        return Muller2003(parameters, distance_field)
+        return Muller2003(parameters, make_boundary(config, distance_field, grid))
     boundary = make_boundary(config, distance_field, grid, boundary_positions)
     if config["solver"] == "wcsph":
         parameters = WCSPHParameters(
@@ -148,7 +146,6 @@ class Simulation:
         """Back to the scene's initial particles, gravity and time 0."""
         positions = np.asarray(self.scene.positions, dtype=np.float64)
         self._state = ParticleState(positions, np.zeros_like(positions), self.grid)
-        self._outside = np.zeros(len(positions), dtype=np.bool_)
         self.spilled_count = 0
         self.solver.reset()
         self.gravity = self.scene.config["gravity"]
@@ -186,7 +183,7 @@ class Simulation:
         grew.
 
         Particles that end the step off the container's interior (over its rim, off the distance
-        field's grid, or through a wall: `mark_outside`) are removed from the run and counted in
+        field's grid, or through a wall: the guard's `outside`) are removed from the run and counted in
         `spilled_count`: the field models nothing out there, and spilled fluid that piled up in the
         field's margin beside the walls blew the run up (measured: the tank shaken sideways at 3
         m/s^2 and 1 Hz spilled 885 particles by t = 1.45 s and blew up at 1.8 s). A particle still
@@ -210,10 +207,7 @@ class Simulation:
         return dt
 
     def _remove_spilled(self):
-        state, field = self._state, self.scene.distance_field
-        outside = self._outside[:state.count]
-        mark_outside(state.position, field.phi, field.inside, field.origin, field.cell_size, False,
-                     outside)
+        state, outside = self._state, self.solver.boundary.outside
         spilled = int(outside.sum())
         if spilled:
             state.remove(outside)

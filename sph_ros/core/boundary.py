@@ -65,9 +65,12 @@ def reflect(vx, vy, vz, nx, ny, nz, restitution, friction):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def collide(position, velocity, phi, origin, cell_size, restitution, friction):
-    """Apply the wall rule to every particle (position, velocity: (3, N), in place)."""
+def collide(position, velocity, phi, inside, origin, cell_size, restitution, friction, outside):
+    """Apply the wall rule to every particle (position, velocity: (3, N), in place); outside[i]
+    then tells whether particle i lies off the container's interior (as `count_outside` judges it,
+    wall material apart: a projected particle sits on a face)."""
     inverse_cell_size = 1.0 / cell_size
+    near = 0.8660254037844386 * cell_size
     upper_x = origin[0] + (phi.shape[0] - 1) * cell_size
     upper_y = origin[1] + (phi.shape[1] - 1) * cell_size
     upper_z = origin[2] + (phi.shape[2] - 1) * cell_size
@@ -99,6 +102,9 @@ def collide(position, velocity, phi, origin, cell_size, restitution, friction):
             z = upper_z
             vx, vy, vz = reflect(vx, vy, vz, 0.0, 0.0, -1.0, restitution, friction)
         d, gx, gy, gz = sample_distance(phi, origin, inverse_cell_size, x, y, z)
+        outside[i] = d > near and inside[int((x - lower_x) * inverse_cell_size + 0.5),
+                                         int((y - lower_y) * inverse_cell_size + 0.5),
+                                         int((z - lower_z) * inverse_cell_size + 0.5)] == 0
         if d < 0.0:
             g = math.sqrt(gx * gx + gy * gy + gz * gz)
             if g > 1e-12:
@@ -119,15 +125,15 @@ def collide(position, velocity, phi, origin, cell_size, restitution, friction):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def mark_outside(position, phi, inside, origin, cell_size, in_walls, outside):
-    """outside[i] = particle i lies off the container's interior or off the grid, or, with
-    `in_walls`, in wall material (phi < -0.1 cell).
+def count_outside(position, phi, inside, origin, cell_size):
+    """Particles in wall material (phi < -0.1 cell) or off the container's interior, or off the grid.
 
     Near a wall (0 <= phi < cell diagonal) the nearest node may lie in the wall, so there the particle
     counts as inside; further out the nearest node tells cavity from exterior unambiguously."""
     inverse_cell_size = 1.0 / cell_size
     nx, ny, nz = phi.shape
     near = 0.8660254037844386 * cell_size
+    total = 0
     for i in nb.prange(position.shape[1]):
         x = position[0, i]
         y = position[1, i]
@@ -136,18 +142,14 @@ def mark_outside(position, phi, inside, origin, cell_size, in_walls, outside):
         gy = (y - origin[1]) * inverse_cell_size
         gz = (z - origin[2]) * inverse_cell_size
         if not (gx >= 0.0 and gy >= 0.0 and gz >= 0.0 and gx <= nx - 1 and gy <= ny - 1 and gz <= nz - 1):
-            outside[i] = True
+            total += 1
             continue
         d, _, _, _ = sample_distance(phi, origin, inverse_cell_size, x, y, z)
-        outside[i] = (in_walls and d < -0.1 * cell_size) or (
-            d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0)
-
-
-def count_outside(position, phi, inside, origin, cell_size):
-    """The number of particles off the interior, off the grid or in wall material (`mark_outside`)."""
-    outside = np.empty(position.shape[1], dtype=np.bool_)
-    mark_outside(position, phi, inside, origin, cell_size, True, outside)
-    return int(outside.sum())
+        if d < -0.1 * cell_size:
+            total += 1
+        elif d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0:
+            total += 1
+    return total
 
 
 # ---- boundary variants behind one interface --------------------------------------------------------
@@ -193,16 +195,20 @@ class CollisionBoundary:
         self.volume = np.zeros(0)
         self.cell_start = np.zeros(grid.cell_count + 1, dtype=np.int64)
         self.cell = np.zeros(0, dtype=np.int64)
+        self.outside = np.zeros(0, dtype=np.bool_)  # of the fluid, after each `guard`
 
     @property
     def count(self):
         return self.position.shape[1]
 
     def guard(self, state):
-        """Project particles behind a wall back and reflect their wall-ward velocity (in place)."""
+        """Project particles behind a wall back and reflect their wall-ward velocity (in place);
+        `outside` (N,) then marks those off the container's interior."""
         field = self.distance_field
-        collide(state.position, state.velocity, field.phi, field.origin, field.cell_size,
-                self.restitution, self.friction)
+        if self.outside.shape != (state.count,):
+            self.outside = np.zeros(state.count, dtype=np.bool_)
+        collide(state.position, state.velocity, field.phi, field.inside, field.origin,
+                field.cell_size, self.restitution, self.friction, self.outside)
 
 
 class LatticeBoundary(CollisionBoundary):

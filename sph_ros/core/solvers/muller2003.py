@@ -11,7 +11,6 @@ import numba as nb
 import numpy as np
 
 from .. import kernels
-from ..boundary import collide
 from ..grid import NeighbourSearch
 from ..timestep import max_norm, max_norm_shifted
 
@@ -26,8 +25,6 @@ class Muller2003Parameters:
     effective_radius: float  # kernel support h (the seed's R_eff), m
     particle_mass: float  # m, kg
     time_step: float  # dt, s
-    restitution: float = 0.0  # e_wall, 0..1
-    friction: float = 0.0  # mu_fric, 0..1
     clamp_negative_pressure: bool = False
     pressure_gradient: str = "muller2003"  # "muller2003" (eq. 10) or "monaghan"
     pressure_enabled: bool = True
@@ -150,9 +147,9 @@ class Muller2003:
 
     name = "muller2003"
 
-    def __init__(self, parameters, distance_field):
+    def __init__(self, parameters, boundary):
         self.parameters = parameters
-        self.distance_field = distance_field
+        self.boundary = boundary  # the seed's wall rule (`CollisionBoundary`)
         self.neighbours = NeighbourSearch(parameters.effective_radius,
                                           parameters.neighbour_skin * parameters.effective_radius)
 
@@ -194,7 +191,5 @@ class Muller2003:
                                           max_norm_shifted(state.acceleration, body_acceleration))
             self.last_dt = dt
         symplectic_euler(state.position, state.velocity, state.acceleration, body_acceleration, dt)
-        field = self.distance_field
-        collide(state.position, state.velocity, field.phi, field.origin, field.cell_size,
-                p.restitution, p.friction)
+        self.boundary.guard(state)
         return dt
