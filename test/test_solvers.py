@@ -169,7 +169,7 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
                                                    "density_tolerance": 1e-7, "max_iterations": 1000})
     found = solver.neighbours
     passes.dfsph_density_rate(state.velocity, found.fluid.index, found.fluid.count,
-                              solver.pair_gradient, found.wall.count, solver.wall_gradient,
+                              solver.pair_gradient, solver.wall_gradient,
                               solver.boundary.contributes, solver.rate)
     passes.dfsph_density_stiffness(state.density, solver.rate, solver.factor, 1000.0, 0.002,
                                    solver.stiffness, solver.error)

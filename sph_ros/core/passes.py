@@ -194,13 +194,14 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
 @nb.njit(**_PARALLEL)
 def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
                              use_boundary, wall_factor, relaxation, mass, rest_density, kind, h,
-                             density, factor, neighbours, gradient, b_gradient):
+                             density, factor, neighbours, gradient, wall_gradient):
     """rho_i (as `density_summation`), the DFSPH factor times the Jacobi relaxation omega,
     alpha_i = omega / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
     G_b = sum_b V_b grad W_ib (m^2; Bender & Koschier 2017, Sec. 3, in volumes; c the wall factor),
-    the neighbour count (fluid and wall), and each pair's V grad W_ij into gradient[:, i, n] (list
-    entry n; 0 beyond h) and V_b grad W_ib into b_gradient: the pressure solve's iterations reuse
-    them, since positions do not change within it (1/m)."""
+    the neighbour count (fluid and wall), each pair's V grad W_ij into gradient[:, i, n] (list entry
+    n; 0 beyond h) and G_b into wall_gradient[:, i]: the pressure solve's iterations reuse them,
+    since positions do not change within it (1/m; the walls, at rest, enter the iterations only
+    through G_b)."""
     cw, cg = kernels.kernel_coefficients(kind, h)
     h2 = h * h
     volume = mass / rest_density
@@ -248,20 +249,17 @@ def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_ind
                 rz = zi - b_position[2, b]
                 r2 = rx * rx + ry * ry + rz * rz
                 if r2 >= h2:
-                    b_gradient[0, i, n] = 0.0
-                    b_gradient[1, i, n] = 0.0
-                    b_gradient[2, i, n] = 0.0
                     continue
                 found += 1
                 wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
                 s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                b_gradient[0, i, n] = s * rx
-                b_gradient[1, i, n] = s * ry
-                b_gradient[2, i, n] = s * rz
                 bx += s * rx
                 by += s * ry
                 bz += s * rz
         density[i] = mass * fluid + rest_density * wall
+        wall_gradient[0, i] = bx
+        wall_gradient[1, i] = by
+        wall_gradient[2, i] = bz
         denominator = ((gx + bx) * (gx + wall_factor * bx) + (gy + by) * (gy + wall_factor * by)
                        + (gz + bz) * (gz + wall_factor * bz) + squares)
         factor[i] = relaxation / denominator if denominator > 1e-9 else 0.0
@@ -269,9 +267,9 @@ def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_ind
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate):
-    """D(rho_i / rho_0)/Dt = sum_j v_ij . V grad W_ij + sum_b v_i . V_b grad W_ib (1/s): the
-    continuity equation in density ratios, walls at rest, with the step's pair gradients
+def dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boundary, rate):
+    """D(rho_i / rho_0)/Dt = sum_j v_ij . V grad W_ij + v_i . G_b (1/s): the continuity equation in
+    density ratios, walls at rest, with the step's pair gradients and G_b = sum_b V_b grad W_ib
     (`dfsph_density_and_factor`)."""
     for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
@@ -283,8 +281,7 @@ def dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, us
             total += ((vxi - velocity[0, j]) * gradient[0, i, n] + (vyi - velocity[1, j]) * gradient[1, i, n]
                       + (vzi - velocity[2, j]) * gradient[2, i, n])
         if use_boundary:
-            for n in range(b_count[i]):
-                total += vxi * b_gradient[0, i, n] + vyi * b_gradient[1, i, n] + vzi * b_gradient[2, i, n]
+            total += vxi * wall_gradient[0, i] + vyi * wall_gradient[1, i] + vzi * wall_gradient[2, i]
         rate[i] = total
 
 
@@ -317,10 +314,10 @@ def dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, sti
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_count, b_gradient,
+def dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
                           use_boundary, wall_factor, dt):
-    """v_i -= dt (sum_j (kappa_i + kappa_j) V grad W_ij + c kappa_i sum_b V_b grad W_ib): the pressure
-    acceleration of stiffness `stiffness` over one step, with the step's pair gradients;
+    """v_i -= dt (sum_j (kappa_i + kappa_j) V grad W_ij + c kappa_i G_b): the pressure acceleration
+    of stiffness `stiffness` over one step, with the step's pair gradients and G_b;
     `total` += stiffness (kept for the warm start and the pressure)."""
     for i in nb.prange(velocity.shape[1]):
         ki = stiffness[i]
@@ -332,18 +329,11 @@ def dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_
             ax += k * gradient[0, i, n]
             ay += k * gradient[1, i, n]
             az += k * gradient[2, i, n]
-        if use_boundary and ki != 0.0:
-            wx = 0.0
-            wy = 0.0
-            wz = 0.0
-            for n in range(b_count[i]):
-                wx += b_gradient[0, i, n]
-                wy += b_gradient[1, i, n]
-                wz += b_gradient[2, i, n]
+        if use_boundary:
             k = wall_factor * ki
-            ax += k * wx
-            ay += k * wy
-            az += k * wz
+            ax += k * wall_gradient[0, i]
+            ay += k * wall_gradient[1, i]
+            az += k * wall_gradient[2, i]
         velocity[0, i] -= dt * ax
         velocity[1, i] -= dt * ay
         velocity[2, i] -= dt * az
@@ -448,9 +438,9 @@ def stiffness_pressure(stiffness, density, rest_density, pressure):
 
 @nb.njit(cache=True, nogil=True)
 def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours, stiffness, rate,
-                   error, index, count, gradient, b_count, b_gradient, use_boundary, rest_density, dt):
+                   error, index, count, gradient, wall_gradient, use_boundary, rest_density, dt):
     """The rates of the current velocities, the next stiffness from them, and the solve's error."""
-    dfsph_density_rate(velocity, index, count, gradient, b_count, b_gradient, use_boundary, rate)
+    dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boundary, rate)
     if divergence:
         dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
         return dt * mean(error)
@@ -460,7 +450,7 @@ def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighb
 
 @nb.njit(cache=True, nogil=True)
 def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
-                 rate, error, index, count, gradient, b_count, b_gradient, use_boundary, wall_factor,
+                 rate, error, index, count, gradient, wall_gradient, use_boundary, wall_factor,
                  rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
                  diverged_ratio, growing_limit):
     """One DFSPH solve's Jacobi iterations, all in compiled code (a Python loop between the parallel
@@ -476,21 +466,21 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
         for i in range(total.shape[0]):
             stiffness[i] = warm_share * total[i]
             total[i] = 0.0
-        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_count, b_gradient,
+        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
                               use_boundary, wall_factor, dt)
     else:
         total[:] = 0.0
     current = first = _jacobi_update(divergence, velocity, density, factor, neighbours,
                                      min_neighbours, stiffness, rate, error, index, count, gradient,
-                                     b_count, b_gradient, use_boundary, rest_density, dt)
+                                     wall_gradient, use_boundary, rest_density, dt)
     iterations = 0
     growing = 0
     while (current > tolerance or iterations < min_iterations) and iterations < max_iterations:
-        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, b_count, b_gradient,
+        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
                               use_boundary, wall_factor, dt)
         previous = current
         current = _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours,
-                                 stiffness, rate, error, index, count, gradient, b_count, b_gradient,
+                                 stiffness, rate, error, index, count, gradient, wall_gradient,
                                  use_boundary, rest_density, dt)
         iterations += 1
         growing = growing + 1 if current > previous else 0

@@ -103,7 +103,7 @@ class DFSPH:
         spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
         self.min_neighbours = int(round(FREE_SURFACE_NEIGHBOURS * (parameters.support / (2.0 * spacing)) ** 3))
         self.pair_gradient = None
-        self.wall_gradient = None
+        self.wall_gradient = None  # G_b = sum_b V_b grad W_ib per particle, (3, N), 1/m
         self._shift = np.zeros(3)
         self.reset()
 
@@ -176,10 +176,10 @@ class DFSPH:
                 found.wall.count, b.contributes)
 
     def _reserve_gradients(self):
-        """(3, N, width) arrays matching the lists' rows (reallocated only when the rows grow)."""
-        found = self.neighbours
-        for name, rows in (("pair_gradient", found.fluid.index), ("wall_gradient", found.wall.index)):
-            shape = (3,) + rows.shape
+        """The pair gradients, (3, N, width) matching the fluid lists' rows (reallocated only when the
+        rows grow), and the walls' sums G_b, (3, N)."""
+        rows = self.neighbours.fluid.index
+        for name, shape in (("pair_gradient", (3,) + rows.shape), ("wall_gradient", (3, rows.shape[0]))):
             if getattr(self, name, None) is None or getattr(self, name).shape != shape:
                 setattr(self, name, np.zeros(shape))
 
@@ -281,7 +281,7 @@ class DFSPH:
         return passes.dfsph_jacobi(
             divergence, state.velocity, state.density, self.factor, self.neighbour_count,
             self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
-            found.fluid.count, self.pair_gradient, found.wall.count, self.wall_gradient,
+            found.fluid.count, self.pair_gradient, self.wall_gradient,
             self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
             p.max_iterations, share, diverged_ratio, growing_limit)
 
