@@ -76,8 +76,9 @@ def test_dfsph_hydrostatic(hydrostatic):
     r = hydrostatic["dfsph"]
     report(r)
     m = r["metrics"]
-    # measured 0.0075 and 0.0152 at 0.8 s from round-off-level differences (summation order), and
-    # 0.02-0.04 in runs of 1.2-1.6 s: the settled dfsph column's bottom pressure drifts (open, issue 5)
+    # measured 0.0075, 0.0100, 0.0152 and 0.0166 at 0.8 s from round-off-level differences
+    # (summation order; 1e-12 m start perturbations: 0.0005-0.024), and 0.02-0.04 in runs of 1.2-2 s:
+    # the settled dfsph column's bottom pressure drifts (open, issue 5)
     assert m["bottom_pressure_error"] < 0.025
     assert m["pressure_slope_error"] < 0.06  # measured 0.038
     assert m["profile_l2_error"] < 0.10  # every particle, walls and surface included
@@ -119,7 +120,7 @@ def test_dfsph_holds_its_tolerance_in_the_dam_break(dam_break):
 
 def test_dfsph_sloshing_frequency():
     """Tank L = 0.2 m, still depth 0.1 m, only 10 layers (800 particles): the observed (damped)
-    first-mode frequency measured 2.1% above linear theory (the issue's 2% target is not met: see
+    first-mode frequency measured 2.1-2.6% above linear theory (round-off-level differences) (the issue's 2% target is not met: see
     `run_sloshing` and docs/sloshing_study.md), damping ratio 0.10; the released amplitude is the
     tilt's projection on the mode (8/pi^2 L/2 tan 4 deg). No particle leaves the tank and the
     mirrored-wall solve never falls back."""
