@@ -64,13 +64,22 @@ def reflect(vx, vy, vz, nx, ny, nz, restitution, friction):
     return keep * (vx - push * nx), keep * (vy - push * ny), keep * (vz - push * nz)
 
 
+@nb.njit(inline="always", cache=True)
+def off_interior(d, inside, gx, gy, gz, cell_size):
+    """Whether a point with distance value d (m) at grid coordinates (gx, gy, gz) (in cells, on the
+    grid) lies off the container's interior: near a wall (0 <= d < the cell's half diagonal) the
+    nearest node may lie in the wall, so there it counts as inside; further out the nearest node
+    tells cavity from exterior unambiguously. Wall material (d < 0) is not judged here."""
+    return (d > 0.8660254037844386 * cell_size
+            and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0)
+
+
 @nb.njit(parallel=True, cache=True, nogil=True)
 def collide(position, velocity, phi, inside, origin, cell_size, restitution, friction, outside):
     """Apply the wall rule to every particle (position, velocity: (3, N), in place); outside[i]
     then tells whether particle i lies off the container's interior (as `count_outside` judges it,
     wall material apart: a projected particle sits on a face)."""
     inverse_cell_size = 1.0 / cell_size
-    near = 0.8660254037844386 * cell_size
     upper_x = origin[0] + (phi.shape[0] - 1) * cell_size
     upper_y = origin[1] + (phi.shape[1] - 1) * cell_size
     upper_z = origin[2] + (phi.shape[2] - 1) * cell_size
@@ -102,9 +111,9 @@ def collide(position, velocity, phi, inside, origin, cell_size, restitution, fri
             z = upper_z
             vx, vy, vz = reflect(vx, vy, vz, 0.0, 0.0, -1.0, restitution, friction)
         d, gx, gy, gz = sample_distance(phi, origin, inverse_cell_size, x, y, z)
-        outside[i] = d > near and inside[int((x - lower_x) * inverse_cell_size + 0.5),
-                                         int((y - lower_y) * inverse_cell_size + 0.5),
-                                         int((z - lower_z) * inverse_cell_size + 0.5)] == 0
+        outside[i] = off_interior(d, inside, (x - lower_x) * inverse_cell_size,
+                                  (y - lower_y) * inverse_cell_size,
+                                  (z - lower_z) * inverse_cell_size, cell_size)
         if d < 0.0:
             g = math.sqrt(gx * gx + gy * gy + gz * gz)
             if g > 1e-12:
@@ -126,13 +135,10 @@ def collide(position, velocity, phi, inside, origin, cell_size, restitution, fri
 
 @nb.njit(parallel=True, cache=True, nogil=True)
 def count_outside(position, phi, inside, origin, cell_size):
-    """Particles in wall material (phi < -0.1 cell) or off the container's interior, or off the grid.
-
-    Near a wall (0 <= phi < cell diagonal) the nearest node may lie in the wall, so there the particle
-    counts as inside; further out the nearest node tells cavity from exterior unambiguously."""
+    """Particles in wall material (phi < -0.1 cell), off the container's interior (`off_interior`)
+    or off the grid."""
     inverse_cell_size = 1.0 / cell_size
     nx, ny, nz = phi.shape
-    near = 0.8660254037844386 * cell_size
     total = 0
     for i in nb.prange(position.shape[1]):
         x = position[0, i]
@@ -147,7 +153,7 @@ def count_outside(position, phi, inside, origin, cell_size):
         d, _, _, _ = sample_distance(phi, origin, inverse_cell_size, x, y, z)
         if d < -0.1 * cell_size:
             total += 1
-        elif d > near and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0:
+        elif off_interior(d, inside, gx, gy, gz, cell_size):
             total += 1
     return total
 
