@@ -74,6 +74,27 @@ def test_wall_particles_of_the_tank():
     assert np.allclose((b[:, :2] + 0.005) / s, np.round((b[:, :2] + 0.005) / s))
 
 
+def test_wall_particles_never_take_a_fluid_particles_place():
+    """Refined to 6.25 mm with 5 mm field cells, the tank's trilinear distance field underestimates
+    the distance at its concave bottom edges: the walls use the fill's exact test there, so no wall
+    particle lands on a fluid particle (280 had, along the bottom edges: 50% over-dense), the floor
+    layer covers the 64 x 32 floor and the walls' 66 x 34, and the resting lattice has the rest
+    density everywhere."""
+    s = 0.4 / 64
+    sim = Simulation.from_scene("tank", {"solver": "wcsph", "particle_spacing": s,
+                                         "container.sdf_cell_size": 0.005})
+    walls = sim.solver.boundary.position
+    fluid = sim.raw_state.position
+
+    def sites(points):  # both lie on the lattice: its points numbered in half spacings
+        k = np.round(points / (0.5 * s)).astype(np.int64)
+        return (k[0] * 100_003 + k[1]) * 100_003 + k[2]
+    assert np.intersect1d(sites(walls), sites(fluid)).size == 0
+    assert (walls[2] < 0.0).sum() == 66 * 34
+    sim.step()  # its density pass sees the resting lattice
+    assert sim.raw_state.density.max() == pytest.approx(1000.0, rel=1e-9)
+
+
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
 def test_akinci_layer_lies_behind_the_wall_face_and_the_tank_runs(solver):
     """boundary: akinci samples one layer half a spacing behind each wall face, so the resting

@@ -22,7 +22,7 @@ over-dense, and the default tank blew up in its second step with either solver.
 import numpy as np
 
 from ..core.geometry import surface_feet
-from .fill import _block_chunks, sample_inside, sample_phi
+from .fill import _block_chunks, sample_inside, sample_phi, wall_clear
 
 # feet closer than this fraction of the spacing are one particle (akinci)
 MERGE_FRACTION = 0.01
@@ -39,7 +39,7 @@ def sample_walls(field, container, lattice, support, method="particles"):
     `support` = the kernel support h (m); `method` 'particles' or 'akinci' (see the module)."""
     if method == "akinci":
         return _surface_layer(field, container, lattice)
-    return _lattice_walls(field, lattice, support)
+    return _lattice_walls(field, container, lattice, support)
 
 
 def _lattice_points(field, lattice):
@@ -49,15 +49,21 @@ def _lattice_points(field, lattice):
     return lattice.points(index + lo), shape
 
 
-def _lattice_walls(field, lattice, support):
+def _lattice_walls(field, container, lattice, support):
     spacing = lattice.spacing
     points, shape = _lattice_points(field, lattice)
     if len(points) == 0:
         return np.empty((0, 3))
     phi = sample_phi(field, points)
-    fluid = sample_inside(field, points) & (phi >= 0.5 * spacing * (1.0 - PHI_SLACK))
+    min_phi = 0.5 * spacing * (1.0 - PHI_SLACK)
+    # the fill's own test (exact distances where the trilinear field is unsure): with the trilinear
+    # test alone, a lattice point the fill had given fluid could also become a wall particle where
+    # the field underestimates the distance (concave edges; measured: the tank at spacing 6.25 mm with
+    # 5 mm field cells had 280, on the fluid particles along its bottom edges, 50% over-dense there)
+    fluid = sample_inside(field, points)
+    fluid[fluid] = wall_clear(field, container, points[fluid], min_phi)
     # off the field's grid (phi = -inf) is no wall particle: the field's faces bound only the headroom
-    wall = ~fluid & (phi < 0.5 * spacing * (1.0 - PHI_SLACK)) & np.isfinite(phi)
+    wall = ~fluid & (phi < min_phi) & np.isfinite(phi)
     fluid = fluid.reshape(shape)
     # dilate the fluid-capable points by the kernel support (lattice offsets closer than h)
     reach = int(np.floor(support / spacing))
