@@ -136,12 +136,14 @@ def test_dfsph_sloshing_frequency():
 
 
 def test_dfsph_sloshing_stays_in_the_tank_at_a_tight_tolerance():
-    """The same tank at density_tolerance 2e-4: the mirrored-wall solve no longer converges in
-    max_iterations on some steps and falls back to Akinci's wall factor. Switching the factor back
-    to 2 at once kicked the fluid that had settled against the softer walls (measured: 36 of 800
-    particles out of the tank); the ramp over RAMP_STEPS keeps every particle in, and the wave
-    intact."""
-    r = run_case("sloshing", "dfsph", 10, {"dfsph.density_tolerance": 2e-4})
+    """The same tank at density_tolerance 2e-4 with at most 50 iterations: the mirrored-wall solve
+    does not converge in time on some step and falls back to Akinci's wall factor. Switching the
+    factor back to 2 at once kicked the fluid that had settled against the softer walls (measured:
+    16 fallbacks and the wave 8.6% fast; at 100 iterations, before the vectorised kernels changed
+    the rounding, 36 of 800 particles out of the tank); the ramp over RAMP_STEPS keeps every
+    particle in, and the wave intact (1 fallback, 1.2%)."""
+    r = run_case("sloshing", "dfsph", 10, {"dfsph.density_tolerance": 2e-4,
+                                            "dfsph.max_iterations": 50})
     report(r)
     m = r["metrics"]
     assert m["wall_fallbacks"] >= 1  # the case exercises the fallback and its ramp

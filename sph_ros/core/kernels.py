@@ -14,6 +14,11 @@ import numba as nb
 import numpy as np
 
 PI = math.pi
+# The kernels used per pair are written without branches (max and selects; both pieces of the cubic
+# spline are computed): a particle's neighbours fall on either side of q = 1/2 at random, and the
+# mispredicted branch had made dfsph's density-and-factor pass 1.9x slower (measured, 12k tank).
+# Divisions by r use max(r, _TINY), so that the unselected piece stays finite at r = 0.
+_TINY = 1e-300
 
 
 @nb.njit(cache=True)
@@ -49,18 +54,14 @@ def viscosity_laplacian_coefficient(h):
 @nb.njit(inline="always", cache=True)
 def poly6(r2, h2, coefficient):
     """W_poly6 from the squared distance r2 (m^2) and h2 = h^2; zero outside the support."""
-    if r2 >= h2:
-        return 0.0
-    d = h2 - r2
+    d = max(h2 - r2, 0.0)
     return coefficient * d * d * d
 
 
 @nb.njit(inline="always", cache=True)
 def spiky(r, h, coefficient):
     """W_spiky(r) = 15/(pi h^6) (h - r)^3."""
-    if r >= h:
-        return 0.0
-    d = h - r
+    d = max(h - r, 0.0)
     return coefficient * d * d * d
 
 
@@ -69,10 +70,9 @@ def spiky_gradient_over_r(r, h, gradient_coefficient):
     """grad W_spiky = g(r) * r_vec with g(r) = -45/(pi h^6) (h - r)^2 / r; returns g(r) (1/m^5).
 
     Zero at r = 0 (coincident particles exert no pressure force on each other in a given direction)."""
-    if r >= h or r <= 0.0:
-        return 0.0
-    d = h - r
-    return gradient_coefficient * d * d / r
+    d = max(h - r, 0.0)
+    value = gradient_coefficient * d * d / max(r, _TINY)
+    return value if r > 0.0 else 0.0
 
 
 @nb.njit(inline="always", cache=True)
@@ -87,9 +87,7 @@ def viscosity_kernel(r, h, coefficient):
 @nb.njit(inline="always", cache=True)
 def viscosity_laplacian(r, h, laplacian_coefficient):
     """lap W_viscosity(r) = 45/(pi h^6) (h - r); valid in 3D only."""
-    if r >= h:
-        return 0.0
-    return laplacian_coefficient * (h - r)
+    return laplacian_coefficient * max(h - r, 0.0)
 
 
 # ---- kernel sets selectable by the scene key `kernel` ---------------------------------------------
@@ -119,33 +117,27 @@ def wendland_c2_coefficient(h):
 def cubic_spline(r, h, coefficient):
     """W_cubic(r) with support h."""
     q = r / h
-    if q >= 1.0:
-        return 0.0
-    if q <= 0.5:
-        return coefficient * (6.0 * q * q * (q - 1.0) + 1.0)
-    d = 1.0 - q
-    return 2.0 * coefficient * d * d * d
+    d = max(1.0 - q, 0.0)
+    inner = coefficient * (6.0 * q * q * (q - 1.0) + 1.0)
+    outer = 2.0 * coefficient * d * d * d
+    return inner if q <= 0.5 else outer
 
 
 @nb.njit(inline="always", cache=True)
 def cubic_spline_gradient_over_r(r, h, coefficient):
     """F(r) with grad W_cubic = F(r) r_vec: 6k(3q - 2)/h^2 for q <= 1/2, -6k(1 - q)^2 / (h^2 q) beyond."""
     q = r / h
-    if q >= 1.0:
-        return 0.0
-    if q <= 0.5:
-        return 6.0 * coefficient * (3.0 * q - 2.0) / (h * h)
-    d = 1.0 - q
-    return -6.0 * coefficient * d * d / (h * r)
+    d = max(1.0 - q, 0.0)
+    inner = 6.0 * coefficient * (3.0 * q - 2.0) / (h * h)
+    outer = -6.0 * coefficient * d * d / (h * max(r, _TINY))
+    return inner if q <= 0.5 else outer
 
 
 @nb.njit(inline="always", cache=True)
 def wendland_c2(r, h, coefficient):
     """W_wendland(r) = 21/(2 pi h^3) (1 - q)^4 (1 + 4q)."""
     q = r / h
-    if q >= 1.0:
-        return 0.0
-    d = 1.0 - q
+    d = max(1.0 - q, 0.0)
     d2 = d * d
     return coefficient * d2 * d2 * (1.0 + 4.0 * q)
 
@@ -154,9 +146,7 @@ def wendland_c2(r, h, coefficient):
 def wendland_c2_gradient_over_r(r, h, coefficient):
     """F(r) with grad W_wendland = F(r) r_vec: -20 c (1 - q)^3 / h^2."""
     q = r / h
-    if q >= 1.0:
-        return 0.0
-    d = 1.0 - q
+    d = max(1.0 - q, 0.0)
     return -20.0 * coefficient * d * d * d / (h * h)
 
 
@@ -185,13 +175,13 @@ def kernel_value(kind, r2, h, coefficient):
 @nb.njit(inline="always", cache=True)
 def kernel_gradient_over_r(kind, r, h, coefficient):
     """F(r) with grad W = F(r) r_vec (spiky for the Müller set); 0 at r = 0 and outside the support."""
-    if r <= 0.0:
-        return 0.0
     if kind == MULLER2003:
-        return spiky_gradient_over_r(r, h, coefficient)
-    if kind == CUBIC_SPLINE:
-        return cubic_spline_gradient_over_r(r, h, coefficient)
-    return wendland_c2_gradient_over_r(r, h, coefficient)
+        value = spiky_gradient_over_r(r, h, coefficient)
+    elif kind == CUBIC_SPLINE:
+        value = cubic_spline_gradient_over_r(r, h, coefficient)
+    else:
+        value = wendland_c2_gradient_over_r(r, h, coefficient)
+    return value if r > 0.0 else 0.0
 
 
 def lattice_sum(kind, h, spacing):

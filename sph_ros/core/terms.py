@@ -33,9 +33,7 @@ def monaghan_artificial_viscosity(vx, vy, vz, rx, ry, rz, r2, mean_density, alph
     """Pi_ij = -alpha c0 h_s mu_ij / rho_ij, mu_ij = v_ij . x_ij / (r^2 + 0.01 h_s^2) for approaching
     pairs (v_ij . x_ij < 0), else 0 (Monaghan 1992, eq. 4.1, beta = 0). Returns Pi_ij (m^5/(kg s^2));
     the acceleration is -sum_j m_j Pi_ij grad W_ij."""
-    approach = vx * rx + vy * ry + vz * rz
-    if approach >= 0.0:
-        return 0.0
+    approach = min(vx * rx + vy * ry + vz * rz, 0.0)
     mu = approach / (r2 + SOFTENING * smoothing_length * smoothing_length)
     return -alpha * speed_of_sound * smoothing_length * mu / mean_density
 

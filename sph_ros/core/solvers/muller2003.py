@@ -85,7 +85,6 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
     gradient_coefficient = kernels.spiky_gradient_coefficient(h)
     laplacian_coefficient = kernels.viscosity_laplacian_coefficient(h)
     mu = rest_density * viscosity
-    h2 = h * h
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
@@ -103,10 +102,7 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
             rx = xi - position[0, j]
             ry = yi - position[1, j]
             rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 >= h2:
-                continue
-            r = math.sqrt(r2)
+            r = math.sqrt(rx * rx + ry * ry + rz * rz)
             inverse_rho_j = 1.0 / density[j]
             s = 0.0
             if pressure_enabled:
