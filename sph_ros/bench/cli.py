@@ -3,6 +3,7 @@ import argparse
 import json
 import sys
 
+from ..simulation import SimulationUnstable
 from .speed import SPEED_CASES, TERM_CASES, measure_speed
 
 # the small resolutions of `bench accuracy` (those the validation tests run too)
@@ -27,8 +28,14 @@ def speed(arguments):
     for label, scene, overrides in cases:
         # side by side with SPlisHSPlasH: the same simulated seconds from the same start
         window = arguments.peer_seconds if arguments.peer and scene == "splash_dam_break" else None
-        result = measure_speed(scene, overrides, min_seconds=arguments.seconds,
-                               profile=arguments.profile, sim_seconds=window)
+        try:
+            result = measure_speed(scene, overrides, min_seconds=arguments.seconds,
+                                   profile=arguments.profile, sim_seconds=window)
+        except SimulationUnstable as error:  # one case that blows up does not lose the others
+            results.append({"case": label, "scene": scene, "error": str(error)})
+            if not arguments.json:
+                print(f"{label:>12}  unstable: {error}", flush=True)
+            continue
         result["case"] = label
         results.append(result)
         if not arguments.json:
@@ -52,7 +59,7 @@ def speed(arguments):
 
         output["peer"] = peer = peer_splash(arguments.peer_seconds)
         if not arguments.json:
-            ours = [r for r in results if r["scene"] == "splash_dam_break"]
+            ours = [r for r in results if r["scene"] == "splash_dam_break" and "rtf" in r]
             print(f"{'SPlisHSPlasH':>12}  {peer['particles']:>8d} particles  DFSPH      "
                   f"{peer['particles'] * peer['steps'] / peer['wall_s'] / 1e6:7.2f} M particle-steps/s  "
                   f"rtf {peer['rtf']:6.3f}  ({peer['steps']} steps for {peer['sim_s']} s in "

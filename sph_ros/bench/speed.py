@@ -13,12 +13,16 @@ _TANK_FIELD = {"container.sdf_cell_size": 0.005}
 # that divide the tank's 0.4 x 0.2 x 0.15 m of water, so the wall particles continue the lattice),
 # the 50k tank with each solver, and SPlisHSPlasH's dam break (`--peer` times SPlisHSPlasH itself)
 def _refined_tank(cells_along_x, solver="muller2003"):
-    """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003)
-    scaled with the spacing (the CFL limit ~ h)."""
+    """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003) or
+    its largest step (dfsph) scaled with the spacing (the CFL limit ~ h). Measured: dfsph on the 50k
+    tank (24 layers) at the 12k tank's 5 ms blew up in its eighth step (speeds 1.3 m/s by then); at
+    3.1 ms it settles."""
     spacing = 0.4 / cells_along_x
     overrides = {"solver": solver, "particle_spacing": spacing, **_TANK_FIELD}
     if solver == "muller2003":  # the tank's seed-model settings (config/scenes/tank.yaml)
         overrides.update(time_step=0.001 * spacing / 0.01, viscosity=0.002)
+    if solver == "dfsph":
+        overrides.update(time_step_max=0.005 * spacing / 0.01)
     return overrides
 
 
