@@ -104,3 +104,16 @@ def test_speed_json_and_profile(capsys):
     assert splash["solver"] == "dfsph" and splash["particles"] == 6859
     # SPlisHSPlasH's minimums: 2 density iterations, 1 divergence iteration
     assert splash["density_iterations"] >= 2 and splash["divergence_iterations"] >= 1
+
+
+def test_speed_reports_a_case_that_blows_up_and_runs_the_others(capsys, monkeypatch):
+    """A case whose run becomes unstable is reported with its error; the next case still runs (the
+    refined dfsph tank had blown up and taken every later case with it). The tank at 10 ms steps and
+    a 0.5% tolerance blows up within a few steps (measured: 0.5 to 250 m/s in 4 steps)."""
+    monkeypatch.setattr(cli, "SPEED_CASES", [
+        ("boom", "tank", {"time_step_max": 0.01, "dfsph.density_tolerance": 0.005}),
+        ("calm", "dam_break", {})])
+    assert cli.main(["speed", "--json", "--seconds", "0.2"]) == 0
+    boom, calm = json.loads(capsys.readouterr().out)["cases"]
+    assert boom["case"] == "boom" and "became unstable" in boom["error"] and "rtf" not in boom
+    assert calm["case"] == "calm" and calm["rtf"] > 0
