@@ -56,6 +56,37 @@ def test_rows_that_start_too_narrow_grow_and_lose_nothing():
         assert grid_pairs(points, grid, h, width) == expected, width
 
 
+def test_rows_against_other_targets_lose_nothing_at_any_starting_width():
+    """`NeighbourList.find` (a particle's neighbours among other points: the wall list) at every
+    starting width, including a row that fits its neighbours exactly: the search writes each
+    candidate into the row's next slot before it knows whether it is close, so such a row had kept
+    a far candidate in its last slot; each row must hold exactly the brute-force set."""
+    rng = np.random.default_rng(3)
+    h = 0.1
+    lower, upper = np.zeros(3), np.array([0.5, 0.4, 0.3])
+    grid = NeighbourGrid.covering(lower, upper, h)
+
+    def sorted_points(count):
+        points = rng.uniform(lower, upper, size=(count, 3))
+        sorter = CellSorter(grid, count)
+        position = np.ascontiguousarray(points.T)
+        sorter.sort(position)
+        return np.ascontiguousarray(position[:, sorter.order]), sorter
+
+    position, sorter = sorted_points(300)
+    targets, target_sorter = sorted_points(900)
+    difference = position.T[:, None, :] - targets.T[None, :, :]
+    close = np.einsum("ijk,ijk->ij", difference, difference) < h * h
+    expected = [set(np.nonzero(row)[0]) for row in close]
+    widest = max(len(row) for row in expected)
+    for width in range(1, widest + 3):
+        found = NeighbourList(width).find(position, sorter.sorted_cell, grid.dims, targets,
+                                          target_sorter.cell_start, h)
+        assert found.width > widest
+        for i, row in enumerate(expected):
+            assert set(found.index[i, :found.count[i]]) == row, (width, i)
+
+
 def test_the_parallel_transpose_writes_the_same_rows_for_any_split():
     """The full rows built from the forward ones are the same, slot for slot, whether one range or
     several are written (the threads' split), and hold the brute-force neighbour sets; points

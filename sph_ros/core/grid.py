@@ -113,7 +113,10 @@ def _append_close(xi, yi, zi, tx, ty, tz, begin, end, r2max, distance2, row, k):
     """Append the slots j in [begin, end) with |x_i - x_j|^2 < r2max to `row` from position k (rows
     overflowing keep counting, writing their last slot); returns the new k. The distances are computed
     in blocks first (a loop the compiler vectorises) and then compacted: 1.4x faster than testing each
-    candidate as it is computed (measured, 50k)."""
+    candidate as it is computed (measured, 50k). The compaction has no branch (every candidate is
+    written, and k counts the close ones): in a moving fluid whether a candidate is close is random,
+    and the branch had made the search 1.2-1.5x slower (measured: the tank after 300 steps, the splash
+    dam break after 100; on the near-lattice start the two are as fast)."""
     last = row.shape[0] - 1
     while begin < end:
         stop = min(begin + _CHUNK, end)
@@ -126,9 +129,8 @@ def _append_close(xi, yi, zi, tx, ty, tz, begin, end, r2max, distance2, row, k):
             rz = zi - zs[m]
             distance2[m] = rx * rx + ry * ry + rz * rz
         for m in range(xs.shape[0]):
-            if distance2[m] < r2max:
-                row[min(k, last)] = begin + m
-                k += 1
+            row[min(k, last)] = begin + m
+            k += distance2[m] < r2max
         begin = stop
     return k
 
@@ -232,11 +234,13 @@ class NeighbourList:
 
     def _fill(self, n, write):
         """Rows for n particles by `write(index, count)` (which returns the widest row, writing the
-        overflowing rows' last slot), rewritten wider until every row fits; returns self."""
+        overflowing rows' last slot), rewritten wider until every row fits with its last slot to
+        spare (the search writes each candidate there before it knows whether it is close, so a row
+        of exactly `width` neighbours would lose its last); returns self."""
         self._reserve(n)
         while True:
             widest = write(self.index, self.count)
-            if widest <= self.width:
+            if widest < self.width:
                 return self
             self.width = widest + 8  # a little room, since a rebuild costs a second search
             self._reserve(n)
