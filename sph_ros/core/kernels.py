@@ -18,7 +18,7 @@ PI = math.pi
 # spline are computed): a particle's neighbours fall on either side of q = 1/2 at random, and the
 # mispredicted branch had made dfsph's density-and-factor pass 1.9x slower (measured, 12k tank).
 # Divisions by r use max(r, _TINY), so that the unselected piece stays finite at r = 0.
-_TINY = 1e-300
+_TINY = 1e-30  # m: far below any real pair distance, and 1/_TINY stays finite however small h is
 
 
 @nb.njit(cache=True)
