@@ -120,7 +120,7 @@ def test_dfsph_holds_its_tolerance_in_the_dam_break(dam_break):
 
 def test_dfsph_sloshing_frequency():
     """Tank L = 0.2 m, still depth 0.1 m, only 10 layers (800 particles): the observed (damped)
-    first-mode frequency measured 2.1-2.6% above linear theory (round-off-level differences; the
+    first-mode frequency measured 2.0-2.6% above linear theory (round-off-level differences; the
     default kernel misses the 2% target at every resolution, docs/sloshing_study.md section 10),
     damping ratio 0.10; the released amplitude is the tilt's projection on the mode (8/pi^2 L/2
     tan 4 deg). No particle leaves the tank and the mirrored-wall solve never falls back."""

@@ -205,13 +205,27 @@ def wall_clear(field, container, points, min_phi):
     return clear
 
 
+def wall_clearance(spacing):
+    """The least distance (m) from every wall of a lattice point that holds fluid: half a spacing,
+    less PHI_SLACK."""
+    return 0.5 * spacing * (1.0 - PHI_SLACK)
+
+
+def holds_fluid(field, container, points, spacing):
+    """(P,) bool: the lattice points (P, 3) that can hold fluid, in the cavity and at least
+    `wall_clearance` from every wall (`wall_clear`: exact distances where the field is unsure). The
+    fill keeps these; the lattice walls are the points that are not."""
+    ok = sample_inside(field, points)
+    ok[ok] = wall_clear(field, container, points[ok], wall_clearance(spacing))
+    return ok
+
+
 def fill(regions, lattice, field, container, max_particles):
     """(positions or None, kept per region, total): the lattice points kept, counted before storing.
 
     `container` = (vertices, faces, fluid_side) of the container mesh. `positions` is None when
     `total` exceeds `max_particles` (nothing large is allocated then)."""
     spacing = lattice.spacing
-    min_phi = 0.5 * spacing * (1.0 - PHI_SLACK)
     for region in regions:
         if region.kind == "mesh" and block_size(region) > 0:
             lo, hi = region.block
@@ -230,8 +244,7 @@ def fill(regions, lattice, field, container, max_particles):
             if not member.any():
                 continue
             index, points = index[member], points[member]
-            ok = sample_inside(field, points)
-            ok[ok] = wall_clear(field, container, points[ok], min_phi)
+            ok = holds_fluid(field, container, points, spacing)
             kept[r] += int(ok.sum())
             for earlier in regions[:r]:  # a point of an earlier region is already kept there
                 ok &= ~earlier.contains(points, index)

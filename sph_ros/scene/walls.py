@@ -22,15 +22,13 @@ over-dense, and the default tank blew up in its second step with either solver.
 import numpy as np
 
 from ..core.geometry import surface_feet
-from .fill import _block_chunks, sample_inside, sample_phi, wall_clear
+from .fill import _block_chunks, holds_fluid, sample_inside, sample_phi, wall_clearance
 
 # feet closer than this fraction of the spacing are one particle (akinci)
 MERGE_FRACTION = 0.01
 # akinci: the layer lies this fraction of the spacing behind the wall face (a lattice point's own
 # distance from it), so that the first fluid layer sits one spacing from it
 AKINCI_DEPTH = 0.5
-# relative slack of the "phi >= spacing / 2" test of fluid-capable points (as the fill's)
-PHI_SLACK = 1e-6
 
 
 def sample_walls(field, container, lattice, support, method="particles"):
@@ -55,15 +53,13 @@ def _lattice_walls(field, container, lattice, support):
     if len(points) == 0:
         return np.empty((0, 3))
     phi = sample_phi(field, points)
-    min_phi = 0.5 * spacing * (1.0 - PHI_SLACK)
     # the fill's own test (exact distances where the trilinear field is unsure): with the trilinear
     # test alone, a lattice point the fill had given fluid could also become a wall particle where
     # the field underestimates the distance (concave edges; measured: the tank at spacing 6.25 mm with
     # 5 mm field cells had 280, on the fluid particles along its bottom edges, 50% over-dense there)
-    fluid = sample_inside(field, points)
-    fluid[fluid] = wall_clear(field, container, points[fluid], min_phi)
+    fluid = holds_fluid(field, container, points, spacing)
     # off the field's grid (phi = -inf) is no wall particle: the field's faces bound only the headroom
-    wall = ~fluid & (phi < min_phi) & np.isfinite(phi)
+    wall = ~fluid & (phi < wall_clearance(spacing)) & np.isfinite(phi)
     fluid = fluid.reshape(shape)
     # dilate the fluid-capable points by the kernel support (lattice offsets closer than h)
     reach = int(np.floor(support / spacing))
