@@ -2,6 +2,7 @@
 steps, pause stops simulated time, reset returns to the initial state, snapshots are consistent,
 stop ends the thread."""
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -127,3 +128,41 @@ def test_a_blown_up_run_is_reported_and_the_thread_ends():
         wait_for(lambda: not runner.running, what="the solver thread to end")
     finally:
         runner.stop(5.0)
+
+
+def test_a_building_runner_builds_warms_up_and_steps_in_its_own_thread():
+    """`SolverRunner.building`: the factory and the warm-up run in the solver thread, the one that
+    then steps (so the OpenMP pool of every parallel loop is that thread's); nothing steps before
+    start(); a failed build raises in the caller; stop() before start() ends the thread."""
+    threads = {"build": set(), "step": set()}
+
+    def factory():
+        threads["build"].add(threading.get_ident())
+        sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001})
+        step = sim.step
+
+        def traced_step():
+            threads["step"].add(threading.get_ident())
+            return step()
+        sim.step = traced_step
+        return sim
+
+    runner = SolverRunner.building(factory, real_time_factor=0.0)
+    assert runner.sim.step_count == 0 and runner.warm_up_s > 0.0  # warmed up, then reset
+    assert len(threads["step"]) == 1  # the warm-up's step
+    assert threads["build"] == threads["step"] != {threading.get_ident()}
+    time.sleep(0.2)
+    assert runner.statistics()["steps"] == 0
+    runner.start()
+    try:
+        wait_for(lambda: runner.statistics()["steps"] > 3, what="steps")
+    finally:
+        assert runner.stop(5.0)
+    assert threads["step"] == threads["build"]
+
+    def broken():
+        raise ValueError("scene key particle_spacing: must be positive")
+    with pytest.raises(ValueError, match="particle_spacing"):
+        SolverRunner.building(broken)
+    idle = SolverRunner.building(lambda: Simulation.from_scene("tank", {"particle_spacing": 0.02}))
+    assert idle.stop(5.0) and not idle.running

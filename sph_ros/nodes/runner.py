@@ -14,6 +14,14 @@ Why a thread of its own (and not a timer callback in the executor):
   request and passed to `on_snapshot` from this thread; the node then packs and publishes them in the
   executor. A snapshot's time, step count and arrays therefore always belong together.
 
+One thread owns the simulation from its build on (`SolverRunner.building`): numba's parallel loops
+run on libgomp, which gives every thread that starts one a pool of its own, and once the pools'
+threads outnumber the cores it cuts their spin-wait before sleeping (libgomp's throttled
+GOMP_SPINCOUNT), so every loop of a step then pays a wake-up (about 90 us here). Measured (the tank,
+2 cores, real-time factor of a plain stepping loop): built and stepped in one thread 0.16; stepped
+in a thread after one parallel call in the main thread 0.12-0.13, with both OpenMP threads idle a
+quarter of the time.
+
 Pacing: simulated time follows `anchor_sim + factor * (wall - anchor_wall)`. When the solver is ahead
 it sleeps (waking at once for requests and stop); when it falls behind by more than `MAX_LAG_S` of
 wall time it re-anchors, i.e. runs flat out without trying to catch up on the lost time, and the
@@ -76,8 +84,13 @@ class SolverRunner:
                  clock=time.monotonic):
         """`on_snapshot(Snapshot)`, `on_applied(Applied)` (for recorders: the exact simulated time
         and step at which each input took effect) and `on_error(exception)` are called from the
-        solver thread."""
+        solver thread. `sim` None: `building` passes the simulation its thread builds."""
         self._sim = sim
+        self._factory = None
+        self._built = threading.Event()
+        self._go = threading.Event()
+        self._build_error = None
+        self.warm_up_s = 0.0
         self._clock = clock
         self._on_snapshot = on_snapshot
         self._on_applied = on_applied
@@ -99,8 +112,31 @@ class SolverRunner:
                        "behind": False, "paused": False, "error": None}
         self._figures = {}
 
+    @classmethod
+    def building(cls, factory, real_time_factor=1.0, **callbacks):
+        """A runner whose thread first builds its simulation, `factory()`, and warms it up
+        (`warm_up`); returns once that is done (`sim`, `warm_up_s`: seconds of the warm-up), and
+        raises what the build or the warm-up raised. The thread then waits for `start()`. Every
+        numba parallel loop of the run thus starts in this one thread (see the module docstring)."""
+        runner = cls(None, real_time_factor, **callbacks)
+        runner._factory = factory
+        runner._thread = threading.Thread(target=runner._run, name="sph-solver", daemon=True)
+        runner._thread.start()
+        runner._built.wait()
+        if runner._build_error is not None or runner._sim is None:
+            runner._thread.join()
+            raise runner._build_error or RuntimeError("the solver thread ended while building")
+        return runner
+
+    @property
+    def sim(self):
+        return self._sim
+
     # ---- called from any thread -------------------------------------------------------------
     def start(self):
+        if self._factory is not None:
+            self._go.set()
+            return
         self._thread = threading.Thread(target=self._run, name="sph-solver", daemon=True)
         self._thread.start()
 
@@ -108,6 +144,7 @@ class SolverRunner:
         """Ask the thread to end after the current step and wait up to `timeout` s; True if ended."""
         self._stop.set()
         self._wake.set()
+        self._go.set()
         if self._thread is not None:
             self._thread.join(timeout)
             return not self._thread.is_alive()
@@ -156,7 +193,28 @@ class SolverRunner:
             return {**self._figures, **self._stats}
 
     # ---- the solver thread --------------------------------------------------------------------
+    def _build(self):
+        """`building`'s part in the solver thread; False if the build failed (the error is kept)."""
+        try:
+            sim = self._factory()
+            started = time.monotonic()
+            warm_up(sim)
+            self.warm_up_s = time.monotonic() - started
+            self._sim = sim
+        except Exception as error:
+            self._build_error = error
+            return False
+        finally:
+            self._built.set()
+        return True
+
     def _run(self):
+        if self._factory is not None:
+            if not self._build():
+                return
+            self._go.wait()
+            if self._stop.is_set():
+                return
         try:
             self._loop()
         except Exception as error:  # report, never die silently

@@ -63,7 +63,7 @@ from ..io.recorder import (APPLIED_GRAVITY_TOPIC, APPLIED_RESET_TOPIC, RecordErr
                            describe_run)
 from .inputs import InputRejected, parse_gravity, parse_imu
 from .parameters import NODE_PARAMETERS, check_value, cross_check, descriptor, scene_override_specs
-from .runner import Applied, SolverRunner, warm_up
+from .runner import Applied, SolverRunner
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
@@ -110,15 +110,22 @@ class SimNode(Node):
         from ..simulation import Simulation
         overrides = {name[len("scene_overrides."):]: value for name, value in v.items()
                      if name in self._override_specs and value is not None}
+        # Built and warmed up (numba's compilation: seconds on a cold cache, holding the GIL) in the
+        # solver's own thread before the node serves ROS, so that a live node answers signals and
+        # callbacks promptly, and so that the main thread never starts an OpenMP pool of its own
+        # (see `sph_ros.nodes.runner`).
         try:
-            self.sim = Simulation.from_scene(v["scene"], overrides or None)
+            self.runner = SolverRunner.building(
+                lambda: Simulation.from_scene(v["scene"], overrides or None), v["real_time_factor"],
+                on_snapshot=self._on_snapshot, on_error=self._on_solver_error,
+                on_applied=self._on_applied)
         except (ValueError, OSError) as error:
             raise StartupError(f"parameter scene {v['scene']!r}: {error}") from error
-        warm_up_s = self._warm_up()
+        self.sim = self.runner.sim
         self.get_logger().info(
             f"scene {self.sim.scene.name!r}: {self.sim.particle_count} particles"
             + (f", overrides {overrides}" if overrides else "")
-            + f"; solver ready in {warm_up_s:.1f} s")
+            + f"; solver ready in {self.runner.warm_up_s:.1f} s")
 
         self._orientation = np.eye(3)          # container -> world, from the IMU
         self._marker_orientation = None        # orientation of the last published world marker
@@ -170,19 +177,9 @@ class SimNode(Node):
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self.runner = SolverRunner(self.sim, v["real_time_factor"], on_snapshot=self._on_snapshot,
-                                   on_error=self._on_solver_error, on_applied=self._on_applied)
         self._publish_container()
         if v["record"]:
             self._start_recording(v["record"])
-
-    def _warm_up(self):
-        """`runner.warm_up` before going live, so that numba's compilation (seconds on a cold
-        cache, holding the GIL) is over before the node serves ROS: a live node then answers
-        signals and callbacks promptly."""
-        start = time.monotonic()
-        warm_up(self.sim)
-        return time.monotonic() - start
 
     # ---- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self):
