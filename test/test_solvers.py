@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sph_ros.core import kernels, passes
-from sph_ros.core.boundary import akinci_volumes
+from sph_ros.core.boundary import akinci_volumes, collide
 from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
 from sph_ros.core.state import ParticleState
 from sph_ros.core.solvers.dfsph import default_relaxation
@@ -93,6 +93,40 @@ def test_wall_particles_never_take_a_fluid_particles_place():
     assert (walls[2] < 0.0).sum() == 66 * 34
     sim.step()  # its density pass sees the resting lattice
     assert sim.raw_state.density.max() == pytest.approx(1000.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("scene", ["tank", "glass", "l_tank", "splash_dam_break"])
+def test_the_wall_rule_skips_only_cells_where_it_cannot_act(scene):
+    """`collide` skips particles in the neighbour-grid cells `interior_cells` marks: on particles
+    scattered about a running scene (some into the walls, some off the field's grid) it gives the
+    same positions, velocities and outside flags, bit for bit, as with no cell marked, and it does
+    skip a good share of them."""
+    sim = Simulation.from_scene(scene)
+    for _ in range(20):
+        sim.step()
+    state, boundary = sim.raw_state, sim.solver.boundary
+    field, grid = boundary.distance_field, boundary.grid
+    rng = np.random.default_rng(7)
+    position = state.position + rng.normal(scale=0.5 * grid.cell_size, size=state.position.shape)
+    position[:, :5] += 10.0  # far off the field's grid
+    velocity = rng.normal(size=state.velocity.shape)
+    results = []
+    for interior in (boundary.interior, np.zeros_like(boundary.interior)):
+        p, v, outside = position.copy(), velocity.copy(), np.zeros(state.count, dtype=np.bool_)
+        collide(p, v, field.phi, field.inside, field.origin, field.cell_size, 0.3, 0.1, outside,
+                grid.origin, 1.0 / grid.cell_size, grid.dims, interior)
+        results.append((p, v, outside))
+    (p, v, outside), (p0, v0, outside0) = results
+    np.testing.assert_array_equal(p, p0)
+    np.testing.assert_array_equal(v, v0)
+    np.testing.assert_array_equal(outside, outside0)
+    assert np.any(p0 != position) and outside0.sum() >= 5  # the rule did act on some
+    cells = np.floor((position - grid.origin[:, None]) / grid.cell_size).astype(np.int64)
+    on_grid = np.all((cells >= 0) & (cells < grid.dims[:, None]), axis=0)
+    linear = cells[0] + grid.dims[0] * (cells[1] + grid.dims[1] * cells[2])
+    skipped = on_grid & (boundary.interior[np.where(on_grid, linear, 0)] == 1)
+    assert skipped.mean() > 0.3
+    np.testing.assert_array_equal(p0[:, skipped], position[:, skipped])
 
 
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])

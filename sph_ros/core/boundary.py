@@ -74,20 +74,66 @@ def off_interior(d, inside, gx, gy, gz, cell_size):
             and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0)
 
 
+@nb.njit(cache=True, nogil=True)
+def interior_cells(phi, inside, origin, cell_size, grid_origin, grid_cell_size, grid_dims, interior):
+    """interior[c] = 1 for the cells c of a neighbour grid (origin, cell size, dims; cells numbered
+    x fastest) where the wall rule cannot act, else 0: the cell with a margin of one field node lies
+    on the field's grid, and phi > 0 and inside = 1 at every field node there. Trilinear phi in the
+    cell is then a mix of positive nodes and the nearest node of any point is inside, so `collide`
+    leaves a particle there as it is and not outside."""
+    nx, ny, nz = grid_dims[0], grid_dims[1], grid_dims[2]
+    inverse = 1.0 / cell_size
+    first = np.empty(3, dtype=np.int64)
+    last = np.empty(3, dtype=np.int64)
+    for c in range(nx * ny * nz):
+        cx = c % nx
+        cy = (c // nx) % ny
+        cz = c // (nx * ny)
+        interior[c] = 0
+        on_grid = True
+        for axis, cell in ((0, cx), (1, cy), (2, cz)):
+            low = grid_origin[axis] + cell * grid_cell_size
+            first[axis] = int(math.floor((low - origin[axis]) * inverse)) - 1
+            last[axis] = int(math.floor((low + grid_cell_size - origin[axis]) * inverse)) + 2
+            on_grid = on_grid and first[axis] >= 0 and last[axis] <= phi.shape[axis] - 1
+        if not on_grid:
+            continue
+        clear = True
+        for i in range(first[0], last[0] + 1):
+            for j in range(first[1], last[1] + 1):
+                for k in range(first[2], last[2] + 1):
+                    if not (phi[i, j, k] > 0.0 and inside[i, j, k] == 1):
+                        clear = False
+        interior[c] = clear
+
+
 @nb.njit(parallel=True, cache=True, nogil=True)
-def collide(position, velocity, phi, inside, origin, cell_size, restitution, friction, outside):
+def collide(position, velocity, phi, inside, origin, cell_size, restitution, friction, outside,
+            grid_origin, grid_inverse_cell_size, grid_dims, interior):
     """Apply the wall rule to every particle (position, velocity: (3, N), in place); outside[i]
     then tells whether particle i lies off the container's interior (as `count_outside` judges it,
-    wall material apart: a projected particle sits on a face)."""
+    wall material apart: a projected particle sits on a face). Particles in a neighbour-grid cell
+    marked in `interior` (`interior_cells`) are skipped, unchanged and not outside, without sampling
+    phi, whose reads miss the cache within a step (the splash dam break: 0.5 ms of an 8 ms step,
+    0.1 ms repeated alone). Measured (bench speed --profile, 2 runs each, ms per step): the tank
+    0.49-0.61 against 0.90-1.01 unskipped, the 50k tank 1.41-1.55 against 1.68-1.82."""
     inverse_cell_size = 1.0 / cell_size
     upper_x = origin[0] + (phi.shape[0] - 1) * cell_size
     upper_y = origin[1] + (phi.shape[1] - 1) * cell_size
     upper_z = origin[2] + (phi.shape[2] - 1) * cell_size
     lower_x, lower_y, lower_z = origin[0], origin[1], origin[2]
+    cells_x, cells_y, cells_z = grid_dims[0], grid_dims[1], grid_dims[2]
     for i in nb.prange(position.shape[1]):
         x = position[0, i]
         y = position[1, i]
         z = position[2, i]
+        cx = math.floor((x - grid_origin[0]) * grid_inverse_cell_size)
+        cy = math.floor((y - grid_origin[1]) * grid_inverse_cell_size)
+        cz = math.floor((z - grid_origin[2]) * grid_inverse_cell_size)
+        if 0 <= cx < cells_x and 0 <= cy < cells_y and 0 <= cz < cells_z \
+                and interior[int(cx) + cells_x * (int(cy) + cells_y * int(cz))]:
+            outside[i] = False
+            continue
         vx = velocity[0, i]
         vy = velocity[1, i]
         vz = velocity[2, i]
@@ -202,6 +248,10 @@ class CollisionBoundary:
         self.cell_start = np.zeros(grid.cell_count + 1, dtype=np.int64)
         self.cell = np.zeros(0, dtype=np.int64)
         self.outside = np.zeros(0, dtype=np.bool_)  # of the fluid, after each `guard`
+        self.grid = grid
+        self.interior = np.zeros(grid.cell_count, dtype=np.uint8)  # `interior_cells`
+        interior_cells(distance_field.phi, distance_field.inside, distance_field.origin,
+                       distance_field.cell_size, grid.origin, grid.cell_size, grid.dims, self.interior)
 
     @property
     def count(self):
@@ -213,8 +263,10 @@ class CollisionBoundary:
         field = self.distance_field
         if self.outside.shape != (state.count,):
             self.outside = np.zeros(state.count, dtype=np.bool_)
+        grid = self.grid
         collide(state.position, state.velocity, field.phi, field.inside, field.origin,
-                field.cell_size, self.restitution, self.friction, self.outside)
+                field.cell_size, self.restitution, self.friction, self.outside, grid.origin,
+                1.0 / grid.cell_size, grid.dims, self.interior)
 
 
 class LatticeBoundary(CollisionBoundary):
