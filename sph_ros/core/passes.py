@@ -443,7 +443,7 @@ def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighb
 def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
                  rate, error, index, count, gradient, wall_gradient, use_boundary, wall_factor,
                  rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
-                 diverged_ratio, growing_limit):
+                 diverged_ratio, growing_limit, chebyshev, last_applied):
     """One DFSPH solve's Jacobi iterations, all in compiled code (a Python loop between the parallel
     passes let the OpenMP threads fall asleep between them): the divergence-free solve
     (`divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or the
@@ -452,7 +452,12 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
     exceeds `tolerance` or fewer than `min_iterations` were made, at most `max_iterations`, and stops
     early (diverged) when the error exceeds `diverged_ratio` x max(its first value, tolerance) or
     has grown `growing_limit` iterations in a row. `total` ends as the stiffness applied.
-    Returns (iterations, error)."""
+    `chebyshev` > 0: Chebyshev acceleration with that spectral-radius estimate rho (Golub & Varga
+    1961; Wang 2015, "A Chebyshev semi-iterative approach for accelerating projective and
+    position-based dynamics", SIGGRAPH Asia): iteration k applies omega_k kappa + (omega_k - 1) x the
+    stiffness applied in iteration k - 1, omega_1 = 1, omega_2 = 2 / (2 - rho^2),
+    omega_k = 4 / (4 - rho^2 omega_(k-1)); both parts are >= 0, so the solve still only adds
+    stiffness. `last_applied` (N) is scratch. Returns (iterations, error)."""
     if warm_share > 0.0:
         for i in range(total.shape[0]):
             stiffness[i] = warm_share * total[i]
@@ -466,7 +471,17 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
                                      wall_gradient, use_boundary, rest_density, dt)
     iterations = 0
     growing = 0
+    omega = 1.0
     while (current > tolerance or iterations < min_iterations) and iterations < max_iterations:
+        if chebyshev > 0.0:
+            if iterations == 1:
+                omega = 2.0 / (2.0 - chebyshev * chebyshev)
+            elif iterations > 1:
+                omega = 4.0 / (4.0 - chebyshev * chebyshev * omega)
+            for i in range(stiffness.shape[0]):
+                accelerated = omega * stiffness[i] + (omega - 1.0) * last_applied[i]
+                stiffness[i] = accelerated
+                last_applied[i] = accelerated
         dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
                               use_boundary, wall_factor, dt)
         previous = current

@@ -37,6 +37,12 @@ FALLBACK_STEPS = 50
 # (10 layers, density_tolerance 2e-4): snapping back at once kicked the fluid that had settled
 # against the softer walls, and 36 of 800 particles left the tank; over 20 steps, none.
 RAMP_STEPS = 20
+# The constant-density solve's Jacobi iterations are Chebyshev-accelerated with this spectral-radius
+# estimate (`passes.dfsph_jacobi`). Measured on one step of the resting tank (15 layers, after 100
+# steps): 25 iterations plain, 21 / 13 / 11 / 11 / 13 with rho 0.5 / 0.8 / 0.9 / 0.95 / 0.98, the
+# predicted expansion (mean max(1 - rho* / rho_0, 0), the free surface's) 2.99e-3 plain, 2.90e-3 at
+# 0.8, 3.20e-3 at 0.9, 6.5e-3 at 0.98 (an overshoot the solve cannot take back).
+CHEBYSHEV_RHO = 0.8
 # SPlisHSPlasH skips the divergence solve for particles with fewer than 20 neighbours in 3D (the
 # free surface, where the velocity field is legitimately divergent); that count is for h = 2 spacings
 FREE_SURFACE_NEIGHBOURS = 20
@@ -130,6 +136,7 @@ class DFSPH:
         self.rate = np.zeros(n)
         self.stiffness = np.zeros(n)
         self.error = np.zeros(n)
+        self._previous = np.zeros(n)  # the Chebyshev term's last applied stiffness
         self._velocity_before = np.zeros((3, n))
         state.carry("kappa_density")  # accumulated stiffness of the constant-density solve, m^2/s^2
         state.carry("kappa_divergence")  # of the divergence-free solve
@@ -269,11 +276,11 @@ class DFSPH:
         share = WARM_START_SHARE if p.warm_start and warm else 0.0
         self.density_iterations, self.density_error = self._jacobi(
             state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share, DIVERGED,
-            GROWING)
+            GROWING, CHEBYSHEV_RHO)
         return self.density_error <= p.density_tolerance
 
     def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
-                diverged_ratio, growing_limit):
+                diverged_ratio, growing_limit, chebyshev=0.0):
         """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients:
         (iterations, final error)."""
         p, found = self.parameters, self.neighbours
@@ -283,7 +290,7 @@ class DFSPH:
             self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
             found.fluid.count, self.pair_gradient, self.wall_gradient,
             self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
-            p.max_iterations, share, diverged_ratio, growing_limit)
+            p.max_iterations, share, diverged_ratio, growing_limit, chebyshev, self._previous)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
