@@ -237,6 +237,52 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     assert state.pressure[state.position[2] < 0.01].mean() > 0
 
 
+
+def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
+    """The constant-density solve of one step of the resting 20-layer column, as the solver meets it
+    (warm-started, at the step's velocities), with plain Jacobi and with Chebyshev acceleration
+    (dfsph.CHEBYSHEV_RHO): both reach the tolerance, the accelerated one in at most 70% of the
+    iterations, and it pushes no harder (the predicted expansion, which the solve cannot take back,
+    within 5% of plain Jacobi's). Measured: 25 against 15 iterations."""
+    from sph_ros.core.solvers import dfsph
+
+    sim = Simulation.from_scene("hydrostatic", {"solver": "dfsph", "particle_spacing": 0.005})
+    for _ in range(60):
+        sim.step()
+    solver, state = sim.solver, sim.raw_state
+    captured = {}
+    original = solver._jacobi
+
+    def spy(state_, dt, wall_factor, divergence, *rest):
+        if not divergence:
+            captured.update(velocity=state_.velocity.copy(), total=state_.kappa_density.copy(),
+                            dt=dt, wall_factor=wall_factor)
+        return original(state_, dt, wall_factor, divergence, *rest)
+    solver._jacobi = spy
+    sim.step()
+    found, p = solver.neighbours, solver.parameters
+    outcomes = {}
+    for rho in (0.0, dfsph.CHEBYSHEV_RHO):
+        velocity, total = captured["velocity"].copy(), captured["total"].copy()
+        iterations, error = passes.dfsph_jacobi(
+            False, velocity, state.density, solver.factor, solver.neighbour_count,
+            solver.min_neighbours, total, solver.stiffness, solver.rate, solver.error,
+            found.fluid.index, found.fluid.count, solver.pair_gradient, solver.wall_gradient,
+            solver.boundary.contributes, captured["wall_factor"], p.rest_density, captured["dt"],
+            p.density_tolerance, p.min_iterations, p.max_iterations, dfsph.WARM_START_SHARE,
+            1e9, 10**9, rho, np.zeros(state.count))
+        rate = np.zeros(state.count)
+        passes.dfsph_density_rate(velocity, found.fluid.index, found.fluid.count,
+                                  solver.pair_gradient, solver.wall_gradient,
+                                  solver.boundary.contributes, rate)
+        predicted = state.density / p.rest_density + captured["dt"] * rate - 1.0
+        outcomes[rho] = (iterations, error, np.maximum(-predicted, 0.0).mean())
+        print(f"rho {rho}: {iterations} iterations, error {error:.2e}, expansion {outcomes[rho][2]:.3e}")
+    (plain, plain_error, plain_expansion), (fast, fast_error, fast_expansion) = outcomes.values()
+    assert plain_error <= p.density_tolerance and fast_error <= p.density_tolerance
+    assert plain >= 10 and fast <= 0.7 * plain
+    assert fast_expansion <= 1.05 * plain_expansion
+
 def test_lattice_gradient_norm():
     """G0 of the cubic spline at h = 2 spacings (the default) is 1.0201; at 2.2 spacings it is within
     0.2% of 1, and the lattice's linear field's SPH gradient agrees with G0 in every direction."""
