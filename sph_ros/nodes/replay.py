@@ -254,6 +254,7 @@ class Player:
 def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     try:
         reader = BagReader(arguments.bag)
@@ -292,6 +293,13 @@ def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
             if not arguments.loop or played == 0 or stop.is_set():
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
+        stop.set()
+        code = 130
+    except _rclpy.RCLError:
+        # a SIGINT/SIGTERM that shut the context down during a publish (seen once in `make test`:
+        # "publisher's context is invalid" before the KeyboardInterrupt)
+        if rclpy.ok():
+            raise
         stop.set()
         code = 130
     finally:
