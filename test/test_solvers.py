@@ -241,7 +241,7 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
 def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
     """The constant-density solve of one step of the resting 20-layer column, as the solver meets it
     (warm-started, at the step's velocities), with plain Jacobi and with Chebyshev acceleration
-    (rho 0.8; dfsph.CHEBYSHEV_RHO, off by default): both reach the tolerance, the accelerated one in at most 70% of the
+    (dfsph.CHEBYSHEV_RHO, 0.8): both reach the tolerance, the accelerated one in at most 70% of the
     iterations, and it pushes no harder (the predicted expansion, which the solve cannot take back,
     within 5% of plain Jacobi's). Measured: 25 against 15 iterations."""
     from sph_ros.core.solvers import dfsph
@@ -262,7 +262,7 @@ def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
     sim.step()
     found, p = solver.neighbours, solver.parameters
     outcomes = {}
-    for rho in (0.0, 0.8):
+    for rho in (0.0, dfsph.CHEBYSHEV_RHO):
         velocity, total = captured["velocity"].copy(), captured["total"].copy()
         iterations, error = passes.dfsph_jacobi(
             False, velocity, state.density, solver.factor, solver.neighbour_count,

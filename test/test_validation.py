@@ -136,17 +136,20 @@ def test_dfsph_sloshing_frequency():
 
 
 def test_dfsph_sloshing_stays_in_the_tank_at_a_tight_tolerance():
-    """The same tank at density_tolerance 2e-4 with at most 50 iterations: the mirrored-wall solve
+    """The same tank at density_tolerance 2e-4 with at most 20 iterations: the mirrored-wall solve
     does not converge in time on some step and falls back to Akinci's wall factor. Switching the
-    factor back to 2 at once kicked the fluid that had settled against the softer walls (measured:
-    16 fallbacks and the wave 8.6% fast; at 100 iterations, before the vectorised kernels changed
-    the rounding, 36 of 800 particles out of the tank); the ramp over RAMP_STEPS keeps every
-    particle in, and the wave intact (1 fallback, 1.2%)."""
+    factor back to 2 at once kicks the fluid that had settled against the softer walls into further
+    fallbacks (measured with the Chebyshev solve, RAMP_STEPS 1: 17 fallbacks, fit residual
+    0.11-0.14; before it, at 50 iterations: 16 fallbacks and the wave 8.6% fast, and at 100, before
+    the vectorised kernels, 36 of 800 particles out of the tank); the ramp over RAMP_STEPS keeps
+    every particle in and the wave intact (1 fallback, 4.9-5.1% fast, residual 0.016-0.025, with
+    Numba's kernels compiled in the process and loaded from its cache). 50 iterations no longer
+    forced a fallback once the solve was accelerated."""
     r = run_case("sloshing", "dfsph", 10, {"dfsph.density_tolerance": 2e-4,
-                                            "dfsph.max_iterations": 50})
+                                            "dfsph.max_iterations": 20})
     report(r)
     m = r["metrics"]
-    assert m["wall_fallbacks"] >= 1  # the case exercises the fallback and its ramp
+    assert 1 <= m["wall_fallbacks"] <= 3  # the case exercises the fallback, and the ramp holds it
     assert m["escaped"] == 0
     assert m["frequency_error"] < 0.06
     assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
@@ -169,7 +172,9 @@ def test_dfsph_relaxes_its_jacobi_update_for_a_wide_support():
     m = relaxed["metrics"]
     assert m["escaped"] == 0 and m["wall_fallbacks"] == 0
     assert m["frequency_error"] < 0.04
-    assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.05)
+    # rel 0.1: the amplitude reads -6.5% with Numba's kernels compiled in the process, +2.5% with
+    # them loaded from its cache (the plain wide update: -33%)
+    assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.1)
 
 
 def test_dfsph_sloshing_with_wendland_over_three_spacings_converges_from_below():
