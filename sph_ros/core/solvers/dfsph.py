@@ -38,10 +38,11 @@ FALLBACK_STEPS = 50
 # against the softer walls, and 36 of 800 particles left the tank; over 20 steps, none.
 RAMP_STEPS = 20
 # The constant-density solve's Jacobi iterations are Chebyshev-accelerated with this spectral-radius
-# estimate (`passes.dfsph_jacobi`) when it is > 0. Measured on one step of the resting tank (15 layers, after 100
-# steps): 25 iterations plain, 21 / 13 / 11 / 11 / 13 with rho 0.5 / 0.8 / 0.9 / 0.95 / 0.98, the
-# predicted expansion (mean max(1 - rho* / rho_0, 0), the free surface's) 2.99e-3 plain, 2.90e-3 at
-# 0.8, 3.20e-3 at 0.9, 6.5e-3 at 0.98 (an overshoot the solve cannot take back). 0: plain Jacobi.
+# estimate (`passes.dfsph_jacobi`) when it is > 0 (0: plain Jacobi). Measured on one step of the
+# resting tank (15 layers, after 100 steps): 25 iterations plain, 21 / 13 / 11 / 11 / 13 with rho
+# 0.5 / 0.8 / 0.9 / 0.95 / 0.98; the predicted expansion (mean max(1 - rho* / rho_0, 0), the free
+# surface's) 2.99e-3 plain, 2.90e-3 at 0.8, 3.20e-3 at 0.9, 6.5e-3 at 0.98 (an overshoot the solve
+# cannot take back).
 CHEBYSHEV_RHO = 0.8
 # SPlisHSPlasH skips the divergence solve for particles with fewer than 20 neighbours in 3D (the
 # free surface, where the velocity field is legitimately divergent); that count is for h = 2 spacings
