@@ -127,6 +127,13 @@ def test_the_wall_rule_skips_only_cells_where_it_cannot_act(scene):
     skipped = on_grid & (boundary.interior[np.where(on_grid, linear, 0)] == 1)
     assert skipped.mean() > 0.3
     np.testing.assert_array_equal(p0[:, skipped], position[:, skipped])
+    # and it does not sample them: with a field that calls every sampled point exterior, exactly
+    # the particles in marked cells come out not outside
+    outside = np.zeros(state.count, dtype=np.bool_)
+    collide(position.copy(), velocity.copy(), np.ones_like(field.phi), np.zeros_like(field.inside),
+            field.origin, field.cell_size, 0.3, 0.1, outside, grid.origin, 1.0 / grid.cell_size,
+            grid.dims, boundary.interior)
+    np.testing.assert_array_equal(outside, ~skipped)
 
 
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])

@@ -137,7 +137,7 @@ class DFSPH:
         self.rate = np.zeros(n)
         self.stiffness = np.zeros(n)
         self.error = np.zeros(n)
-        self._previous = np.zeros(n)  # the Chebyshev term's last applied stiffness
+        self._last_applied = np.zeros(n)  # scratch of the Chebyshev term (`passes.dfsph_jacobi`)
         self._velocity_before = np.zeros((3, n))
         state.carry("kappa_density")  # accumulated stiffness of the constant-density solve, m^2/s^2
         state.carry("kappa_divergence")  # of the divergence-free solve
@@ -291,7 +291,7 @@ class DFSPH:
             self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
             found.fluid.count, self.pair_gradient, self.wall_gradient,
             self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
-            p.max_iterations, share, diverged_ratio, growing_limit, chebyshev, self._previous)
+            p.max_iterations, share, diverged_ratio, growing_limit, chebyshev, self._last_applied)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
