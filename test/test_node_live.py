@@ -6,6 +6,7 @@ state it needs (pause, reset, gravity) itself. The last test stops it with SIGIN
 """
 import math
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -328,7 +329,32 @@ def test_run_time_parameters_are_validated_with_the_reason(probe):
     assert probe.get_parameters("sim_node", "publish_rate", "output_frame") == [20, "container"]
     assert probe.set_parameters("sim_node", publish_rate=25.0) == [(True, "")]
     assert probe.get_parameters("sim_node", "publish_rate") == [25.0]
-    probe.wait_cloud()  # still publishing with the new timer
+    probe.wait_cloud()  # still publishing at the new rate
+    assert probe.set_parameters("sim_node", publish_rate=20.0) == [(True, "")]
+
+
+def cloud_spacing(probe, seconds):
+    """The median spacing of the clouds' stamps (node clock at publish) over the next `seconds`."""
+    start = probe.clouds.count()
+    wait_for(lambda: probe.clouds.count() >= start + 1, what="a cloud")
+    first = probe.clouds.count()
+    deadline = time.monotonic() + seconds
+    wait_for(lambda: time.monotonic() > deadline, timeout=seconds + 5, what="the window")
+    stamps = [time_msg_to_ns(c.header.stamp) for c in probe.clouds.since(first)]
+    assert len(stamps) >= 3, stamps
+    return float(np.median(np.diff(stamps))) / 1e9
+
+
+def test_clouds_follow_publish_rate_and_its_changes(probe):
+    """The solver thread paces the clouds by publish_rate (wall time), also after a change."""
+    assert abs(cloud_spacing(probe, 2.0) - 1 / 20) < 0.02
+    assert probe.set_parameters("sim_node", publish_rate=4.0) == [(True, "")]
+    wait_for(lambda: probe.get_parameters("sim_node", "publish_rate") == [4.0], what="the rate")
+    try:
+        assert abs(cloud_spacing(probe, 2.5) - 1 / 4) < 0.05
+    finally:
+        assert probe.set_parameters("sim_node", publish_rate=20.0) == [(True, "")]
+    assert abs(cloud_spacing(probe, 1.0) - 1 / 20) < 0.02
 
 
 def test_sigint_ends_the_node_within_two_seconds_with_status_0(node, probe):

@@ -1,6 +1,7 @@
 """The solver thread without ROS, on a real (coarse) tank: inputs and commands take effect between
 steps, pause stops simulated time, reset returns to the initial state, snapshots are consistent,
 stop ends the thread."""
+import math
 import threading
 import time
 
@@ -95,6 +96,38 @@ def test_snapshots_hold_time_and_arrays_of_the_same_step(run):
         assert s.position.shape == (1600, 3) and s.density.shape == (1600,)
     steps = [s.step_count for s in shots]
     assert steps == sorted(steps)
+
+
+def test_snapshots_are_paced_by_the_snapshot_period_and_follow_its_changes():
+    """With the simulated time as the runner's clock, a snapshot comes after the first step at or
+    past each due time: every 10.5 ms of 1 ms steps, steps 0, 11, 21, 32, 42, ...; then every 4 ms
+    once the period is changed, and none at period 0."""
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001,
+                                         "adaptive_time_step": False})
+    rec = Recorder()
+    runner = SolverRunner(sim, real_time_factor=0.0, on_snapshot=rec.snapshot, on_error=rec.error,
+                          clock=lambda: sim.time, snapshot_period=0.0105)
+    runner.start()
+    try:
+        wait_for(lambda: len(rec.snapshots) >= 8, what="8 paced snapshots")
+        runner.set_snapshot_period(0.004)
+        wait_for(lambda: rec.snapshots[-1].step_count > rec.snapshots[7].step_count + 60,
+                 what="60 steps at the new period")
+        runner.set_snapshot_period(0.0)
+        quiet = len(rec.snapshots)
+        steps = runner.statistics()["steps"]
+        wait_for(lambda: runner.statistics()["steps"] > steps + 50, what="50 more steps")
+        assert len(rec.snapshots) <= quiet + 1   # at most the one due when the change came
+    finally:
+        assert runner.stop(5.0)
+    assert not rec.errors
+    with rec.lock:
+        counts = [s.step_count for s in rec.snapshots]
+    assert counts[:8] == [math.ceil(k * 10.5 - 1e-6) for k in range(8)]
+    gaps = np.diff(counts[8:quiet])
+    assert len(gaps) > 10 and set(gaps[2:]) == {4}, gaps
+    with pytest.raises(ValueError, match="snapshot period"):
+        runner.set_snapshot_period(-1.0)
 
 
 def test_statistics_report_the_state():

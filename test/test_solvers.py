@@ -463,8 +463,14 @@ def test_particle_state_removes_particles_and_keeps_the_rest():
     assert state.carry("kappa") is state.kappa  # carried again: its values stay
     state.sort_by_cell()
     assert np.allclose(state.kappa, 2.0 * state.particle_id)
+    state.density[:] = 1000.0 + state.particle_id   # (the sort leaves them to the next step)
+    state.pressure[:] = 3.0 * state.particle_id
     ordered = state.in_id_order()
-    assert np.allclose(ordered["position"], position[[0, 2, 3, 5, 6, 8, 9]])
+    survivors = [0, 2, 3, 5, 6, 8, 9]
+    assert np.array_equal(ordered["position"], position[survivors])
+    assert np.array_equal(ordered["velocity"], -position[survivors])
+    assert np.array_equal(ordered["density"], 1000.0 + np.array(survivors))
+    assert np.array_equal(ordered["pressure"], 3.0 * np.array(survivors))
 
 
 def test_fluid_that_leaves_the_container_is_removed_and_counted():

@@ -30,7 +30,9 @@ def measure_node(scene="tank", seconds=20.0, publish_rate=30.0, domain_id=None):
     samples, clouds = [], []
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: samples.append(
         (time.monotonic(), {kv.key: kv.value for s in m.status for kv in s.values})), 10)
-    node.create_subscription(PointCloud2, "particles", lambda m: clouds.append(time.monotonic()), 10)
+    # raw: the probe counts clouds without deserialising them (its CPU is taken from the node's)
+    node.create_subscription(PointCloud2, "particles", lambda m: clouds.append(time.monotonic()), 10,
+                             raw=True)
     try:
         deadline = time.monotonic() + 120.0
         while not samples and time.monotonic() < deadline and child.poll() is None:

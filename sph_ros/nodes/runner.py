@@ -10,9 +10,10 @@ Why a thread of its own (and not a timer callback in the executor):
   pause, target real-time factor, a snapshot) is posted under a short lock (a few field assignments,
   never held across a step) and taken up *between* steps, so an input is never applied mid-step and
   the executor never waits for a step.
-- Snapshots (copies of the state arrays with their simulated time) are taken between steps on
-  request and passed to `on_snapshot` from this thread; the node then packs and publishes them in the
-  executor. A snapshot's time, step count and arrays therefore always belong together.
+- Snapshots (copies of the state arrays with their simulated time) are taken between steps, every
+  `snapshot_period` wall seconds and on request, and passed to `on_snapshot` from this thread (which
+  sim_node packs and publishes there, see `sph_ros.nodes.sim_node`). A snapshot's time, step count
+  and arrays therefore always belong together.
 
 One thread owns the simulation from its build on (`SolverRunner.building`): numba's parallel loops
 run on libgomp, which gives every thread that starts one a pool of its own, and once the pools'
@@ -81,10 +82,11 @@ class SolverRunner:
     `set_paused()`, `set_real_time_factor()`, `request_snapshot()`, `statistics()`."""
 
     def __init__(self, sim, real_time_factor=1.0, on_snapshot=None, on_error=None, on_applied=None,
-                 clock=time.monotonic):
+                 clock=time.monotonic, snapshot_period=0.0):
         """`on_snapshot(Snapshot)`, `on_applied(Applied)` (for recorders: the exact simulated time
         and step at which each input took effect) and `on_error(exception)` are called from the
-        solver thread. `sim` None: `building` passes the simulation its thread builds."""
+        solver thread. `snapshot_period` (wall s; 0: only on request) paces the snapshots. `sim`
+        None: `building` passes the simulation its thread builds."""
         self._sim = sim
         self._factory = None
         self._built = threading.Event()
@@ -106,6 +108,7 @@ class SolverRunner:
         self._factor = float(real_time_factor)
         self._factor_changed = True
         self._snapshot_requested = False
+        self._snapshot_period = self._check_period(snapshot_period)
         # Published by the solver thread (under _lock).
         self._stats = {"time": 0.0, "time_ns": 0, "steps": 0, "dt": float("nan"),
                        "achieved_real_time_factor": 0.0, "steps_per_second": 0.0,
@@ -180,6 +183,20 @@ class SolverRunner:
             self._factor_changed = True
         self._wake.set()
 
+    @staticmethod
+    def _check_period(seconds):
+        seconds = float(seconds)
+        if not seconds >= 0.0 or seconds == float("inf"):
+            raise ValueError(f"snapshot period must be a finite number of seconds >= 0, got {seconds!r}")
+        return seconds
+
+    def set_snapshot_period(self, seconds):
+        """A snapshot every `seconds` of wall time (0: only on request), from the next step on."""
+        seconds = self._check_period(seconds)
+        with self._lock:
+            self._snapshot_period = seconds
+        self._wake.set()
+
     def request_snapshot(self):
         """Ask for one snapshot; `on_snapshot(snapshot)` is called from the solver thread after the
         step in progress (at once when paused or waiting)."""
@@ -230,7 +247,8 @@ class SolverRunner:
             snapshot, self._snapshot_requested = self._snapshot_requested, False
             factor_changed, self._factor_changed = self._factor_changed, False
             self._wake.clear()
-            return gravity, reset, snapshot, factor_changed, self._paused, self._factor
+            return (gravity, reset, snapshot, factor_changed, self._paused, self._factor,
+                    self._snapshot_period)
 
     def _loop(self):
         sim = self._sim
@@ -238,9 +256,10 @@ class SolverRunner:
         anchor_wall, anchor_sim = self._clock(), sim.time
         window_wall, window_sim, window_steps = self._clock(), 0.0, 0
         was_paused = False
+        snapshot_due = self._clock()   # wall time of the next paced snapshot
         self._update_figures(sim)
         while not self._stop.is_set():
-            gravity, reset, snapshot, factor_changed, paused, factor = self._take_commands()
+            gravity, reset, snapshot, factor_changed, paused, factor, period = self._take_commands()
             if reset:
                 sim.reset()
                 if applied_gravity is not None:
@@ -251,9 +270,14 @@ class SolverRunner:
                 sim.gravity = gravity
                 applied_gravity = gravity
                 self._applied("gravity", sim)
+            now = self._clock()
+            if period > 0.0 and now >= snapshot_due:
+                snapshot = True
+                # a period after the last one was due, or after the next step if that is past
+                snapshot_due = max(snapshot_due + period, now)
             if snapshot:
                 self._snapshot(sim, paused)
-            now = self._clock()
+                now = self._clock()
             if now - window_wall >= STATS_WINDOW_S:
                 self._update_stats(sim, window_sim / (now - window_wall),
                                    window_steps / (now - window_wall), paused)
@@ -262,13 +286,14 @@ class SolverRunner:
             if paused or reset or factor_changed or was_paused:
                 anchor_wall, anchor_sim = now, sim.time
             was_paused = paused
+            longest_wait = MAX_SLEEP_S if period <= 0.0 else min(MAX_SLEEP_S, snapshot_due - now)
             if paused:
-                self._wake.wait(MAX_SLEEP_S)
+                self._wake.wait(longest_wait)
                 continue
             if factor > 0.0:
                 target = anchor_sim + factor * (now - anchor_wall)
                 if sim.time >= target:
-                    self._wake.wait(min(MAX_SLEEP_S, (sim.time - target) / factor))
+                    self._wake.wait(min(longest_wait, (sim.time - target) / factor))
                     continue
                 if (target - sim.time) / factor > MAX_LAG_S:
                     anchor_wall, anchor_sim = now, sim.time

@@ -24,9 +24,14 @@ compresses and writes; a recording that fails (unwritable path, disk full) is lo
 
 Threading: the solver runs in `SolverRunner`'s own thread (see `sph_ros.nodes.runner` for why);
 every ROS callback here runs in a single-threaded executor and only posts requests to the runner, so
-none of them waits for a step. Snapshots and applied inputs come back from the solver thread, in the
-order the solver produced them, through one hand-over list and a guard condition, and are published
-(and recorded) in the executor in that order.
+none of them waits for a step. The solver thread itself takes a snapshot every 1 / `publish_rate`
+wall seconds, between two steps, and packs, publishes and records it there, as it records each
+applied input, so clouds and inputs reach the bag in the order the solver produced them (one lock,
+`_output_lock`, keeps that apart from the executor's recording and container marker). Why not in the
+executor: numba's OpenMP threads take every core, and a parallel loop waits for its slowest thread,
+so Python running beside a step delays the whole step. Measured (tank, 2 cores, real-time factor at
+30 Hz, no subscriber): 0.112-0.118 with the clouds published in the executor, 0.120-0.127 from the
+solver thread, 0.130-0.139 at 1 Hz.
 
 Stamps: with `publish_clock` false every output is stamped with the node clock at publish time; with
 true, with the simulated time (the ROS simulator convention for `use_sim_time` graphs), and `/clock`
@@ -63,7 +68,7 @@ from ..io.recorder import (APPLIED_GRAVITY_TOPIC, APPLIED_RESET_TOPIC, RecordErr
                            describe_run)
 from .inputs import InputRejected, parse_gravity, parse_imu
 from .parameters import NODE_PARAMETERS, check_value, cross_check, descriptor, scene_override_specs
-from .runner import Applied, SolverRunner
+from .runner import SolverRunner
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
@@ -114,11 +119,14 @@ class SimNode(Node):
         # solver's own thread before the node serves ROS, so that a live node answers signals and
         # callbacks promptly, and so that the main thread never starts an OpenMP pool of its own
         # (see `sph_ros.nodes.runner`).
+        self._output_lock = threading.RLock()  # outputs and recorder, solver thread vs executor
+        self._applied_history = []             # Applied since the last reset
+        self._recorder = None
         try:
             self.runner = SolverRunner.building(
                 lambda: Simulation.from_scene(v["scene"], overrides or None), v["real_time_factor"],
                 on_snapshot=self._on_snapshot, on_error=self._on_solver_error,
-                on_applied=self._on_applied)
+                on_applied=self._on_applied, snapshot_period=1.0 / v["publish_rate"])
         except (ValueError, OSError) as error:
             raise StartupError(f"parameter scene {v['scene']!r}: {error}") from error
         self.sim = self.runner.sim
@@ -130,11 +138,7 @@ class SimNode(Node):
         self._orientation = np.eye(3)          # container -> world, from the IMU
         self._marker_orientation = None        # orientation of the last published world marker
         self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0}
-        self._snapshot_lock = threading.Lock()
-        self._handoff = []                     # Snapshot / Applied from the solver thread, in order
-        self._applied_history = []             # Applied since the last reset (executor thread)
         self._solver_error = None
-        self._recorder = None
         self._record_error = None
         self._last_marker = None
 
@@ -171,9 +175,6 @@ class SimNode(Node):
         self._marker_points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
                                for p in self.sim.scene.container_vertices[
                                    self.sim.scene.container_faces.reshape(-1)]]
-        self._snapshot_ready = self.create_guard_condition(self._drain_handoff)
-        self._publish_timer = self.create_timer(1.0 / v["publish_rate"],
-                                                self._request_snapshot)
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -225,14 +226,13 @@ class SimNode(Node):
         """post-set callback: make accepted run-time changes take effect."""
         names = {p.name for p in parameters}
         if "publish_rate" in names:
-            self.destroy_timer(self._publish_timer)
-            self._publish_timer = self.create_timer(1.0 / self._values["publish_rate"],
-                                                    self._request_snapshot)
+            self.runner.set_snapshot_period(1.0 / self._values["publish_rate"])
         if "real_time_factor" in names:
             self.runner.set_real_time_factor(self._values["real_time_factor"])
         if names & {"frame_id", "output_frame", "world_frame"}:
-            self._marker_orientation = None
-            self._publish_container()
+            with self._output_lock:
+                self._marker_orientation = None
+                self._publish_container()
         if self._recorder is not None:
             if names & {"record_rate", "publish_rate"}:
                 self._recorder.set_record_rate(self._record_rate())
@@ -253,7 +253,6 @@ class SimNode(Node):
         stopped = self.runner.stop(timeout)
         if not stopped:
             self.get_logger().error(f"solver thread did not stop within {timeout} s")
-        self._drain_handoff(publish=False)
         self._stop_recording()
         self.destroy_node()
         return stopped
@@ -310,28 +309,18 @@ class SimNode(Node):
         return response
 
     # ---- outputs ------------------------------------------------------------------------------
-    def _request_snapshot(self):
-        self.runner.request_snapshot()
-
-    def _on_snapshot(self, snapshot):  # solver thread: hand over, wake the executor
-        with self._snapshot_lock:   # only the latest snapshot waits; applied inputs all do
-            self._handoff = [item for item in self._handoff if isinstance(item, Applied)]
-            self._handoff.append(snapshot)
-        self._snapshot_ready.trigger()
+    def _on_snapshot(self, snapshot):  # solver thread, between two steps
+        try:
+            with self._output_lock:
+                self._publish_snapshot(snapshot)
+        except Exception as error:  # the solver goes on; a shutdown in progress is not an error
+            if self.context.ok():
+                self.get_logger().error(f"could not publish the particles: {type(error).__name__}: "
+                                        f"{error}", throttle_duration_sec=WARN_THROTTLE_S)
 
     def _on_applied(self, applied):  # solver thread: an input or reset took effect
-        with self._snapshot_lock:
-            self._handoff.append(applied)
-        self._snapshot_ready.trigger()
-
-    def _drain_handoff(self, publish=True):
-        with self._snapshot_lock:
-            items, self._handoff = self._handoff, []
-        for item in items:
-            if isinstance(item, Applied):
-                self._note_applied(item)
-            elif publish:
-                self._publish_snapshot(item)
+        with self._output_lock:
+            self._note_applied(applied)
 
     def _stamp(self, time_ns=None):
         if self._values["publish_clock"]:
@@ -505,18 +494,20 @@ class SimNode(Node):
         for topic in applied_topics:
             recorder.topic(topic, "geometry_msgs/msg/Vector3Stamped", [applied_qos])
         describe_run(recorder, self.sim.scene, v, self.get_fully_qualified_name(), applied_topics)
-        for applied in self._applied_history:
-            recorder.message(self._applied_topic(applied), self._applied_message(applied))
-        if self._last_marker is not None:
-            recorder.message(self._container_pub.topic_name, self._last_marker)
-        self._recorder = recorder
+        with self._output_lock:  # no input applied and no cloud published between these
+            for applied in self._applied_history:
+                recorder.message(self._applied_topic(applied), self._applied_message(applied))
+            if self._last_marker is not None:
+                recorder.message(self._container_pub.topic_name, self._last_marker)
+            self._recorder = recorder
         self._record_error = None
         self.get_logger().info(f"recording to {bag_dir}")
         return True, f"recording to {bag_dir}"
 
     def _stop_recording(self):
         """Close the current recording, if any; (success, message)."""
-        recorder, self._recorder = self._recorder, None
+        with self._output_lock:
+            recorder, self._recorder = self._recorder, None
         if recorder is None:
             return True, "not recording"
         finished = recorder.stop(RECORDER_STOP_TIMEOUT_S)
