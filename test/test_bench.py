@@ -2,6 +2,7 @@
 and plots (from a synthetic set of runs, and one real tiny run through the command line)."""
 import csv
 import json
+import os
 
 import pytest
 
@@ -56,6 +57,7 @@ def test_report_files(tmp_path):
     assert json.loads(rows[1]["metrics"])["front_shift"] == -0.1
     table = (tmp_path / "table.md").read_text()
     assert "took 1.0 minutes" in table and table.count("| dam_break |") == 3
+    assert f"{os.cpu_count()} cores" in table.split("| ")[0]  # the machine, before the table
     assert "unshifted 0.100" in markdown_table(results)
 
 
@@ -88,7 +90,11 @@ def test_speed_json_and_profile(capsys):
     """`bench speed --json --profile` on one scene: the issue-2 keys plus scene, rtf, density error,
     dfsph's iterations, and a per-pass breakdown whose passes sum to no more than the step."""
     assert cli.main(["speed", "--json", "--profile", "--scene", "dam_break", "--seconds", "0.3"]) == 0
-    (case,) = json.loads(capsys.readouterr().out)["cases"]
+    output = json.loads(capsys.readouterr().out)
+    (case,) = output["cases"]
+    host = output["machine"]  # what the figures were measured on
+    assert host["cores"] == os.cpu_count() and host["numba_threads"] >= 1 and host["llvm_cpu"]
+    assert host["vector"] in ("avx512f", "avx2", "avx", "sse4.2", "")
     assert {"case", "particles", "solver", "particle_steps_per_s", "compile_s", "scene", "rtf",
             "density_error_avg", "peak_memory_mb"} <= set(case)
     assert case["scene"] == "dam_break" and case["particles"] == 1024 and case["rtf"] > 0

@@ -4,6 +4,7 @@ import json
 import sys
 
 from ..simulation import SimulationUnstable
+from . import machine
 from .speed import SPEED_CASES, TERM_CASES, measure_speed
 
 # the small resolutions of `bench accuracy` (those the validation tests run too)
@@ -25,6 +26,9 @@ def speed(arguments):
     elif arguments.quick:
         cases = cases[:2]
     results = []
+    host = machine.describe()
+    if not arguments.json:
+        print(f"machine: {machine.summary(host)}", flush=True)
     for label, scene, overrides in cases:
         # side by side with SPlisHSPlasH: the same simulated seconds from the same start
         window = arguments.peer_seconds if arguments.peer and scene == "splash_dam_break" else None
@@ -53,7 +57,7 @@ def speed(arguments):
             if arguments.profile:
                 print("              per step, ms: " + ", ".join(
                     f"{name} {ms:.2f}" for name, ms in result["profile_ms"].items()), flush=True)
-    output = {"cases": results}
+    output = {"cases": results, "machine": host}
     if arguments.peer:
         from .speed import peer_splash
 
@@ -74,10 +78,13 @@ def speed(arguments):
 def node(arguments):
     from .node import measure_node
 
+    host = machine.describe()
     result = measure_node(arguments.scene, arguments.seconds, arguments.publish_rate)
+    result["machine"] = host
     if arguments.json:
         print(json.dumps(result))
     else:
+        print(f"machine: {machine.summary(host)}")
         print(f"sim_node {result['scene']}: {result['particles']} particles, achieved real-time factor "
               f"{result['real_time_factor_achieved']:.3f}, {result['steps_per_second']:.1f} steps/s "
               f"(dt {result['dt_s'] * 1e3:.2f} ms), {result['clouds_per_second']:.1f} clouds/s received, "

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..simulation import SimulationUnstable
 from .cases import SLOSH_DEPTH, SOLVERS, run_case
+from .machine import summary as machine_summary
 
 # (case, solver, resolution, overrides, label): resolutions are particles per depth (hydrostatic,
 # sloshing) or per column side a (dam break).
@@ -198,6 +199,7 @@ def write_report(results, folder, elapsed_s=None, quick=False, unstable=()):
               "(compilation); rtf = simulated seconds per wall second.\n\n")
     if elapsed_s is not None:
         header += f"The report took {elapsed_s / 60:.1f} minutes.\n\n"
+    header += f"Machine: {machine_summary()}.\n\n"
     failures = "".join(f"- {case} {solver} res {resolution} {overrides or ''}: {reason}\n"
                        for case, solver, resolution, overrides, reason in unstable)
     if failures:
