@@ -143,7 +143,7 @@ def test_verlet_lists_are_rebuilt_only_after_half_the_skin_and_give_the_same_ste
 
     overrides = {"solver": "wcsph", "particle_spacing": 0.02}
     with_skin = Simulation.from_scene("tank", {**overrides, "neighbour_skin": 0.3})
-    every_step = Simulation.from_scene("tank", overrides)
+    every_step = Simulation.from_scene("tank", {**overrides, "neighbour_skin": 0.0})
     search = with_skin.solver.neighbours
     assert search.skin == pytest.approx(0.3 * search.support)
     assert with_skin.grid.cell_size == pytest.approx(1.3 * every_step.grid.cell_size)
@@ -158,3 +158,21 @@ def test_verlet_lists_are_rebuilt_only_after_half_the_skin_and_give_the_same_ste
     from sph_ros.core.grid import max_displacement_squared
 
     assert max_displacement_squared(with_skin.raw_state.position, search._reference) < (0.5 * search.skin) ** 2
+
+
+def test_wcsph_keeps_its_lists_for_several_steps_by_default_and_the_others_search_every_step():
+    """wcsph's default skin (0.1 h) lasts several of its acoustic steps; dfsph and the seed's
+    model search every step (their steps move the fastest particle past a skin's half at once)."""
+    from sph_ros.simulation import Simulation
+
+    for solver, extra in (("wcsph", {}), ("dfsph", {}),
+                          ("muller2003", {"time_step": 0.001, "viscosity": 0.002})):
+        sim = Simulation.from_scene("tank", {"solver": solver, "particle_spacing": 0.02, **extra})
+        for _ in range(40):
+            sim.step()
+        builds = sim.solver.neighbours.builds
+        if solver == "wcsph":
+            assert sim.solver.neighbours.skin == pytest.approx(0.1 * sim.solver.neighbours.support)
+            assert builds <= 20, builds
+        else:
+            assert sim.solver.neighbours.skin == 0.0 and builds == 40, (solver, builds)

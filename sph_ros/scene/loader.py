@@ -348,11 +348,11 @@ def validate(raw, ctx, stem="scene"):
 # Per-solver defaults of the COMPUTED keys that depend only on the solver.
 SOLVER_DEFAULTS = {
     "muller2003": {"kernel": "muller2003", "boundary": "collision", "adaptive_time_step": False,
-                   "artificial_viscosity": 0.0, "force_factor": 0.25},
+                   "artificial_viscosity": 0.0, "force_factor": 0.25, "neighbour_skin": 0.0},
     "wcsph": {"kernel": "cubic_spline", "boundary": "particles", "adaptive_time_step": True,
-              "artificial_viscosity": 0.1, "force_factor": 0.25},
+              "artificial_viscosity": 0.1, "force_factor": 0.25, "neighbour_skin": 0.1},
     "dfsph": {"kernel": "cubic_spline", "boundary": "particles", "adaptive_time_step": True,
-              "artificial_viscosity": 0.1, "force_factor": 0.1},
+              "artificial_viscosity": 0.1, "force_factor": 0.1, "neighbour_skin": 0.0},
 }
 
 

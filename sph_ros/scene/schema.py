@@ -378,12 +378,16 @@ _ALL = (
                     "time step (a_max: the largest acceleration, gravity included). dfsph's default "
                     "is smaller because its Jacobi pressure solve stalled at 0.25 (a/16 dam break, "
                     "5 ms steps)."),
-    Key("neighbour_skin", "float", 0.0, minimum=0.0, maximum=1.0,
+    Key("neighbour_skin", "float", COMPUTED, minimum=0.0, maximum=1.0,
+        default_text="0.1 for wcsph, 0 for dfsph and muller2003",
         description="Verlet skin of the neighbour lists, as a fraction of the support radius: lists "
-                    "reach (1 + skin) h and are rebuilt only when a particle has moved skin h / 2. "
-                    "0 (the default) searches every step: measured on the 10k tank, skins of 0.1 and "
-                    "0.2 made every solver 6-40% slower (longer lists, and the fastest particle "
-                    "crosses skin/2 within a step or two); for a fluid nearly at rest it can pay."),
+                    "reach (1 + skin) h and are rebuilt only when a particle has moved skin h / 2; "
+                    "0 searches every step. It pays where particles move little per step: wcsph's "
+                    "acoustic steps (measured, 2 cores: skin 0.1 made the 12k tank 1.6x, the 50k "
+                    "tank 2.1x and the dam break 1.5x faster, lists rebuilt every 16, 34 and 3.4 "
+                    "steps; 0.15 and 0.2 gained less). dfsph's and the seed model's steps move the "
+                    "fastest particle past skin / 2 within a step or two, and the longer lists made "
+                    "them slower (50k muller2003: 1.0 against 1.3 M particle-steps/s)."),
     Key("time_step_min", "float", 1e-6, minimum=0.0, exclusive_minimum=True, unit="s",
         description="Smallest adaptive time step."),
     Key("time_step_max", "float", 0.005, minimum=0.0, exclusive_minimum=True, unit="s",
