@@ -335,8 +335,9 @@ def test_disabled_terms_are_not_computed(monkeypatch):
     """dfsph: with artificial viscosity 0 and no viscosity the non-pressure pass is skipped (wcsph
     sums its viscous terms in the pressure pass, each only when enabled)."""
     calls = []
-    original = passes.nonpressure_accelerations
-    monkeypatch.setattr(passes, "nonpressure_accelerations", lambda *a: calls.append(1) or original(*a))
+    original = passes.viscous_accelerations_from_gradients
+    monkeypatch.setattr(passes, "viscous_accelerations_from_gradients",
+                        lambda *a: calls.append(1) or original(*a))
     off = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "artificial_viscosity": 0.0,
                                                 "solver": "dfsph"})
     off.step()
@@ -344,6 +345,34 @@ def test_disabled_terms_are_not_computed(monkeypatch):
     on = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "solver": "dfsph"})
     on.step()
     assert calls == [1]
+
+
+def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evaluated_again():
+    """dfsph's viscous pass reads the pair gradients V grad W_ij of its density pass instead of
+    evaluating the kernel again: on a moving splash (laminar viscosity) and the tank (artificial
+    viscosity) the accelerations equal `nonpressure_accelerations`' to rounding."""
+    for scene in ("splash_dam_break", "tank"):
+        sim = Simulation.from_scene(scene, {"particle_spacing": 0.1} if scene == "splash_dam_break"
+                                    else {"particle_spacing": 0.02})
+        sim.gravity = (4.0, 1.0, -9.0)
+        for _ in range(30):
+            sim.step()
+        solver, state, p = sim.solver, sim.raw_state, sim.solver.parameters
+        found = solver.neighbours.update(state)
+        solver.density_and_factor(state)
+        assert p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0
+        expected, reused = np.zeros_like(state.acceleration), np.ones_like(state.acceleration)
+        passes.nonpressure_accelerations(
+            state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
+            p.particle_mass, p.kernel, p.support, p.kinematic_viscosity, p.artificial_viscosity,
+            p.speed_of_sound, expected)
+        passes.viscous_accelerations_from_gradients(
+            state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
+            solver.pair_gradient, p.rest_density / p.particle_mass, p.particle_mass, p.support,
+            p.kinematic_viscosity, p.artificial_viscosity, p.speed_of_sound, reused)
+        scale = np.abs(expected).max()
+        assert scale > 0.01, scene
+        np.testing.assert_allclose(reused, expected, rtol=0, atol=1e-12 * scale)
 
 
 def test_diagnostics_report_the_adaptive_step_and_iterations():

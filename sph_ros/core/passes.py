@@ -111,6 +111,44 @@ def nonpressure_accelerations(position, velocity, density, index, count, mass, k
 
 
 @nb.njit(**_PARALLEL)
+def viscous_accelerations_from_gradients(position, velocity, density, index, count, gradient,
+                                         inverse_volume, mass, h, kinematic_viscosity, alpha,
+                                         speed_of_sound, acceleration):
+    """`nonpressure_accelerations` with the step's pair gradients V grad W_ij (dfsph's, from
+    `dfsph_density_and_factor`; `inverse_volume` = 1 / V, 1/m^3) instead of evaluating the kernel
+    again: the same accelerations to rounding (4e-16 relative), 2.4x faster on the tank and
+    `splash_dam_break` (2.85 against 1.20 ms, 1.53 against 0.67 ms, 2 cores). Overwrites
+    `acceleration`."""
+    hs = 0.5 * h
+    for i in nb.prange(position.shape[1]):
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
+        vxi = velocity[0, i]
+        vyi = velocity[1, i]
+        vzi = velocity[2, i]
+        rho_i = density[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for n in range(count[i]):
+            j = index[i, n]
+            rx = xi - position[0, j]
+            ry = yi - position[1, j]
+            rz = zi - position[2, j]
+            r2 = rx * rx + ry * ry + rz * rz
+            s = inverse_volume * viscous_pair(
+                vxi - velocity[0, j], vyi - velocity[1, j], vzi - velocity[2, j], rx, ry, rz, r2,
+                rho_i, density[j], mass, kinematic_viscosity, alpha, speed_of_sound, hs)
+            ax += s * gradient[0, i, n]
+            ay += s * gradient[1, i, n]
+            az += s * gradient[2, i, n]
+        acceleration[0, i] = ax
+        acceleration[1, i] = ay
+        acceleration[2, i] = az
+
+
+@nb.njit(**_PARALLEL)
 def wcsph_accelerations(position, velocity, density, reduced, index, count, b_position, b_volume,
                         b_index, b_count, use_boundary, mass, rest_density, kind, h,
                         kinematic_viscosity, alpha, speed_of_sound, pressure_enabled, correction,

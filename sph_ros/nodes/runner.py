@@ -79,7 +79,8 @@ class Snapshot:
 
 class SolverRunner:
     """Runs `sim` in a thread: `start()`, `stop()`, `set_gravity()`, `request_reset()`,
-    `set_paused()`, `set_real_time_factor()`, `request_snapshot()`, `statistics()`."""
+    `set_paused()`, `set_real_time_factor()`, `set_snapshot_period()`, `request_snapshot()`,
+    `statistics()`."""
 
     def __init__(self, sim, real_time_factor=1.0, on_snapshot=None, on_error=None, on_applied=None,
                  clock=time.monotonic, snapshot_period=0.0):
@@ -187,7 +188,8 @@ class SolverRunner:
     def _check_period(seconds):
         seconds = float(seconds)
         if not seconds >= 0.0 or seconds == float("inf"):
-            raise ValueError(f"snapshot period must be a finite number of seconds >= 0, got {seconds!r}")
+            raise ValueError(f"snapshot period must be a finite number of seconds >= 0, "
+                             f"got {seconds!r}")
         return seconds
 
     def set_snapshot_period(self, seconds):

@@ -211,10 +211,10 @@ class DFSPH:
         """Viscosities (if enabled) and the walls' hydrostatic mirror pressure (boundary particles)."""
         p, b, found = self.parameters, self.boundary, self.neighbours
         if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
-            passes.nonpressure_accelerations(
+            passes.viscous_accelerations_from_gradients(
                 state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
-                p.particle_mass, p.kernel, p.support, p.kinematic_viscosity,
-                p.artificial_viscosity, p.speed_of_sound, state.acceleration)
+                self.pair_gradient, p.rest_density / p.particle_mass, p.particle_mass, p.support,
+                p.kinematic_viscosity, p.artificial_viscosity, p.speed_of_sound, state.acceleration)
         else:
             state.acceleration[:] = 0.0
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
