@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from sph_ros.core.grid import (CellSorter, NeighbourGrid, NeighbourList, find_forward_neighbours,
-                               neighbour_pairs, transpose_forward)
+                               neighbour_pairs, occupied_around, transpose_forward)
 
 
 def brute_force_pairs(points, radius):
@@ -85,6 +85,21 @@ def test_rows_against_other_targets_lose_nothing_at_any_starting_width():
         assert found.width > widest
         for i, row in enumerate(expected):
             assert set(found.index[i, :found.count[i]]) == row, (width, i)
+    # targets in one corner (as walls): the particles with no target cell around them are skipped
+    corner, corner_sorter = sorted_points(900)
+    corner = np.ascontiguousarray(corner * 0.25)
+    corner_sorter.sort(corner)
+    corner = np.ascontiguousarray(corner[:, corner_sorter.order])
+    near = np.empty(grid.cell_count, dtype=np.uint8)
+    occupied_around(corner_sorter.cell_start, grid.dims, near)
+    assert 0 < near.sum() < 0.5 * grid.cell_count and 0 < near[sorter.sorted_cell].sum() < 300
+    difference = position.T[:, None, :] - corner.T[None, :, :]
+    close = np.einsum("ijk,ijk->ij", difference, difference) < h * h
+    found = NeighbourList().find(position, sorter.sorted_cell, grid.dims, corner,
+                                 corner_sorter.cell_start, h, near)
+    assert 0 < found.count.sum() and np.array_equal(found.count, close.sum(axis=1))
+    for i, row in enumerate(close):
+        assert set(found.index[i, :found.count[i]]) == set(np.nonzero(row)[0]), i
 
 
 def test_the_parallel_transpose_writes_the_same_rows_for_any_split():

@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 
 from . import kernels
-from .grid import cell_coordinates, row_range
+from .grid import cell_coordinates, occupied_around, row_range
 
 
 @nb.njit(inline="always", cache=True)
@@ -292,6 +292,8 @@ class LatticeBoundary(CollisionBoundary):
         gather_columns(points, sorter.order, self.position)
         self.cell = sorter.sorted_cell.copy()
         self.cell_start = sorter.cell_start.copy()
+        self.near = np.empty(grid.cell_count, dtype=np.uint8)  # cells with wall particles around
+        occupied_around(self.cell_start, grid.dims, self.near)
         self.kernel = kernel
         self.support = h
         self.volume = np.full(points.shape[1], float(volume))
