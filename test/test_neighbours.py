@@ -2,7 +2,9 @@
 import numpy as np
 import pytest
 
-from sph_ros.core.grid import (CellSorter, NeighbourGrid, NeighbourList, find_forward_neighbours,
+from sph_ros.core import grid as grid_module
+from sph_ros.core.grid import (CellSorter, ForwardSearch, NeighbourGrid, NeighbourList,
+                               find_forward_neighbours, find_forward_neighbours_branching,
                                neighbour_pairs, occupied_around, transpose_forward)
 
 
@@ -121,6 +123,14 @@ def test_the_parallel_transpose_writes_the_same_rows_for_any_split():
     find_forward_neighbours(position, sorter.sorted_cell, grid.dims, sorter.cell_start, h,
                             forward.index, forward.count)
     assert forward.count.max() <= forward.width
+    branching = NeighbourList(64)   # the other search `ForwardSearch` may pick: the same rows
+    branching._reserve(len(points))
+    find_forward_neighbours_branching(position, sorter.sorted_cell, grid.dims, sorter.cell_start,
+                                      h, branching.index, branching.count)
+    assert np.array_equal(branching.count, forward.count)
+    for i in range(len(points)):
+        assert np.array_equal(branching.index[i, :branching.count[i]],
+                              forward.index[i, :forward.count[i]]), i
     rows = []
     for chunks in (1, 2, 3, 7, 64):
         index = np.full((len(points), 128), -1, dtype=np.int32)
@@ -191,3 +201,27 @@ def test_wcsph_keeps_its_lists_for_several_steps_by_default_and_the_others_searc
             assert builds <= 20, builds
         else:
             assert sim.solver.neighbours.skin == 0.0 and builds == 40, (solver, builds)
+
+
+def test_the_forward_search_keeps_the_faster_of_its_two_variants(monkeypatch):
+    """`ForwardSearch` alternates the two searches over its first 2 x TRIALS builds and keeps the
+    one with the smaller median time: here whichever of them is made 5 ms slower loses."""
+    import time
+
+    rng = np.random.default_rng(5)
+    grid = NeighbourGrid.covering(np.zeros(3), np.ones(3), 0.1)
+    sorter = CellSorter(grid, 2000)
+    position = np.ascontiguousarray(rng.uniform(0.0, 1.0, (3, 2000)))
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    index = np.zeros((2000, 64), dtype=np.int32)
+    count = np.zeros(2000, dtype=np.int32)
+    for slow, expected in (("find_forward_neighbours", 1), ("find_forward_neighbours_branching", 0)):
+        original = getattr(grid_module, slow)
+        monkeypatch.setattr(grid_module, slow,
+                            lambda *a, f=original: time.sleep(0.005) or f(*a))
+        search = ForwardSearch()
+        for _ in range(2 * ForwardSearch.TRIALS + 2):
+            search(position, sorter.sorted_cell, grid.dims, sorter.cell_start, 0.1, index, count)
+        assert search.chosen == expected, slow
+        monkeypatch.setattr(grid_module, slow, original)
