@@ -29,9 +29,9 @@ wall seconds, between two steps, and packs, publishes and records it there, as i
 applied input, so clouds and inputs reach the bag in the order the solver produced them (one lock,
 `_output_lock`, keeps that apart from the executor's recording and container marker). Why not in the
 executor: numba's OpenMP threads take every core, and a parallel loop waits for its slowest thread,
-so Python running beside a step delays the whole step. Measured (tank, 2 cores, real-time factor at
-30 Hz, no subscriber): 0.112-0.118 with the clouds published in the executor, 0.120-0.127 from the
-solver thread, 0.130-0.139 at 1 Hz.
+so Python running beside a step delays the whole step. Measured (tank, 2 cores, `bench node`, real-time
+factor at 30 Hz): 0.115-0.118 with the clouds published in the executor, 0.122-0.125 from the
+solver thread, 0.138 at 1 Hz; without a subscriber, 30 Hz and 1 Hz read the same.
 
 Stamps: with `publish_clock` false every output is stamped with the node clock at publish time; with
 true, with the simulated time (the ROS simulator convention for `use_sim_time` graphs), and `/clock`
@@ -319,8 +319,14 @@ class SimNode(Node):
                                         f"{error}", throttle_duration_sec=WARN_THROTTLE_S)
 
     def _on_applied(self, applied):  # solver thread: an input or reset took effect
-        with self._output_lock:
-            self._note_applied(applied)
+        try:
+            with self._output_lock:
+                self._note_applied(applied)
+        except Exception as error:  # as in _on_snapshot: the solver goes on
+            if self.context.ok():
+                self.get_logger().error(f"could not record the applied {applied.kind}: "
+                                        f"{type(error).__name__}: {error}",
+                                        throttle_duration_sec=WARN_THROTTLE_S)
 
     def _stamp(self, time_ns=None):
         if self._values["publish_clock"]:
