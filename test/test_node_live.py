@@ -218,9 +218,13 @@ def test_spilled_fluid_leaves_the_clouds_and_is_counted(probe):
     _, cloud = probe.wait_cloud(lambda t, c: c.width * c.height < start - 100,
                                 what="a cloud without the spilled particles")
     p = positions(cloud)
-    # in the footprint, or at most half the 1 cm wall into it (the guard leaves a particle that
-    # deep at a corner for the next step); spilled ones would lie beyond the wall's outer face
-    assert np.all(np.abs(p[:, 0]) <= 0.205) and np.all(np.abs(p[:, 1]) <= 0.105)
+    # spilled ones would lie beyond the 1 cm wall's outer face; below the rim (0.3 m) a particle is
+    # in the footprint or at most half the wall into it (the guard leaves one that deep at a
+    # corner for the next step); only one pouring over the rim lies deeper, above the wall's top
+    # (measured: 4 and 13 steps of 613 with one at |x| 0.205-0.209 m, z 0.303-0.304 m)
+    assert np.all(np.abs(p[:, 0]) <= 0.21) and np.all(np.abs(p[:, 1]) <= 0.11)
+    over_the_wall = (np.abs(p[:, 0]) > 0.205) | (np.abs(p[:, 1]) > 0.105)
+    assert np.all(p[over_the_wall, 2] >= 0.3), p[over_the_wall]
     assert np.all(p[:, 2] >= -1e-6)
     gravity.publish(gravity_msg((0.0, 0.0, -G)))
     pause(probe, True)
