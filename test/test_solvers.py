@@ -350,7 +350,8 @@ def test_disabled_terms_are_not_computed(monkeypatch):
 def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evaluated_again():
     """dfsph's viscous pass reads the pair gradients V grad W_ij of its density pass instead of
     evaluating the kernel again: on a moving splash (laminar viscosity) and the tank (artificial
-    viscosity) the accelerations equal `nonpressure_accelerations`' to rounding."""
+    viscosity) the accelerations equal those with the kernel gradient evaluated per pair (here, in
+    Python) to rounding."""
     for scene in ("splash_dam_break", "tank"):
         sim = Simulation.from_scene(scene, {"particle_spacing": 0.1} if scene == "splash_dam_break"
                                     else {"particle_spacing": 0.02})
@@ -362,10 +363,18 @@ def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evalua
         solver.density_and_factor(state)
         assert p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0
         expected, reused = np.zeros_like(state.acceleration), np.ones_like(state.acceleration)
-        passes.nonpressure_accelerations(
-            state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
-            p.particle_mass, p.kernel, p.support, p.kinematic_viscosity, p.artificial_viscosity,
-            p.speed_of_sound, expected)
+        x, v, rho = state.position, state.velocity, state.density
+        _, cg = kernels.kernel_coefficients(p.kernel, p.support)
+        for i in range(state.count):
+            for j in found.fluid.index[i, :found.fluid.count[i]]:
+                r = x[:, i] - x[:, j]
+                r2 = float(r @ r)
+                dv = v[:, i] - v[:, j]
+                s = kernels.kernel_gradient_over_r(p.kernel, math.sqrt(r2), p.support, cg) * \
+                    passes.viscous_pair(dv[0], dv[1], dv[2], r[0], r[1], r[2], r2, rho[i], rho[j],
+                                        p.particle_mass, p.kinematic_viscosity,
+                                        p.artificial_viscosity, p.speed_of_sound, 0.5 * p.support)
+                expected[:, i] += s * r
         passes.viscous_accelerations_from_gradients(
             state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
             solver.pair_gradient, p.rest_density / p.particle_mass, p.particle_mass, p.support,

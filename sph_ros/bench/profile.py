@@ -20,8 +20,8 @@ PASSES = {
     "density": [(passes, ("density_summation", "tait_pressure", "dfsph_density_and_factor",
                           "continuity_density_rate")),
                 (muller2003, ("density_and_pressure",))],
-    "forces": [(passes, ("nonpressure_accelerations", "viscous_accelerations_from_gradients",
-                         "wcsph_accelerations", "dfsph_wall_hydrostatic")),
+    "forces": [(passes, ("viscous_accelerations_from_gradients", "wcsph_accelerations",
+                         "dfsph_wall_hydrostatic")),
                (muller2003, ("internal_accelerations",))],
     # dfsph_jacobi runs the solve's passes inside compiled code, where no wrapper sees them
     "pressure solve": [(passes, ("dfsph_jacobi", "stiffness_pressure"))],

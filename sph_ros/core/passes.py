@@ -76,45 +76,11 @@ def viscous_pair(vx, vy, vz, rx, ry, rz, r2, rho_i, rho_j, mass, kinematic_visco
 
 
 @nb.njit(**_PARALLEL)
-def nonpressure_accelerations(position, velocity, density, index, count, mass, kind, h,
-                              kinematic_viscosity, alpha, speed_of_sound, acceleration):
-    """acceleration_i = the viscous accelerations (`viscous_pair`) from the fluid neighbours; walls
-    are free slip. Overwrites `acceleration`."""
-    _, cg = kernels.kernel_coefficients(kind, h)
-    hs = 0.5 * h
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
-        vxi = velocity[0, i]
-        vyi = velocity[1, i]
-        vzi = velocity[2, i]
-        rho_i = density[i]
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
-        for n in range(count[i]):
-            j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            s = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg) * viscous_pair(
-                vxi - velocity[0, j], vyi - velocity[1, j], vzi - velocity[2, j], rx, ry, rz, r2,
-                rho_i, density[j], mass, kinematic_viscosity, alpha, speed_of_sound, hs)
-            ax += s * rx
-            ay += s * ry
-            az += s * rz
-        acceleration[0, i] = ax
-        acceleration[1, i] = ay
-        acceleration[2, i] = az
-
-
-@nb.njit(**_PARALLEL)
 def viscous_accelerations_from_gradients(position, velocity, density, index, count, gradient,
                                          inverse_volume, mass, h, kinematic_viscosity, alpha,
                                          speed_of_sound, acceleration):
-    """`nonpressure_accelerations` with the step's pair gradients V grad W_ij (dfsph's, from
+    """acceleration_i = sum_j viscous_pair_ij grad W_ij, the viscous accelerations from the fluid
+    neighbours (walls are free slip), with the step's pair gradients V grad W_ij (dfsph's, from
     `dfsph_density_and_factor`; `inverse_volume` = 1 / V, 1/m^3) instead of evaluating the kernel
     again: the same accelerations to rounding (4e-16 relative), 2.4x faster on the tank and
     `splash_dam_break` (2.85 against 1.20 ms, 1.53 against 0.67 ms, 2 cores). Overwrites
