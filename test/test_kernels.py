@@ -43,7 +43,7 @@ def test_spiky_gradient_matches_finite_difference(fraction):
     coefficient = kernels.spiky_coefficient(H)
     derivative = (kernels.spiky(r + step, H, coefficient) - kernels.spiky(r - step, H, coefficient)) / (2 * step)
     # grad W = g(r) r_vec, so its radial component is g(r) * r
-    radial = kernels.spiky_gradient_over_r(r, H, kernels.spiky_gradient_coefficient(H)) * r
+    radial = kernels.spiky_gradient_over_r(r, 1.0 / r, H, kernels.spiky_gradient_coefficient(H)) * r
     assert radial == pytest.approx(derivative, rel=1e-6)
     assert radial < 0.0
 

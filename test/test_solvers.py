@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from sph_ros.core import kernels, passes
+from sph_ros.core import kernels, passes, terms
 from sph_ros.core.boundary import akinci_volumes, collide
 from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
 from sph_ros.core.state import ParticleState
@@ -347,6 +347,34 @@ def test_disabled_terms_are_not_computed(monkeypatch):
     assert calls == [1]
 
 
+def _viscous_pair_by_terms(dv, r, rho_i, rho_j, mass, nu, alpha, c0, hs):
+    """s_ij of the viscous accelerations a_i += s_ij grad W_ij, term by term as the papers write
+    them (core/terms.py): m (1/rho_i + 1/rho_j) / 2 x the laminar term - m Pi_ij."""
+    r2 = float(r @ r)
+    s = 0.0
+    if nu > 0.0:
+        s += mass * 0.5 * (1.0 / rho_i + 1.0 / rho_j) * terms.laminar_viscosity(*dv, *r, r2, nu, hs)
+    if alpha > 0.0:
+        s -= mass * terms.monaghan_artificial_viscosity(*dv, *r, r2, 0.5 * (rho_i + rho_j), alpha,
+                                                        c0, hs)
+    return s
+
+
+@pytest.mark.parametrize("nu, alpha", [(1e-6, 0.0), (0.0, 0.1), (1e-3, 0.05), (0.0, 0.0)])
+def test_viscous_pair_over_one_denominator_equals_the_terms(nu, alpha):
+    """`passes.viscous_pair` brings the laminar and the artificial viscosity over one denominator:
+    approaching and receding pairs, near and far, equal the papers' terms to rounding."""
+    generator = np.random.default_rng(4)
+    mass, c0, hs = 1e-3, 20.0, 0.01
+    for _ in range(200):
+        dv = generator.normal(0.0, 0.5, 3)
+        r = generator.normal(0.0, 0.01, 3)
+        rho_i, rho_j = generator.uniform(950.0, 1050.0, 2)
+        expected = _viscous_pair_by_terms(dv, r, rho_i, rho_j, mass, nu, alpha, c0, hs)
+        got = passes.viscous_pair(float(dv @ r), float(r @ r), rho_i, rho_j, mass, nu, alpha, c0, hs)
+        assert got == pytest.approx(expected, rel=1e-12, abs=1e-300)
+
+
 def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evaluated_again():
     """dfsph's viscous pass reads the pair gradients V grad W_ij of its density pass instead of
     evaluating the kernel again: on a moving splash (laminar viscosity) and the tank (artificial
@@ -371,9 +399,9 @@ def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evalua
                 r2 = float(r @ r)
                 dv = v[:, i] - v[:, j]
                 s = kernels.kernel_gradient_over_r(p.kernel, math.sqrt(r2), p.support, cg) * \
-                    passes.viscous_pair(dv[0], dv[1], dv[2], r[0], r[1], r[2], r2, rho[i], rho[j],
-                                        p.particle_mass, p.kinematic_viscosity,
-                                        p.artificial_viscosity, p.speed_of_sound, 0.5 * p.support)
+                    _viscous_pair_by_terms(dv, r, rho[i], rho[j], p.particle_mass,
+                                           p.kinematic_viscosity, p.artificial_viscosity,
+                                           p.speed_of_sound, 0.5 * p.support)
                 expected[:, i] += s * r
         passes.viscous_accelerations_from_gradients(
             state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,

@@ -61,18 +61,21 @@ def tait_pressure(density, rest_density, stiffness, pressure, reduced):
 
 
 @nb.njit(inline="always", cache=True)
-def viscous_pair(vx, vy, vz, rx, ry, rz, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha,
-                 speed_of_sound, hs):
-    """s_ij with a_i += s_ij grad W_ij: laminar viscosity (Monaghan 2005, if nu > 0) with the
-    symmetric m (1/rho_i + 1/rho_j) / 2, plus artificial viscosity (Monaghan 1992, if alpha > 0)."""
-    s = 0.0
-    if kinematic_viscosity > 0.0:
-        s += mass * 0.5 * (1.0 / rho_i + 1.0 / rho_j) * terms.laminar_viscosity(
-            vx, vy, vz, rx, ry, rz, r2, kinematic_viscosity, hs)
-    if alpha > 0.0:
-        s -= mass * terms.monaghan_artificial_viscosity(
-            vx, vy, vz, rx, ry, rz, r2, 0.5 * (rho_i + rho_j), alpha, speed_of_sound, hs)
-    return s
+def viscous_pair(v_dot_x, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha, speed_of_sound, hs):
+    """s_ij with a_i += s_ij grad W_ij, from v_ij . x_ij (m^2/s): the laminar viscosity (Monaghan
+    2005, `terms.laminar_viscosity`) with the symmetric m (1/rho_i + 1/rho_j) / 2, plus the
+    artificial viscosity (Monaghan 1992), -m `terms.monaghan_artificial_viscosity`:
+        m 5 nu v.x (rho_i + rho_j) / (D rho_i rho_j) + m 2 alpha c0 h_s min(v.x, 0) / (D (rho_i + rho_j)),
+    D = r^2 + 0.01 h_s^2, over one common denominator: one division per pair, and no branch (a term
+    that is off has a zero coefficient), so that the pair loops vectorise. With the two terms' tests
+    and their three divisions in the loop, wcsph's force pass had not: 50k tank, 2 cores, Zen 1,
+    16.9 ms then, 9.0 ms with this and the kernels' shared 1 / r (`kernels.kernel_gradient_over_r`;
+    interleaved runs on a busier host: 13.8-14.2 against 9.2-11.1)."""
+    both = rho_i + rho_j
+    product = rho_i * rho_j
+    return mass * (5.0 * kinematic_viscosity * v_dot_x * both * both
+                   + 2.0 * alpha * speed_of_sound * hs * min(v_dot_x, 0.0) * product) / (
+        (r2 + terms.SOFTENING * hs * hs) * product * both)
 
 
 @nb.njit(**_PARALLEL)
@@ -82,9 +85,8 @@ def viscous_accelerations_from_gradients(position, velocity, density, index, cou
     """acceleration_i = sum_j viscous_pair_ij grad W_ij, the viscous accelerations from the fluid
     neighbours (walls are free slip), with the step's pair gradients V grad W_ij (dfsph's, from
     `dfsph_density_and_factor`; `inverse_volume` = 1 / V, 1/m^3) instead of evaluating the kernel
-    again: the same accelerations to rounding (4e-16 relative), 2.4x faster on the tank and
-    `splash_dam_break` (2.85 against 1.20 ms, 1.53 against 0.67 ms, 2 cores). Overwrites
-    `acceleration`."""
+    again: 2.4x faster on the tank and `splash_dam_break` (2.85 against 1.20 ms, 1.53 against
+    0.67 ms, 2 cores). Overwrites `acceleration`."""
     hs = 0.5 * h
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
@@ -102,10 +104,11 @@ def viscous_accelerations_from_gradients(position, velocity, density, index, cou
             rx = xi - position[0, j]
             ry = yi - position[1, j]
             rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            s = inverse_volume * viscous_pair(
-                vxi - velocity[0, j], vyi - velocity[1, j], vzi - velocity[2, j], rx, ry, rz, r2,
-                rho_i, density[j], mass, kinematic_viscosity, alpha, speed_of_sound, hs)
+            v_dot_x = ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                       + (vzi - velocity[2, j]) * rz)
+            s = inverse_volume * viscous_pair(v_dot_x, rx * rx + ry * ry + rz * rz, rho_i,
+                                              density[j], mass, kinematic_viscosity, alpha,
+                                              speed_of_sound, hs)
             ax += s * gradient[0, i, n]
             ay += s * gradient[1, i, n]
             az += s * gradient[2, i, n]
@@ -131,7 +134,7 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
     _, cg = kernels.kernel_coefficients(kind, h)
     hs = 0.5 * h
     h2 = h * h
-    viscous = kinematic_viscosity > 0.0 or alpha > 0.0
+    pressure_factor = correction if pressure_enabled else 0.0
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
@@ -154,19 +157,17 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
             rz = zi - position[2, j]
             r2 = rx * rx + ry * ry + rz * rz
             f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-            rho_j = density[j]
-            if viscous:
-                s = f * viscous_pair(vxi - velocity[0, j], vyi - velocity[1, j], vzi - velocity[2, j],
-                                     rx, ry, rz, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha,
-                                     speed_of_sound, hs)
-                ax += s * rx
-                ay += s * ry
-                az += s * rz
-            if pressure_enabled:
-                s = -mass * (pi + reduced[j]) * f
-                px += s * rx
-                py += s * ry
-                pz += s * rz
+            v_dot_x = ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                       + (vzi - velocity[2, j]) * rz)
+            s = f * viscous_pair(v_dot_x, r2, rho_i, density[j], mass, kinematic_viscosity, alpha,
+                                 speed_of_sound, hs)
+            ax += s * rx
+            ay += s * ry
+            az += s * rz
+            s = -mass * (pi + reduced[j]) * f
+            px += s * rx
+            py += s * ry
+            pz += s * rz
         if use_boundary and pressure_enabled:
             for n in range(b_count[i]):
                 b = b_index[i, n]
@@ -181,9 +182,9 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
                 px += s * rx
                 py += s * ry
                 pz += s * rz
-        acceleration[0, i] = ax + correction * px
-        acceleration[1, i] = ay + correction * py
-        acceleration[2, i] = az + correction * pz
+        acceleration[0, i] = ax + pressure_factor * px
+        acceleration[1, i] = ay + pressure_factor * py
+        acceleration[2, i] = az + pressure_factor * pz
 
 
 # ---- DFSPH (Bender & Koschier 2015, 2017), in density ratios rho_i / rho_0 ---------------------------

@@ -84,7 +84,10 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
     in i and j, conserves momentum exactly."""
     gradient_coefficient = kernels.spiky_gradient_coefficient(h)
     laplacian_coefficient = kernels.viscosity_laplacian_coefficient(h)
-    mu = rest_density * viscosity
+    # the switches become factors and a select, so that the pair loop has no branch and vectorises
+    # (50k tank, 2 cores, Zen 1, interleaved runs: 8.5-9.5 ms before, 4.9-5.8 after)
+    mu = rest_density * viscosity if viscosity_enabled else 0.0
+    pressure_factor = -mass if pressure_enabled else 0.0
     for i in nb.prange(position.shape[1]):
         xi = position[0, i]
         yi = position[1, i]
@@ -93,7 +96,8 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
         vyi = velocity[1, i]
         vzi = velocity[2, i]
         inverse_rho_i = 1.0 / density[i]
-        pi = pressure[i] * inverse_rho_i * inverse_rho_i if monaghan_pressure else pressure[i]
+        pi = pressure[i]
+        reduced_i = pi * inverse_rho_i * inverse_rho_i
         ax = 0.0
         ay = 0.0
         az = 0.0
@@ -104,22 +108,19 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
             rz = zi - position[2, j]
             r = math.sqrt(rx * rx + ry * ry + rz * rz)
             inverse_rho_j = 1.0 / density[j]
-            s = 0.0
-            if pressure_enabled:
-                g = kernels.spiky_gradient_over_r(r, h, gradient_coefficient)
-                if monaghan_pressure:
-                    s = -mass * (pi + pressure[j] * inverse_rho_j * inverse_rho_j) * g
-                else:
-                    s = -mass * (pi + pressure[j]) * 0.5 * inverse_rho_i * inverse_rho_j * g
+            pj = pressure[j]
+            pair = reduced_i + pj * inverse_rho_j * inverse_rho_j if monaghan_pressure else \
+                (pi + pj) * 0.5 * inverse_rho_i * inverse_rho_j
+            s = pressure_factor * pair * kernels.spiky_gradient_over_r(r, kernels.reciprocal(r), h,
+                                                                     gradient_coefficient)
             ax += s * rx
             ay += s * ry
             az += s * rz
-            if viscosity_enabled:
-                s = mu * mass * inverse_rho_i * inverse_rho_j * kernels.viscosity_laplacian(
-                    r, h, laplacian_coefficient)
-                ax += s * (velocity[0, j] - vxi)
-                ay += s * (velocity[1, j] - vyi)
-                az += s * (velocity[2, j] - vzi)
+            s = mu * mass * inverse_rho_i * inverse_rho_j * kernels.viscosity_laplacian(
+                r, h, laplacian_coefficient)
+            ax += s * (velocity[0, j] - vxi)
+            ay += s * (velocity[1, j] - vyi)
+            az += s * (velocity[2, j] - vzi)
         acceleration[0, i] = ax
         acceleration[1, i] = ay
         acceleration[2, i] = az
