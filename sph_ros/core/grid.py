@@ -161,23 +161,34 @@ def find_neighbours(position, cell, dims, target_position, target_cell_start, ta
     number, so a caller sees when rows must grow. A particle whose cell has no target around it
     (`target_near`, `occupied_around`) gets an empty row without scanning the 9 cell rows: for the
     walls, much of the fluid (the wall search after 100 steps, 2 cores: `splash_dam_break` 0.76
-    against 1.15 ms, the tank 0.77 against 1.34)."""
+    against 1.15 ms, the tank 0.77 against 1.34). Each candidate is tested as it comes (a branch):
+    few of the walls' candidates are close (3.5 of 28 on the splash), so the branch is predictable,
+    and this was 2x faster than the branch-free compaction of `_append_close` (Zen 1, 150 steps:
+    the splash 0.72 against 1.40 ms, the tank 0.57 against 1.13)."""
     r2max = radius * radius
     tx = target_position[0]
     ty = target_position[1]
     tz = target_position[2]
+    last = index.shape[1] - 1
     for i in nb.prange(position.shape[1]):
         if target_near[cell[i]] == 0:
             count[i] = 0
             continue
-        distance2 = np.empty(_CHUNK)
         cx, cy, cz = cell_coordinates(cell[i], dims)
+        xi = position[0, i]
+        yi = position[1, i]
+        zi = position[2, i]
         k = 0
         for dz in range(-1, 2):
             for dy in range(-1, 2):
                 begin, end = row_range(target_cell_start, dims, cx, cy, cz, dy, dz)
-                k = _append_close(position[0, i], position[1, i], position[2, i], tx, ty, tz, begin,
-                                  end, r2max, distance2, index[i], k)
+                for j in range(begin, end):
+                    rx = xi - tx[j]
+                    ry = yi - ty[j]
+                    rz = zi - tz[j]
+                    if rx * rx + ry * ry + rz * rz < r2max:
+                        index[i, min(k, last)] = j
+                        k += 1
         count[i] = k
 
 
