@@ -104,6 +104,33 @@ def test_rows_against_other_targets_lose_nothing_at_any_starting_width():
         assert set(found.index[i, :found.count[i]]) == set(np.nonzero(row)[0]), i
 
 
+def test_crowded_cell_rows_longer_than_one_mask_lose_nothing():
+    """The searches test a cell row's candidates in blocks of 64 (one bit each): particles crowded
+    into a few cells (a clump as in a splash's corner, rows of 150-450 candidates, some exactly on
+    block edges) give the brute-force sets, among themselves and against other points."""
+    rng = np.random.default_rng(11)
+    h = 0.1
+    clump = rng.uniform(0.12, 0.19, size=(450, 3))
+    spread = rng.uniform(0.0, 0.4, size=(150, 3))
+    points = np.vstack([clump, spread])
+    grid = NeighbourGrid.covering([0, 0, 0], [0.4, 0.4, 0.4], h)
+    sorter = CellSorter(grid, len(points))
+    position = np.ascontiguousarray(points.T)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    rows = np.diff(sorter.cell_start)
+    assert rows.max() > 3 * 64
+    expected = brute_force_pairs(points, h)
+    assert grid_pairs(points, grid, h) == expected
+    found = NeighbourList().find(position, sorter.sorted_cell, grid.dims, position,
+                                 sorter.cell_start, h)
+    difference = position.T[:, None, :] - position.T[None, :, :]
+    close = np.einsum("ijk,ijk->ij", difference, difference) < h * h
+    assert np.array_equal(found.count, close.sum(axis=1))
+    for i, row in enumerate(close):
+        assert list(found.index[i, :found.count[i]]) == list(np.nonzero(row)[0]), i
+
+
 def test_the_parallel_transpose_writes_the_same_rows_for_any_split():
     """The full rows built from the forward ones are the same, slot for slot, whether one range or
     several are written (the threads' split), and hold the brute-force neighbour sets; points

@@ -10,6 +10,7 @@ import time
 
 import numba as nb
 import numpy as np
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 
 class NeighbourGrid:
@@ -107,32 +108,39 @@ def row_range(cell_start, dims, cx, cy, cz, dy, dz):
     return cell_start[base + x0], cell_start[base + x1 + 1]
 
 
-_CHUNK = 256  # candidates measured per vectorised block (a row of 3 cells holds about 24)
+_MASK_BITS = 64  # candidates per mask (a row of 3 cells holds about 24 at rest)
 
 
 @nb.njit(inline="always", cache=True)
-def _append_close(xi, yi, zi, tx, ty, tz, begin, end, r2max, distance2, row, k):
+def _append_close(xi, yi, zi, tx, ty, tz, begin, end, r2max, row, k):
     """Append the slots j in [begin, end) with |x_i - x_j|^2 < r2max to `row` from position k (rows
-    overflowing keep counting, writing their last slot); returns the new k. The distances are computed
-    in blocks first (a loop the compiler vectorises) and then compacted: 1.4x faster than testing each
-    candidate as it is computed (measured, 50k). The compaction has no branch (every candidate is
-    written, and k counts the close ones): in a moving fluid whether a candidate is close is random,
-    and the branch had made the search 1.2-1.5x slower (measured: the tank after 300 steps, the splash
-    dam break after 100; on the near-lattice start the two are as fast)."""
+    overflowing keep counting, writing their last slot); returns the new k.
+
+    Each block of up to 64 candidates is tested into the bits of one mask (a loop the compiler
+    vectorises, with no store), and then the set bits are written out in order, lowest first
+    (count trailing zeros, clear the lowest bit). Testing each candidate with a branch mispredicts
+    on about every close one (whether a candidate is close is random in a moving fluid), and writing
+    every candidate to the row's next slot without a branch makes each store's address wait for the
+    comparisons before it, which holds back the loads after it. Forward search, Zen 1, 2 cores:
+    the 50k tank after 100 steps 6.5 ms against 13.0 (branch) and 20.5 (branch-free slots); the
+    tank after 150 steps 1.43 against 2.7 and 4.8; the splash dam break 0.93 against 1.71 and 1.7."""
     last = row.shape[0] - 1
+    one = np.uint64(1)
     while begin < end:
-        stop = min(begin + _CHUNK, end)
+        stop = min(begin + _MASK_BITS, end)
         xs = tx[begin:stop]
         ys = ty[begin:stop]
         zs = tz[begin:stop]
+        mask = np.uint64(0)
         for m in range(xs.shape[0]):
             rx = xi - xs[m]
             ry = yi - ys[m]
             rz = zi - zs[m]
-            distance2[m] = rx * rx + ry * ry + rz * rz
-        for m in range(xs.shape[0]):
-            row[min(k, last)] = begin + m
-            k += distance2[m] < r2max
+            mask |= np.uint64(rx * rx + ry * ry + rz * rz < r2max) << np.uint64(m)
+        while mask != 0:
+            row[min(k, last)] = begin + trailing_zeros(mask)
+            k += 1
+            mask &= mask - one
         begin = stop
     return k
 
@@ -161,34 +169,23 @@ def find_neighbours(position, cell, dims, target_position, target_cell_start, ta
     number, so a caller sees when rows must grow. A particle whose cell has no target around it
     (`target_near`, `occupied_around`) gets an empty row without scanning the 9 cell rows: for the
     walls, much of the fluid (the wall search after 100 steps, 2 cores: `splash_dam_break` 0.76
-    against 1.15 ms, the tank 0.77 against 1.34). Each candidate is tested as it comes (a branch):
-    few of the walls' candidates are close (3.5 of 28 on the splash), so the branch is predictable,
-    and this was 2x faster than the branch-free compaction of `_append_close` (Zen 1, 150 steps:
-    the splash 0.72 against 1.40 ms, the tank 0.57 against 1.13)."""
+    against 1.15 ms, the tank 0.77 against 1.34; with the masks of `_append_close`, Zen 1, after 150
+    steps: the splash 0.57, the tank 0.61)."""
     r2max = radius * radius
     tx = target_position[0]
     ty = target_position[1]
     tz = target_position[2]
-    last = index.shape[1] - 1
     for i in nb.prange(position.shape[1]):
         if target_near[cell[i]] == 0:
             count[i] = 0
             continue
         cx, cy, cz = cell_coordinates(cell[i], dims)
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
         k = 0
         for dz in range(-1, 2):
             for dy in range(-1, 2):
                 begin, end = row_range(target_cell_start, dims, cx, cy, cz, dy, dz)
-                for j in range(begin, end):
-                    rx = xi - tx[j]
-                    ry = yi - ty[j]
-                    rz = zi - tz[j]
-                    if rx * rx + ry * ry + rz * rz < r2max:
-                        index[i, min(k, last)] = j
-                        k += 1
+                k = _append_close(position[0, i], position[1, i], position[2, i], tx, ty, tz, begin,
+                                  end, r2max, index[i], k)
         count[i] = k
 
 
@@ -203,14 +200,13 @@ def find_forward_neighbours(position, cell, dims, cell_start, radius, index, cou
     ty = position[1]
     tz = position[2]
     for i in nb.prange(position.shape[1]):
-        distance2 = np.empty(_CHUNK)
         cx, cy, cz = cell_coordinates(cell[i], dims)
         begin, end = row_range(cell_start, dims, cx, cy, cz, 0, 0)
-        k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, i + 1, end, r2max, distance2, index[i], 0)
+        k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, i + 1, end, r2max, index[i], 0)
         for r in range(4):
             dy, dz = (1, 0) if r == 0 else (r - 2, 1)
             begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-            k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, begin, end, r2max, distance2, index[i], k)
+            k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, begin, end, r2max, index[i], k)
         count[i] = k
 
 
@@ -249,12 +245,15 @@ def find_forward_neighbours_branching(position, cell, dims, cell_start, radius, 
 class ForwardSearch:
     """Picks the faster of the two forward searches by timing them on the run's own builds: which
     one wins depends on the CPU and on the flow. Measured (ms, 2 cores): on an AVX-512 machine the
-    branch-free one took the splash dam break after 100 steps from 1.23-1.33 to 0.84-0.93 and the
-    tank after 300 from 1.97-2.15 to 1.60-1.80; on a Zen 1 (AVX2) the branching one was faster on
-    the tilted tank after 300 steps (3.70 against 4.80) and the 50k tank (15.1 against 23.8) and
-    slower on the splash (2.08 against 1.93). Both write the same rows, so the choice changes only
-    the speed. Builds 1 to 2 x TRIALS alternate between them, then the one with the smaller median
-    time is kept, and the trial is repeated every RETRY builds (the flow changes)."""
+    branch-free one that `find_forward_neighbours` then was (every candidate written to the row's
+    next slot) took the splash dam break after 100 steps from 1.23-1.33 to 0.84-0.93 and the tank
+    after 300 from 1.97-2.15 to 1.60-1.80 against the branching one; on a Zen 1 (AVX2) the branching
+    one was faster on the tilted tank after 300 steps (3.70 against 4.80) and the 50k tank (15.1
+    against 23.8). With the masks of `_append_close` instead, `find_forward_neighbours` took half
+    the branching one's time on the Zen 1 (`_append_close`); the AVX-512 machine was not measured.
+    Both write the same rows, so the choice changes only the speed. Builds 1 to 2 x TRIALS
+    alternate between them, then the one with the smaller median time is kept, and the trial is
+    repeated every RETRY builds (the flow changes)."""
 
     TRIALS = 3
     RETRY = 2000
