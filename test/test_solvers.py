@@ -379,7 +379,7 @@ def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evalua
     """dfsph's viscous pass reads the pair gradients V grad W_ij of its density pass instead of
     evaluating the kernel again: on a moving splash (laminar viscosity) and the tank (artificial
     viscosity) the accelerations equal those with the kernel gradient evaluated per pair (here, in
-    Python) to rounding."""
+    Python) to the rounding of the stored float32 gradients (measured: 2.6e-8 of the largest)."""
     for scene in ("splash_dam_break", "tank"):
         sim = Simulation.from_scene(scene, {"particle_spacing": 0.1} if scene == "splash_dam_break"
                                     else {"particle_spacing": 0.02})
@@ -409,7 +409,7 @@ def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evalua
             p.kinematic_viscosity, p.artificial_viscosity, p.speed_of_sound, reused)
         scale = np.abs(expected).max()
         assert scale > 0.01, scene
-        np.testing.assert_allclose(reused, expected, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(reused, expected, rtol=0, atol=1e-6 * scale)
 
 
 def test_diagnostics_report_the_adaptive_step_and_iterations():

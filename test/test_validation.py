@@ -175,9 +175,10 @@ def test_dfsph_relaxes_its_jacobi_update_for_a_wide_support():
     # rewritten to vectorise, 0.7% after with Numba's kernels loaded from its cache, 4.5% with them
     # compiled in the process
     assert m["frequency_error"] < 0.06
-    # rel 0.1: the amplitude reads -6.5% with Numba's kernels compiled in the process, +2.5% with
-    # them loaded from its cache (the plain wide update: -33%)
-    assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.1)
+    # rel 0.15: the amplitude moves with rounding: -6.5% with Numba's kernels compiled in the
+    # process, +2.5% with them loaded from its cache; with float32 pair gradients -10.4% and +4.4%
+    # (the plain wide update: -33%)
+    assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.15)
 
 
 def test_dfsph_sloshing_with_wendland_over_three_spacings_converges_from_below():

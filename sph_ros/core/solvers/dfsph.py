@@ -54,6 +54,13 @@ FREE_SURFACE_NEIGHBOURS = 20
 # kept expanding (0.9 s after gravity: rho / rho_0 0.73-0.92 over the top 3 cm, 7.2% average density
 # error; Wendland C2 at 3 spacings, 0.66-0.97), since an overshooting update leaves under-density that
 # the clamped solve never takes back; with omega = 0.8 it settled slowly, with 0.65 and 0.5 it held.
+# The pair gradients V grad W_ij that the density pass stores and every iteration reads, float32:
+# the passes are bound by the bytes they move (the splash: 6.6 MB written per step in float64), and
+# the solve's tolerance (0.05-0.1% of the density) is far above float32's 6e-8; g_ji = -g_ij stays
+# exact (rounding is symmetric), so the pressure forces still conserve momentum. Measured on the Zen 1
+# machine, 2 interleaved rounds, M particle-steps/s: the tank 0.45 / 0.51 against 0.49 / 0.59, the 50k
+# tank 0.32 / 0.34 against 0.43 / 0.46, `splash_dam_break` rtf 0.352 / 0.378 against 0.452 / 0.453.
+PAIR_GRADIENT_DTYPE = np.float32
 JACOBI_REFERENCE_KERNEL = "cubic_spline"
 JACOBI_REFERENCE_SUPPORT = 2.0  # spacings
 
@@ -187,9 +194,10 @@ class DFSPH:
         """The pair gradients, (3, N, width) matching the fluid lists' rows (reallocated only when the
         rows grow), and the walls' sums G_b, (3, N)."""
         rows = self.neighbours.fluid.index
-        for name, shape in (("pair_gradient", (3,) + rows.shape), ("wall_gradient", (3, rows.shape[0]))):
+        for name, shape, dtype in (("pair_gradient", (3,) + rows.shape, PAIR_GRADIENT_DTYPE),
+                                   ("wall_gradient", (3, rows.shape[0]), np.float64)):
             if getattr(self, name, None) is None or getattr(self, name).shape != shape:
-                setattr(self, name, np.zeros(shape))
+                setattr(self, name, np.zeros(shape, dtype=dtype))
 
     @property
     def wall_factor(self):
