@@ -191,8 +191,8 @@ class DFSPH:
                 found.wall.count, b.contributes)
 
     def _reserve_gradients(self):
-        """The pair gradients, (3, N, width) matching the fluid lists' rows (reallocated only when the
-        rows grow), and the walls' sums G_b, (3, N)."""
+        """The pair gradients, (3, N, width) of `PAIR_GRADIENT_DTYPE` matching the fluid lists' rows
+        (reallocated only when the rows grow), and the walls' sums G_b, (3, N) float64."""
         rows = self.neighbours.fluid.index
         for name, shape, dtype in (("pair_gradient", (3,) + rows.shape, PAIR_GRADIENT_DTYPE),
                                    ("wall_gradient", (3, rows.shape[0]), np.float64)):
