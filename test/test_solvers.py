@@ -333,7 +333,7 @@ def test_scene_keys_of_the_solvers():
 
 def test_disabled_terms_are_not_computed(monkeypatch):
     """dfsph: with artificial viscosity 0 and no viscosity the non-pressure pass is skipped (wcsph
-    sums its viscous terms in the pressure pass, each only when enabled)."""
+    sums its viscous terms in the pressure pass, with zero factors when off)."""
     calls = []
     original = passes.viscous_accelerations_from_gradients
     monkeypatch.setattr(passes, "viscous_accelerations_from_gradients",

@@ -188,7 +188,7 @@ def test_dfsph_sloshing_with_wendland_over_three_spacings_converges_from_below()
     is gone. Measured: -10.1% at 10 layers, -2.5% at 20 (-2.75% at 8 degrees), -1.9% at 30 (the
     2% target; too slow for CI). The 10-layer wave (800 particles, damping ratio 0.07-0.09) moves
     with rounding: -8.2% and -5.9% (20 layers: -2.5%, -3.0%) before and after the viscous pass
-    began reading the stored pair gradients (the same accelerations to 4e-16), hence its wide
+    began reading the stored pair gradients (the same accelerations to rounding), hence its wide
     bounds. No particle leaves the tank, the solve never falls back. Without the relaxed Jacobi
     update (dfsph.relaxation 1) the fluid spreads (measured: average density error 14% / 20%) and
     the wave reads +1.7% / +2.1%, which these bounds reject."""

@@ -38,7 +38,7 @@ SPEED_CASES = [
 ]
 
 # "Model only what a scene needs": the tank (12k particles) (laminar viscosity off unless said), one
-# term on or off at a time (`bench speed --terms`); a term that is off is not computed.
+# term on or off at a time (`bench speed --terms`); a term that is off is skipped or has a zero factor.
 _BASE = {"particle_spacing": 0.01, "viscosity": 0.0, **_TANK_FIELD}
 TERM_CASES = [
     ("wcsph", "tank", {"solver": "wcsph", **_BASE}),
