@@ -206,13 +206,13 @@ def test_wcsph_forces_conserve_momentum(kind):
                                         1.2 * h)
     lists = found.index, found.count
     empty = np.zeros((3, 0)), np.zeros(0), np.zeros((0, 1), dtype=np.int32), np.zeros(0, dtype=np.int32)
-    passes.density_summation(position, *lists, *empty, False, mass, rho0, kind, h, density)
+    passes.density_summation(kind, position, *lists, *empty, False, mass, rho0, h, density)
     reduced = np.zeros(n)
     passes.tait_pressure(density, rho0, 1000.0 * 20.0**2 / 7.0, pressure, reduced)
     assert pressure.max() > 0 and np.count_nonzero(pressure) < n  # clamped somewhere, not everywhere
     assert np.allclose(reduced, pressure / density**2, rtol=1e-12, atol=0.0)
-    passes.wcsph_accelerations(position, velocity, density, reduced, *lists, *empty, False, mass, rho0,
-                               kind, h, 1e-3, 0.1, 20.0, True, 0.98, acceleration)
+    passes.wcsph_accelerations(kind, position, velocity, density, reduced, *lists, *empty, False, mass,
+                               rho0, h, 1e-3, 0.1, 20.0, True, 0.98, acceleration)
     force = mass * acceleration
     assert np.all(np.abs(force.sum(axis=1)) < 1e-12 * np.abs(force).sum(axis=1))
 

@@ -101,11 +101,32 @@ def viscosity_laplacian(r, h, laplacian_coefficient):
 # ---- kernel sets selectable by the scene key `kernel` ---------------------------------------------
 # Every kernel has support radius h (q = r / h in [0, 1]). A solver asks for W (density) and for
 # grad W = F(r) r_vec through `kernel_value` / `kernel_gradient_over_r`, which branch on the kernel's
-# id (a loop-invariant branch: the compiler hoists it, and the dispatch costs nothing measurable).
+# id. Passes whose pair loops evaluate a kernel are compiled once per kernel (`per_kernel`), so that
+# the id is a constant there and the branch is gone.
 MULLER2003 = 0  # density: poly6; gradient: spiky (Müller 2003 eqs. 20, 21)
 CUBIC_SPLINE = 1  # Monaghan's M4 cubic spline
 WENDLAND_C2 = 2  # Wendland 1995 C2
 KERNELS = {"muller2003": MULLER2003, "cubic_spline": CUBIC_SPLINE, "wendland_c2": WENDLAND_C2}
+
+
+class per_kernel:  # noqa: N801 (used as a decorator)
+    """A pass compiled once per kernel: decorates `make(kind)`, which returns the pass for the kernel
+    id `kind` as a Numba function that closes over kind, a compile-time constant there. Called as
+    pass(kind, *arguments), it runs that kernel's pass (compiling it, or loading it from Numba's
+    cache, on first use). With kind a runtime argument, a vectorised pair loop evaluated all three
+    kernels and selected one: dfsph's density-and-factor pass took 1.72 ms on `splash_dam_break`
+    (t = 0.5 s, 2 cores, Zen 1), 1.01 ms compiled for the cubic spline alone."""
+
+    def __init__(self, make):
+        self._make = make
+        self._compiled = {}
+        functools.update_wrapper(self, make)
+
+    def __call__(self, kind, *arguments):
+        compiled = self._compiled.get(kind)
+        if compiled is None:
+            compiled = self._compiled[kind] = self._make(int(kind))
+        return compiled(*arguments)
 
 
 @nb.njit(cache=True)

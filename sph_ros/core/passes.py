@@ -21,33 +21,36 @@ from .timestep import mean
 _PARALLEL = dict(parallel=True, fastmath=True, cache=True, nogil=True)
 
 
-@nb.njit(**_PARALLEL)
-def density_summation(position, index, count, b_position, b_volume, b_index, b_count,
-                      use_boundary, mass, rest_density, kind, h, density):
+@kernels.per_kernel
+def density_summation(kind):
     """rho_i = sum_j m W_ij + sum_b rho_0 V_b W_ib: the SPH density summation with the boundary
     particles' contribution Psi_b = rho_0 V_b (Akinci et al. 2012, eqs. 5-6); self included."""
-    cw, _ = kernels.kernel_coefficients(kind, h)
-    own = kernels.kernel_value(kind, 0.0, h, cw)
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
-        fluid = own
-        wall = 0.0
-        for n in range(count[i]):
-            j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            fluid += kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
-        if use_boundary:
-            for n in range(b_count[i]):
-                b = b_index[i, n]
-                rx = xi - b_position[0, b]
-                ry = yi - b_position[1, b]
-                rz = zi - b_position[2, b]
-                wall += b_volume[b] * kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
-        density[i] = mass * fluid + rest_density * wall
+    @nb.njit(**_PARALLEL)
+    def density_summation(position, index, count, b_position, b_volume, b_index, b_count,
+                          use_boundary, mass, rest_density, h, density):
+        cw, _ = kernels.kernel_coefficients(kind, h)
+        own = kernels.kernel_value(kind, 0.0, h, cw)
+        for i in nb.prange(position.shape[1]):
+            xi = position[0, i]
+            yi = position[1, i]
+            zi = position[2, i]
+            fluid = own
+            wall = 0.0
+            for n in range(count[i]):
+                j = index[i, n]
+                rx = xi - position[0, j]
+                ry = yi - position[1, j]
+                rz = zi - position[2, j]
+                fluid += kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
+            if use_boundary:
+                for n in range(b_count[i]):
+                    b = b_index[i, n]
+                    rx = xi - b_position[0, b]
+                    ry = yi - b_position[1, b]
+                    rz = zi - b_position[2, b]
+                    wall += b_volume[b] * kernels.kernel_value(kind, rx * rx + ry * ry + rz * rz, h, cw)
+            density[i] = mass * fluid + rest_density * wall
+    return density_summation
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -117,11 +120,8 @@ def viscous_accelerations_from_gradients(position, velocity, density, index, cou
         acceleration[2, i] = az
 
 
-@nb.njit(**_PARALLEL)
-def wcsph_accelerations(position, velocity, density, reduced, index, count, b_position, b_volume,
-                        b_index, b_count, use_boundary, mass, rest_density, kind, h,
-                        kinematic_viscosity, alpha, speed_of_sound, pressure_enabled, correction,
-                        acceleration):
+@kernels.per_kernel
+def wcsph_accelerations(kind):
     """acceleration_i = the viscous accelerations (`viscous_pair`) + correction x the pressure
     acceleration -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the symmetric
     form: grad p / rho, momentum-conserving; `reduced` = p / rho^2 from `tait_pressure`)
@@ -131,60 +131,66 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
     Measured on the hydrostatic tank (10 layers): a mirrored wall pressure p_b = p_i (factor 2), with
     or without its hydrostatic part rho_i g.(x_b - x_i), made the resting fluid's kinetic energy grow
     a hundredfold within 0.5 s; this form settles. `correction` = 1 / G0 (kernels.lattice_gradient_norm)."""
-    _, cg = kernels.kernel_coefficients(kind, h)
-    hs = 0.5 * h
-    h2 = h * h
-    pressure_factor = correction if pressure_enabled else 0.0
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
-        vxi = velocity[0, i]
-        vyi = velocity[1, i]
-        vzi = velocity[2, i]
-        rho_i = density[i]
-        pi = reduced[i]
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
-        px = 0.0
-        py = 0.0
-        pz = 0.0
-        for n in range(count[i]):
-            j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-            v_dot_x = ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
-                       + (vzi - velocity[2, j]) * rz)
-            s = f * viscous_pair(v_dot_x, r2, rho_i, density[j], mass, kinematic_viscosity, alpha,
-                                 speed_of_sound, hs)
-            ax += s * rx
-            ay += s * ry
-            az += s * rz
-            s = -mass * (pi + reduced[j]) * f
-            px += s * rx
-            py += s * ry
-            pz += s * rz
-        if use_boundary and pressure_enabled:
-            for n in range(b_count[i]):
-                b = b_index[i, n]
-                rx = xi - b_position[0, b]
-                ry = yi - b_position[1, b]
-                rz = zi - b_position[2, b]
+    @nb.njit(**_PARALLEL)
+    def wcsph_accelerations(position, velocity, density, reduced, index, count, b_position,
+                            b_volume, b_index, b_count, use_boundary, mass, rest_density, h,
+                            kinematic_viscosity, alpha, speed_of_sound, pressure_enabled,
+                            correction, acceleration):
+        _, cg = kernels.kernel_coefficients(kind, h)
+        hs = 0.5 * h
+        h2 = h * h
+        pressure_factor = correction if pressure_enabled else 0.0
+        for i in nb.prange(position.shape[1]):
+            xi = position[0, i]
+            yi = position[1, i]
+            zi = position[2, i]
+            vxi = velocity[0, i]
+            vyi = velocity[1, i]
+            vzi = velocity[2, i]
+            rho_i = density[i]
+            pi = reduced[i]
+            ax = 0.0
+            ay = 0.0
+            az = 0.0
+            px = 0.0
+            py = 0.0
+            pz = 0.0
+            for n in range(count[i]):
+                j = index[i, n]
+                rx = xi - position[0, j]
+                ry = yi - position[1, j]
+                rz = zi - position[2, j]
                 r2 = rx * rx + ry * ry + rz * rz
-                if r2 >= h2:
-                    continue
-                s = -rest_density * b_volume[b] * pi * kernels.kernel_gradient_over_r(
-                    kind, math.sqrt(r2), h, cg)
+                f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                v_dot_x = ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                           + (vzi - velocity[2, j]) * rz)
+                s = f * viscous_pair(v_dot_x, r2, rho_i, density[j], mass, kinematic_viscosity, alpha,
+                                     speed_of_sound, hs)
+                ax += s * rx
+                ay += s * ry
+                az += s * rz
+                s = -mass * (pi + reduced[j]) * f
                 px += s * rx
                 py += s * ry
                 pz += s * rz
-        acceleration[0, i] = ax + pressure_factor * px
-        acceleration[1, i] = ay + pressure_factor * py
-        acceleration[2, i] = az + pressure_factor * pz
+            if use_boundary and pressure_enabled:
+                for n in range(b_count[i]):
+                    b = b_index[i, n]
+                    rx = xi - b_position[0, b]
+                    ry = yi - b_position[1, b]
+                    rz = zi - b_position[2, b]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2:
+                        continue
+                    s = -rest_density * b_volume[b] * pi * kernels.kernel_gradient_over_r(
+                        kind, math.sqrt(r2), h, cg)
+                    px += s * rx
+                    py += s * ry
+                    pz += s * rz
+            acceleration[0, i] = ax + pressure_factor * px
+            acceleration[1, i] = ay + pressure_factor * py
+            acceleration[2, i] = az + pressure_factor * pz
+    return wcsph_accelerations
 
 
 # ---- DFSPH (Bender & Koschier 2015, 2017), in density ratios rho_i / rho_0 ---------------------------
@@ -193,10 +199,8 @@ def wcsph_accelerations(position, velocity, density, reduced, index, count, b_po
 # c is 2 for mirrored wall pressure (kappa_b = kappa_i) and 1 for Akinci et al. 2012.
 
 
-@nb.njit(**_PARALLEL)
-def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
-                             use_boundary, wall_factor, relaxation, mass, rest_density, kind, h,
-                             density, factor, neighbours, gradient, wall_gradient):
+@kernels.per_kernel
+def dfsph_density_and_factor(kind):
     """rho_i (as `density_summation`), the DFSPH factor times the Jacobi relaxation omega,
     alpha_i = omega / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
     G_b = sum_b V_b grad W_ib (m^2; Bender & Koschier 2017, Sec. 3, in volumes; c the wall factor),
@@ -204,64 +208,69 @@ def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_ind
     n; 0 beyond h) and G_b into wall_gradient[:, i]: the pressure solve's iterations reuse them,
     since positions do not change within it (1/m; the walls, at rest, enter the iterations only
     through G_b)."""
-    cw, cg = kernels.kernel_coefficients(kind, h)
-    h2 = h * h
-    volume = mass / rest_density
-    own = kernels.kernel_value(kind, 0.0, h, cw)
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
-        fluid = own
-        wall = 0.0
-        gx = 0.0
-        gy = 0.0
-        gz = 0.0
-        bx = 0.0
-        by = 0.0
-        bz = 0.0
-        squares = 0.0
-        found = 0
-        for n in range(count[i]):
-            j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            inside = r2 < h2
-            fluid += kernels.kernel_value(kind, r2, h, cw)
-            found += inside
-            s = volume * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-            gradient[0, i, n] = s * rx
-            gradient[1, i, n] = s * ry
-            gradient[2, i, n] = s * rz
-            gx += s * rx
-            gy += s * ry
-            gz += s * rz
-            squares += s * s * r2
-        if use_boundary:
-            for n in range(b_count[i]):
-                b = b_index[i, n]
-                rx = xi - b_position[0, b]
-                ry = yi - b_position[1, b]
-                rz = zi - b_position[2, b]
+    @nb.njit(**_PARALLEL)
+    def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
+                                 use_boundary, wall_factor, relaxation, mass, rest_density, h,
+                                 density, factor, neighbours, gradient, wall_gradient):
+        cw, cg = kernels.kernel_coefficients(kind, h)
+        h2 = h * h
+        volume = mass / rest_density
+        own = kernels.kernel_value(kind, 0.0, h, cw)
+        for i in nb.prange(position.shape[1]):
+            xi = position[0, i]
+            yi = position[1, i]
+            zi = position[2, i]
+            fluid = own
+            wall = 0.0
+            gx = 0.0
+            gy = 0.0
+            gz = 0.0
+            bx = 0.0
+            by = 0.0
+            bz = 0.0
+            squares = 0.0
+            found = 0
+            for n in range(count[i]):
+                j = index[i, n]
+                rx = xi - position[0, j]
+                ry = yi - position[1, j]
+                rz = zi - position[2, j]
                 r2 = rx * rx + ry * ry + rz * rz
-                if r2 >= h2:
-                    continue
-                found += 1
-                wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
-                s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                bx += s * rx
-                by += s * ry
-                bz += s * rz
-        density[i] = mass * fluid + rest_density * wall
-        wall_gradient[0, i] = bx
-        wall_gradient[1, i] = by
-        wall_gradient[2, i] = bz
-        denominator = ((gx + bx) * (gx + wall_factor * bx) + (gy + by) * (gy + wall_factor * by)
-                       + (gz + bz) * (gz + wall_factor * bz) + squares)
-        factor[i] = relaxation / denominator if denominator > 1e-9 else 0.0
-        neighbours[i] = found
+                inside = r2 < h2
+                fluid += kernels.kernel_value(kind, r2, h, cw)
+                found += inside
+                s = volume * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                gradient[0, i, n] = s * rx
+                gradient[1, i, n] = s * ry
+                gradient[2, i, n] = s * rz
+                gx += s * rx
+                gy += s * ry
+                gz += s * rz
+                squares += s * s * r2
+            if use_boundary:
+                for n in range(b_count[i]):
+                    b = b_index[i, n]
+                    rx = xi - b_position[0, b]
+                    ry = yi - b_position[1, b]
+                    rz = zi - b_position[2, b]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2:
+                        continue
+                    found += 1
+                    wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
+                    s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    bx += s * rx
+                    by += s * ry
+                    bz += s * rz
+            density[i] = mass * fluid + rest_density * wall
+            wall_gradient[0, i] = bx
+            wall_gradient[1, i] = by
+            wall_gradient[2, i] = bz
+            denominator = ((gx + bx) * (gx + wall_factor * bx) + (gy + by) * (gy + wall_factor * by)
+                           + (gz + bz) * (gz + wall_factor * bz) + squares)
+            factor[i] = relaxation / denominator if denominator > 1e-9 else 0.0
+            neighbours[i] = found
+    return dfsph_density_and_factor
 
 
 @nb.njit(**_PARALLEL)
@@ -338,38 +347,78 @@ def dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wa
         total[i] += ki
 
 
-@nb.njit(**_PARALLEL)
-def continuity_density_rate(position, velocity, density, index, count, b_position, b_volume,
-                            b_index, b_count, use_boundary, mass, rest_density, kind, h, delta,
-                            speed_of_sound, rate):
+@kernels.per_kernel
+def continuity_density_rate(kind):
     """d rho_i / dt = sum_j m v_ij . grad W_ij + sum_b rho_0 V_b v_i . grad W_ib (the continuity
     equation, walls at rest) + the delta-SPH diffusion sum_j (m / rho_j) D_ij F (Molteni & Colagrossi
     2009, `terms.molteni_colagrossi_diffusion`; fluid pairs only)."""
-    _, cg = kernels.kernel_coefficients(kind, h)
-    h2 = h * h
-    hs = 0.5 * h
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
-        vxi = velocity[0, i]
-        vyi = velocity[1, i]
-        vzi = velocity[2, i]
-        rho_i = density[i]
-        total = 0.0
-        for n in range(count[i]):
-            j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            r2 = rx * rx + ry * ry + rz * rz
-            f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-            rho_j = density[j]
-            total += mass * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
-                                 + (vzi - velocity[2, j]) * rz)
-            total += mass / rho_j * f * terms.molteni_colagrossi_diffusion(
-                rho_i, rho_j, r2, delta, hs, speed_of_sound)
-        if use_boundary:
+    @nb.njit(**_PARALLEL)
+    def continuity_density_rate(position, velocity, density, index, count, b_position, b_volume,
+                                b_index, b_count, use_boundary, mass, rest_density, h, delta,
+                                speed_of_sound, rate):
+        _, cg = kernels.kernel_coefficients(kind, h)
+        h2 = h * h
+        hs = 0.5 * h
+        for i in nb.prange(position.shape[1]):
+            xi = position[0, i]
+            yi = position[1, i]
+            zi = position[2, i]
+            vxi = velocity[0, i]
+            vyi = velocity[1, i]
+            vzi = velocity[2, i]
+            rho_i = density[i]
+            total = 0.0
+            for n in range(count[i]):
+                j = index[i, n]
+                rx = xi - position[0, j]
+                ry = yi - position[1, j]
+                rz = zi - position[2, j]
+                r2 = rx * rx + ry * ry + rz * rz
+                f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                rho_j = density[j]
+                total += mass * f * ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
+                                     + (vzi - velocity[2, j]) * rz)
+                total += mass / rho_j * f * terms.molteni_colagrossi_diffusion(
+                    rho_i, rho_j, r2, delta, hs, speed_of_sound)
+            if use_boundary:
+                for n in range(b_count[i]):
+                    b = b_index[i, n]
+                    rx = xi - b_position[0, b]
+                    ry = yi - b_position[1, b]
+                    rz = zi - b_position[2, b]
+                    r2 = rx * rx + ry * ry + rz * rz
+                    if r2 >= h2:
+                        continue
+                    f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                    total += rest_density * b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
+            rate[i] = total
+    return continuity_density_rate
+
+
+@kernels.per_kernel
+def dfsph_wall_hydrostatic(kind):
+    """acceleration_i += -sum_b V_b dkappa_b grad W_ib with the hydrostatic part of the mirrored wall
+    stiffness, dkappa_b = rho_0 / rho_i g.(x_b - x_i) (Adami et al. 2012, in stiffness units), plus
+    `lagged` x the last step's kappa_i (`stiffness`), kept kappa_i + dkappa_b >= 0. The pressure
+    solve carries the 2 kappa_i part of the mirrored term (wall factor 2); without this known rest a
+    wall holds the fluid beside it up by only half its pressure gradient."""
+    @nb.njit(**_PARALLEL)
+    def dfsph_wall_hydrostatic(position, density, stiffness, lagged, b_position, b_volume, b_index,
+                               b_count, body_acceleration, rest_density, h, acceleration):
+        _, cg = kernels.kernel_coefficients(kind, h)
+        h2 = h * h
+        gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
+        for i in nb.prange(position.shape[1]):
+            xi = position[0, i]
+            yi = position[1, i]
+            zi = position[2, i]
+            scale = rest_density / density[i]
+            ki = stiffness[i]
+            floor = -ki
+            ki *= lagged
+            ax = 0.0
+            ay = 0.0
+            az = 0.0
             for n in range(b_count[i]):
                 b = b_index[i, n]
                 rx = xi - b_position[0, b]
@@ -378,51 +427,17 @@ def continuity_density_rate(position, velocity, density, index, count, b_positio
                 r2 = rx * rx + ry * ry + rz * rz
                 if r2 >= h2:
                     continue
-                f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-                total += rest_density * b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
-        rate[i] = total
-
-
-@nb.njit(**_PARALLEL)
-def dfsph_wall_hydrostatic(position, density, stiffness, lagged, b_position, b_volume,
-                           b_index, b_count, body_acceleration, rest_density, kind, h, acceleration):
-    """acceleration_i += -sum_b V_b dkappa_b grad W_ib with the hydrostatic part of the mirrored wall
-    stiffness, dkappa_b = rho_0 / rho_i g.(x_b - x_i) (Adami et al. 2012, in stiffness units), plus
-    `lagged` x the last step's kappa_i (`stiffness`), kept kappa_i + dkappa_b >= 0. The pressure
-    solve carries the 2 kappa_i part of the mirrored term (wall factor 2); without this known rest a
-    wall holds the fluid beside it up by only half its pressure gradient."""
-    _, cg = kernels.kernel_coefficients(kind, h)
-    h2 = h * h
-    gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
-        scale = rest_density / density[i]
-        ki = stiffness[i]
-        floor = -ki
-        ki *= lagged
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
-        for n in range(b_count[i]):
-            b = b_index[i, n]
-            rx = xi - b_position[0, b]
-            ry = yi - b_position[1, b]
-            rz = zi - b_position[2, b]
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 >= h2:
-                continue
-            dk = ki - scale * (gx * rx + gy * ry + gz * rz)
-            if dk < floor:
-                dk = floor
-            s = -b_volume[b] * dk * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
-            ax += s * rx
-            ay += s * ry
-            az += s * rz
-        acceleration[0, i] += ax
-        acceleration[1, i] += ay
-        acceleration[2, i] += az
+                dk = ki - scale * (gx * rx + gy * ry + gz * rz)
+                if dk < floor:
+                    dk = floor
+                s = -b_volume[b] * dk * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                ax += s * rx
+                ay += s * ry
+                az += s * rz
+            acceleration[0, i] += ax
+            acceleration[1, i] += ay
+            acceleration[2, i] += az
+    return dfsph_wall_hydrostatic
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)

@@ -226,10 +226,10 @@ class DFSPH:
         else:
             state.acceleration[:] = 0.0
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
-            passes.dfsph_wall_hydrostatic(state.position, state.density, state.kappa_density, 0.0,
-                                          b.position, b.volume, found.wall.index, found.wall.count,
-                                          body_acceleration, p.rest_density, p.kernel,
-                                          p.support, state.acceleration)
+            passes.dfsph_wall_hydrostatic(p.kernel, state.position, state.density,
+                                          state.kappa_density, 0.0, b.position, b.volume,
+                                          found.wall.index, found.wall.count, body_acceleration,
+                                          p.rest_density, p.support, state.acceleration)
 
     def choose_time_step(self, state, body_acceleration, dt):
         """Velocity CFL on the speed after this step's non-pressure forces, the force condition on
@@ -273,11 +273,10 @@ class DFSPH:
     def _factor(self, state, wall_factor):
         p = self.parameters
         self._reserve_gradients()
-        passes.dfsph_density_and_factor(state.position, *self._lists(), wall_factor, p.relaxation,
-                                        p.particle_mass, p.rest_density, p.kernel, p.support,
-                                        state.density,
-                                        self.factor, self.neighbour_count, self.pair_gradient,
-                                        self.wall_gradient)
+        passes.dfsph_density_and_factor(p.kernel, state.position, *self._lists(), wall_factor,
+                                        p.relaxation, p.particle_mass, p.rest_density, p.support,
+                                        state.density, self.factor, self.neighbour_count,
+                                        self.pair_gradient, self.wall_gradient)
 
     def _density_iterations(self, state, dt, wall_factor, warm=True):
         """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""

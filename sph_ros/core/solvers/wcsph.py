@@ -97,24 +97,24 @@ class WCSPH:
                 state.carry("continuity_density", p.rest_density)
             state.density[:] = state.continuity_density
             passes.continuity_density_rate(
-                state.position, state.velocity, state.density, fluid.index, fluid.count,
+                p.kernel, state.position, state.velocity, state.density, fluid.index, fluid.count,
                 b.position, b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
-                p.rest_density, p.kernel, p.support, p.density_diffusion, p.speed_of_sound,
-                self._rate)
+                p.rest_density, p.support, p.density_diffusion, p.speed_of_sound, self._rate)
             return
-        passes.density_summation(state.position, fluid.index, fluid.count, b.position, b.volume,
-                                 wall.index, wall.count, b.contributes, p.particle_mass,
-                                 p.rest_density, p.kernel, p.support, state.density)
+        passes.density_summation(p.kernel, state.position, fluid.index, fluid.count, b.position,
+                                 b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
+                                 p.rest_density, p.support, state.density)
 
     def accelerations(self, state):
         """Viscous (if enabled) and pressure accelerations into state.acceleration, in one pass."""
         p, b, found = self.parameters, self.boundary, self.neighbours
         fluid, wall = found.fluid, found.wall
         passes.wcsph_accelerations(
-            state.position, state.velocity, state.density, self._reduced, fluid.index, fluid.count,
-            b.position, b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
-            p.rest_density, p.kernel, p.support, p.kinematic_viscosity, p.artificial_viscosity,
-            p.speed_of_sound, p.pressure_enabled, p.gradient_correction, state.acceleration)
+            p.kernel, state.position, state.velocity, state.density, self._reduced, fluid.index,
+            fluid.count, b.position, b.volume, wall.index, wall.count, b.contributes,
+            p.particle_mass, p.rest_density, p.support, p.kinematic_viscosity,
+            p.artificial_viscosity, p.speed_of_sound, p.pressure_enabled, p.gradient_correction,
+            state.acceleration)
 
     def choose_time_step(self, state, body_acceleration):
         """CFL on c0 + v_max, the force condition on max |a + g| and the viscous condition."""
