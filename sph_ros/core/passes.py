@@ -2,9 +2,11 @@
 parallel, visits particle i's fluid neighbours index[i, :count[i]] (and, where `use_boundary`, its
 boundary neighbours b_index[i, :b_count[i]]) from the step's neighbour lists (grid.NeighbourSearch:
 every pair closer than h, perhaps a few beyond) and sums one or more terms of `terms.py`. The
-kernels vanish beyond h, so the fluid loops need no r < h test: without that branch, and with
+kernels vanish beyond h, so the loops need no r < h test: without that branch, and with
 branch-free kernels, the compiler vectorises them (gathering the neighbours' fields), measured 1.9x
-faster on dfsph's density-and-factor pass (12k tank). The short wall loops keep their test.
+faster on dfsph's density-and-factor pass (12k tank); the wall loops lost theirs too (that pass on
+`splash_dam_break`: 1.05 -> 0.91-0.94 ms per step). A pass that evaluates a kernel is compiled once
+per kernel (`kernels.per_kernel`) and called with the kernel id first.
 
 Arrays: fluid position/velocity/acceleration (3, N), scalars (N,); boundary position (3, M), volume
 V_b (M,); lists index (N, width) int32 with count (N,). All fluid particles have the same mass m, so
@@ -138,7 +140,6 @@ def wcsph_accelerations(kind):
                             correction, acceleration):
         _, cg = kernels.kernel_coefficients(kind, h)
         hs = 0.5 * h
-        h2 = h * h
         pressure_factor = correction if pressure_enabled else 0.0
         for i in nb.prange(position.shape[1]):
             xi = position[0, i]
@@ -180,8 +181,6 @@ def wcsph_accelerations(kind):
                     ry = yi - b_position[1, b]
                     rz = zi - b_position[2, b]
                     r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2:
-                        continue
                     s = -rest_density * b_volume[b] * pi * kernels.kernel_gradient_over_r(
                         kind, math.sqrt(r2), h, cg)
                     px += s * rx
@@ -254,9 +253,7 @@ def dfsph_density_and_factor(kind):
                     ry = yi - b_position[1, b]
                     rz = zi - b_position[2, b]
                     r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2:
-                        continue
-                    found += 1
+                    found += r2 < h2
                     wall += b_volume[b] * kernels.kernel_value(kind, r2, h, cw)
                     s = b_volume[b] * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
                     bx += s * rx
@@ -357,7 +354,6 @@ def continuity_density_rate(kind):
                                 b_index, b_count, use_boundary, mass, rest_density, h, delta,
                                 speed_of_sound, rate):
         _, cg = kernels.kernel_coefficients(kind, h)
-        h2 = h * h
         hs = 0.5 * h
         for i in nb.prange(position.shape[1]):
             xi = position[0, i]
@@ -387,8 +383,6 @@ def continuity_density_rate(kind):
                     ry = yi - b_position[1, b]
                     rz = zi - b_position[2, b]
                     r2 = rx * rx + ry * ry + rz * rz
-                    if r2 >= h2:
-                        continue
                     f = kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
                     total += rest_density * b_volume[b] * f * (vxi * rx + vyi * ry + vzi * rz)
             rate[i] = total
@@ -406,7 +400,6 @@ def dfsph_wall_hydrostatic(kind):
     def dfsph_wall_hydrostatic(position, density, stiffness, lagged, b_position, b_volume, b_index,
                                b_count, body_acceleration, rest_density, h, acceleration):
         _, cg = kernels.kernel_coefficients(kind, h)
-        h2 = h * h
         gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
         for i in nb.prange(position.shape[1]):
             xi = position[0, i]
@@ -425,11 +418,7 @@ def dfsph_wall_hydrostatic(kind):
                 ry = yi - b_position[1, b]
                 rz = zi - b_position[2, b]
                 r2 = rx * rx + ry * ry + rz * rz
-                if r2 >= h2:
-                    continue
-                dk = ki - scale * (gx * rx + gy * ry + gz * rz)
-                if dk < floor:
-                    dk = floor
+                dk = max(ki - scale * (gx * rx + gy * ry + gz * rz), floor)
                 s = -b_volume[b] * dk * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
                 ax += s * rx
                 ay += s * ry
