@@ -245,6 +245,41 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
 
 
 
+def test_dfsph_divergence_warm_start_only_where_the_velocities_do_not_expand():
+    """The divergence-free solve's warm start (dfsph.WARM_START_COMPRESSED_ONLY): the column's upper
+    half moving down onto its lower half, the lower half moving apart, and every particle carrying
+    the last step's stiffness 1: only the particles that the velocities expand by at most the
+    tolerance (dt D(rho/rho_0)/Dt > -tolerance) and that have the free surface's neighbour count
+    keep WARM_START_SHARE of it; the others start from 0. Without the mask, all of them keep it."""
+    from sph_ros.core.solvers import dfsph
+    sim = Simulation.from_scene("hydrostatic", {"solver": "dfsph", "particle_spacing": 0.01})
+    solver, state = sim.solver, sim.raw_state
+    solver._allocate(state)
+    solver.neighbours.update(state)
+    solver.density_and_factor(state)
+    z = state.position[2]
+    middle = 0.5 * (z.min() + z.max())
+    velocity = np.zeros_like(state.velocity)
+    velocity[2] = np.where(z > middle, -0.1, 0.02 * (z - middle) / (z.max() - z.min()))
+    found, p = solver.neighbours, solver.parameters
+    rate = np.zeros(state.count)
+    passes.dfsph_density_rate(velocity, found.fluid.index, found.fluid.count, solver.pair_gradient,
+                              solver.wall_gradient, solver.boundary.contributes, rate)
+    dt, tolerance = 0.002, 1e-4
+    warm = (dt * rate > -tolerance) & (solver.neighbour_count >= solver.min_neighbours)
+    assert 0.1 * state.count < warm.sum() < 0.9 * state.count
+    assert np.any((dt * rate <= 0.0) & warm) and np.any(dt * rate <= -tolerance)  # the margin acts
+    for masked in (True, False):
+        total = np.ones(state.count)
+        passes.dfsph_jacobi(
+            True, velocity.copy(), state.density, solver.factor, solver.neighbour_count,
+            solver.min_neighbours, total, solver.stiffness, solver.rate, solver.error,
+            found.fluid.index, found.fluid.count, solver.pair_gradient, solver.wall_gradient,
+            solver.boundary.contributes, 2.0, p.rest_density, dt, tolerance, 0, 0,
+            dfsph.WARM_START_SHARE, masked, np.inf, 1, 0.0, np.zeros(state.count))
+        expected = np.where(warm | (not masked), dfsph.WARM_START_SHARE, 0.0)
+        np.testing.assert_array_equal(total, expected)
+
 def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
     """The constant-density solve of one step of the resting 20-layer column, as the solver meets it
     (warm-started, at the step's velocities), with plain Jacobi and with Chebyshev acceleration
@@ -277,7 +312,7 @@ def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
             found.fluid.index, found.fluid.count, solver.pair_gradient, solver.wall_gradient,
             solver.boundary.contributes, captured["wall_factor"], p.rest_density, captured["dt"],
             p.density_tolerance, p.min_iterations, p.max_iterations, dfsph.WARM_START_SHARE,
-            1e9, 10**9, rho, np.zeros(state.count))
+            False, 1e9, 10**9, rho, np.zeros(state.count))
         rate = np.zeros(state.count)
         passes.dfsph_density_rate(velocity, found.fluid.index, found.fluid.count,
                                   solver.pair_gradient, solver.wall_gradient,

@@ -18,6 +18,18 @@ from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted
 # start can over-push, and since the solves only ever add compression-relieving stiffness, nothing
 # would take the excess back.
 WARM_START_SHARE = 0.5
+# The divergence-free solve warm-starts only the particles that the velocities before it do not move
+# apart by more than its tolerance (dt D(rho/rho_0)/Dt > -tolerance) and that have their
+# FREE_SURFACE_NEIGHBOURS: a particle at the free surface or one moving apart gets no stiffness of its
+# own from the last step (SPlisHSPlasH's TimeStepDFSPH::divergenceSolve warm-starts only where the flow
+# compresses). Measured on `splash_dam_break` (1 simulated s): a side jet that the last step's
+# stiffness kept kicking up the back corner rose at 7.7 m/s instead of 8.6-9.3, and the velocity CFL
+# took 293-296 steps instead of 344 (SPlisHSPlasH: 273). With SPlisHSPlasH's rule (compressed only)
+# the 10-layer hydrostatic column's bottom pressure was off by 1.5-2.7% (6 starts perturbed by
+# 1e-12 m) against 1.2-1.9% unmasked; with the tolerance's margin, 1.1-1.9%. Not in the constant-
+# density solve: on the resting tank the particles below the surface then flicker in and out of the
+# warm start, and it never settled (kinetic energy 2-4e-2 J against 1.7e-4 J after 2 s).
+WARM_START_COMPRESSED_ONLY = {"divergence": True, "density": False}
 # When the constant-density solve fails (see `DFSPH.density_solve`), the next steps are cut to
 # STEP_CUT of the step and grow back by STEP_RECOVERY per good step. Measured: in the a/48 dam break
 # (48 layers) the mirrored-wall solve diverged in the third step, and its uncorrected compression shot
@@ -283,12 +295,12 @@ class DFSPH:
         p = self.parameters
         share = WARM_START_SHARE if p.warm_start and warm else 0.0
         self.density_iterations, self.density_error = self._jacobi(
-            state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share, DIVERGED,
-            GROWING, CHEBYSHEV_RHO)
+            state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share,
+            WARM_START_COMPRESSED_ONLY["density"], DIVERGED, GROWING, CHEBYSHEV_RHO)
         return self.density_error <= p.density_tolerance
 
     def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
-                diverged_ratio, growing_limit, chebyshev=0.0):
+                compressed_only, diverged_ratio, growing_limit, chebyshev=0.0):
         """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients:
         (iterations, final error)."""
         p, found = self.parameters, self.neighbours
@@ -298,7 +310,8 @@ class DFSPH:
             self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
             found.fluid.count, self.pair_gradient, self.wall_gradient,
             self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
-            p.max_iterations, share, diverged_ratio, growing_limit, chebyshev, self._last_applied)
+            p.max_iterations, share, compressed_only, diverged_ratio, growing_limit, chebyshev,
+            self._last_applied)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
@@ -307,4 +320,4 @@ class DFSPH:
         share = WARM_START_SHARE if p.warm_start else 0.0
         self.divergence_iterations, self.divergence_error = self._jacobi(
             state, dt, self.wall_factor, True, p.divergence_tolerance, p.min_divergence_iterations,
-            share, np.inf, p.max_iterations + 1)
+            share, WARM_START_COMPRESSED_ONLY["divergence"], np.inf, p.max_iterations + 1)
