@@ -244,13 +244,13 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     assert state.pressure[state.position[2] < 0.01].mean() > 0
 
 
-
 def test_dfsph_divergence_warm_start_only_where_the_velocities_do_not_expand():
-    """The divergence-free solve's warm start (dfsph.WARM_START_COMPRESSED_ONLY): the column's upper
-    half moving down onto its lower half, the lower half moving apart, and every particle carrying
-    the last step's stiffness 1: only the particles that the velocities expand by at most the
-    tolerance (dt D(rho/rho_0)/Dt > -tolerance) and that have the free surface's neighbour count
-    keep WARM_START_SHARE of it; the others start from 0. Without the mask, all of them keep it."""
+    """The divergence-free solve's warm start (dfsph.DIVERGENCE_WARM_START_COMPRESSED_ONLY): the
+    column's upper half moving down onto its lower half, the lower half moving apart, and every
+    particle carrying the last step's stiffness 1: only the particles that the velocities expand by
+    at most the tolerance (dt D(rho/rho_0)/Dt > -tolerance) and that have the free surface's
+    neighbour count keep WARM_START_SHARE of it; the others start from 0. Without the mask, all of
+    them keep it."""
     from sph_ros.core.solvers import dfsph
     sim = Simulation.from_scene("hydrostatic", {"solver": "dfsph", "particle_spacing": 0.01})
     solver, state = sim.solver, sim.raw_state
@@ -279,6 +279,7 @@ def test_dfsph_divergence_warm_start_only_where_the_velocities_do_not_expand():
             dfsph.WARM_START_SHARE, masked, np.inf, 1, 0.0, np.zeros(state.count))
         expected = np.where(warm | (not masked), dfsph.WARM_START_SHARE, 0.0)
         np.testing.assert_array_equal(total, expected)
+
 
 def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
     """The constant-density solve of one step of the resting 20-layer column, as the solver meets it

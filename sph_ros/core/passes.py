@@ -457,9 +457,9 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
     passes let the OpenMP threads fall asleep between them): the divergence-free solve
     (`divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or the
     constant-density solve (the average predicted compression, `dfsph_density_stiffness`). Starts
-    from `warm_share` x the last step's `total` stiffness (0: from zero; with `warm_compressed_only`
-    only where the velocities before it do not expand the particle by more than `tolerance`, and, in
-    the divergence-free solve, where it has `min_neighbours`: `dfsph.WARM_START_COMPRESSED_ONLY`),
+    from `warm_share` x the last step's `total` stiffness (0: from zero; with `warm_compressed_only`,
+    for the divergence-free solve, only where the velocities before it do not expand the particle by
+    more than `tolerance` and it has `min_neighbours`: `dfsph.DIVERGENCE_WARM_START_COMPRESSED_ONLY`),
     iterates while the error
     exceeds `tolerance` or fewer than `min_iterations` were made, at most `max_iterations`, and stops
     early (diverged) when the error exceeds `diverged_ratio` x max(its first value, tolerance) or
@@ -476,12 +476,8 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
                            stiffness, rate, error, index, count, gradient, wall_gradient,
                            use_boundary, rest_density, dt)
         for i in range(total.shape[0]):
-            warm = True
-            if warm_compressed_only:
-                if divergence:
-                    warm = dt * rate[i] > -tolerance and neighbours[i] >= min_neighbours
-                else:
-                    warm = density[i] / rest_density + dt * rate[i] - 1.0 > -tolerance
+            warm = not warm_compressed_only or (dt * rate[i] > -tolerance
+                                                 and neighbours[i] >= min_neighbours)
             stiffness[i] = warm_share * total[i] if warm else 0.0
             total[i] = 0.0
         dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,

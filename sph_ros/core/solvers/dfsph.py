@@ -29,7 +29,7 @@ WARM_START_SHARE = 0.5
 # 1e-12 m) against 1.2-1.9% unmasked; with the tolerance's margin, 1.1-1.9%. Not in the constant-
 # density solve: on the resting tank the particles below the surface then flicker in and out of the
 # warm start, and it never settled (kinetic energy 2-4e-2 J against 1.7e-4 J after 2 s).
-WARM_START_COMPRESSED_ONLY = {"divergence": True, "density": False}
+DIVERGENCE_WARM_START_COMPRESSED_ONLY = True
 # When the constant-density solve fails (see `DFSPH.density_solve`), the next steps are cut to
 # STEP_CUT of the step and grow back by STEP_RECOVERY per good step. Measured: in the a/48 dam break
 # (48 layers) the mirrored-wall solve diverged in the third step, and its uncorrected compression shot
@@ -296,7 +296,7 @@ class DFSPH:
         share = WARM_START_SHARE if p.warm_start and warm else 0.0
         self.density_iterations, self.density_error = self._jacobi(
             state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share,
-            WARM_START_COMPRESSED_ONLY["density"], DIVERGED, GROWING, CHEBYSHEV_RHO)
+            False, DIVERGED, GROWING, CHEBYSHEV_RHO)
         return self.density_error <= p.density_tolerance
 
     def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
@@ -320,4 +320,4 @@ class DFSPH:
         share = WARM_START_SHARE if p.warm_start else 0.0
         self.divergence_iterations, self.divergence_error = self._jacobi(
             state, dt, self.wall_factor, True, p.divergence_tolerance, p.min_divergence_iterations,
-            share, WARM_START_COMPRESSED_ONLY["divergence"], np.inf, p.max_iterations + 1)
+            share, DIVERGENCE_WARM_START_COMPRESSED_ONLY, np.inf, p.max_iterations + 1)
