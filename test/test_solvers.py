@@ -188,6 +188,34 @@ def _random_cloud(n=3000, spacing=0.01, seed=3):
     return position, velocity, sorter, grid, h
 
 
+def test_passes_compiled_per_kernel_evaluate_that_kernel():
+    """`kernels.per_kernel`: each kernel's density summation, called in turn in one process (so that
+    a compiled or cached pass shared between kernels would show), gives the centre of a rest lattice
+    the density of that kernel's own lattice sum, m sum_j W_j; the three sums differ by 1-3%."""
+    spacing, h, mass = 0.01, 0.02, 1e-3
+    axis = np.arange(-3, 4) * spacing
+    position = np.ascontiguousarray(np.stack(np.meshgrid(axis, axis, axis, indexing="ij")).reshape(3, -1))
+    n = position.shape[1]
+    centre = int(np.argmin((position ** 2).sum(axis=0)))
+    grid = NeighbourGrid.covering(position.min(1) - h, position.max(1) + h, h)
+    sorter = CellSorter(grid, n)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    centre = int(np.nonzero(sorter.order == centre)[0][0])
+    found = NeighbourList().find_mutual(position, sorter.sorted_cell, grid.dims, sorter.cell_start, h)
+    empty = np.zeros((3, 0)), np.zeros(0), np.zeros((0, 1), dtype=np.int32), np.zeros(0, dtype=np.int32)
+    densities = {}
+    for kind in (kernels.CUBIC_SPLINE, kernels.WENDLAND_C2, kernels.MULLER2003, kernels.CUBIC_SPLINE):
+        density = np.zeros(n)
+        passes.density_summation(kind, position, found.index, found.count, *empty, False, mass, 1000.0,
+                                 h, density)
+        expected = mass * kernels.lattice_sum(kind, h, spacing)
+        assert density[centre] == pytest.approx(expected, rel=1e-9), kind
+        densities[kind] = density[centre]
+    values = sorted(densities.values())
+    assert values[1] > 1.005 * values[0] and values[2] > 1.005 * values[1]
+
+
 @pytest.mark.parametrize("kind", [kernels.CUBIC_SPLINE, kernels.WENDLAND_C2])
 def test_wcsph_forces_conserve_momentum(kind):
     """Pressure (Monaghan's symmetric form), laminar and artificial viscosity: with no walls the
