@@ -284,15 +284,19 @@ class SimNode(Node):
         self.runner.set_gravity(gravity.in_container(self._orientation))
 
     def _on_imu(self, msg):
-        self._record_input(self._imu_sub.topic_name, msg)
         v = self._values
-        try:
-            force, orientation = parse_imu(msg, v["frame_id"], v["max_acceleration"])
-        except InputRejected as error:
-            self._reject(layout.IMU_TOPIC, error)
-            return
-        if orientation is not None:
-            self._orientation = orientation
+        # recorded and taken as the world orientation at once, so that a cloud the solver thread
+        # publishes meanwhile is rotated by the orientation the bag holds before it (else
+        # --resimulate, which tracks the bag's imu messages, once read 6 cm off in one frame)
+        with self._output_lock:
+            self._record_input(self._imu_sub.topic_name, msg)
+            try:
+                force, orientation = parse_imu(msg, v["frame_id"], v["max_acceleration"])
+            except InputRejected as error:
+                self._reject(layout.IMU_TOPIC, error)
+                return
+            if orientation is not None:
+                self._orientation = orientation
         self.runner.set_gravity(force)
 
     def _on_reset(self, request, response):
