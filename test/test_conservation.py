@@ -21,15 +21,65 @@ def test_pressure_and_viscosity_forces_sum_to_zero(monaghan):
     velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, n)))
     density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
     # lists reaching beyond h (a Verlet skin), which the passes must cut at h
-    found = NeighbourList().find_mutual(position, sorter.sorted_cell, grid.dims, sorter.cell_start,
-                                        1.2 * h)
-    density_and_pressure(position, found.index, found.count, mass, h, rest_density, 50.0, False,
-                         density, pressure)
+    found = NeighbourList().find_forward(position, sorter.sorted_cell, grid.dims, sorter.cell_start,
+                                         1.2 * h)
+    density_and_pressure(position, found.index, found.count, found.chunks, mass, h, rest_density,
+                         50.0, False, density, pressure)
     assert pressure.min() < 0 < pressure.max()  # both signs occur, so nothing cancels trivially
-    internal_accelerations(position, velocity, density, pressure, found.index, found.count, mass, h,
-                           0.002, rest_density, True, True, monaghan, acceleration)
+    internal_accelerations(position, velocity, density, pressure, found.index, found.count,
+                           found.chunks, mass, h, 0.002, rest_density, True, True, monaghan,
+                           acceleration)
     force = mass * acceleration
     total = force.sum(axis=1)
     scale = np.abs(force).sum(axis=1)
     assert np.all(scale > 0)
     assert np.all(np.abs(total) < 1e-12 * scale)
+
+
+@pytest.mark.parametrize("monaghan", [False, True])
+def test_pair_passes_over_the_forward_list_equal_the_sums_over_all_pairs(monaghan):
+    """The seed model's passes add each pair of the forward list into both particles, chunk by chunk
+    (grid.pair_chunks): density and accelerations equal Müller 2003 eqs. (3), (10)/(Monaghan) and
+    (14) summed directly over every pair closer than h."""
+    rng = np.random.default_rng(11)
+    spacing = 0.01
+    h, mass, rest_density, gas_constant, viscosity = 2 * spacing, 1000 * spacing**3, 1000.0, 50.0, 0.002
+    lattice = np.stack(np.meshgrid(*[np.arange(16) * spacing] * 3, indexing="ij"), -1).reshape(-1, 3)
+    points = lattice + rng.normal(0, 0.15 * spacing, size=lattice.shape)
+    n = len(points)
+    grid = NeighbourGrid.covering(points.min(0), points.max(0), h)
+    sorter = CellSorter(grid, n)
+    position = np.ascontiguousarray(points.T)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, n)))
+    found = NeighbourList().find_forward(position, sorter.sorted_cell, grid.dims, sorter.cell_start, h)
+    assert found.chunks >= 4  # several chunks, so that pairs cross from one chunk into the next
+    density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
+    density_and_pressure(position, found.index, found.count, found.chunks, mass, h, rest_density,
+                         gas_constant, False, density, pressure)
+    internal_accelerations(position, velocity, density, pressure, found.index, found.count,
+                           found.chunks, mass, h, viscosity, rest_density, True, True, monaghan,
+                           acceleration)
+
+    x = position.T
+    difference = x[:, None, :] - x[None, :, :]
+    r = np.sqrt(np.einsum("ijk,ijk->ij", difference, difference))
+    close = r < h
+    poly6 = 315.0 / (64.0 * np.pi * h**9) * np.where(close, h * h - r * r, 0.0) ** 3
+    expected_density = mass * poly6.sum(axis=1)
+    np.testing.assert_allclose(density, expected_density, rtol=1e-12)
+    expected_pressure = gas_constant * (expected_density - rest_density)
+    rho_i, rho_j = expected_density[:, None], expected_density[None, :]
+    p_i, p_j = expected_pressure[:, None], expected_pressure[None, :]
+    pair = p_i / rho_i**2 + p_j / rho_j**2 if monaghan else (p_i + p_j) / (2 * rho_i * rho_j)
+    off = close & (r > 0)
+    spiky_over_r = np.where(off, -45.0 / (np.pi * h**6) * (h - r) ** 2 / np.where(off, r, 1.0), 0.0)
+    laplacian = np.where(close, 45.0 / (np.pi * h**6) * (h - r), 0.0)
+    pressure_part = -mass * np.einsum("ij,ijk->ik", pair * spiky_over_r, difference)
+    v = velocity.T
+    viscous_weight = rest_density * viscosity * mass * laplacian / (rho_i * rho_j)
+    viscous_part = np.einsum("ij,ijk->ik", viscous_weight, v[None, :, :] - v[:, None, :])
+    expected = (pressure_part + viscous_part).T
+    scale = np.abs(expected).max()
+    assert np.abs(acceleration - expected).max() < 1e-10 * scale

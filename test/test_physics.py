@@ -171,11 +171,11 @@ def test_glass_holds_its_fluid_under_a_tilt():
     assert p[:, 0].mean() > 0.5 * container["inner_radius"] ** 2 * math.tan(tilt) / (4 * depth)
 
 
-def run_steps(threads, steps=60):
+def run_steps(threads, overrides, steps=60):
     previous = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:
-        sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
+        sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, **overrides})
         for _ in range(steps):
             sim.step()
         return sim.state
@@ -183,12 +183,14 @@ def run_steps(threads, steps=60):
         numba.set_num_threads(previous)
 
 
-def test_stepping_is_deterministic_for_any_thread_count():
-    """Each particle's sums run in a fixed order (cell-sorted, serial counting sort), so the same start
-    gives identical arrays, also between 1 and all threads."""
-    first = run_steps(numba.config.NUMBA_NUM_THREADS)
-    second = run_steps(numba.config.NUMBA_NUM_THREADS)
-    single = run_steps(1)
+@pytest.mark.parametrize("overrides", [{}, SEED_MODEL_TANK], ids=["dfsph", "muller2003"])
+def test_stepping_is_deterministic_for_any_thread_count(overrides):
+    """Each particle's sums run in a fixed order (cell-sorted, serial counting sort; the seed model's
+    pair chunks depend on the list alone), so the same start gives identical arrays, also between 1
+    and all threads."""
+    first = run_steps(numba.config.NUMBA_NUM_THREADS, overrides)
+    second = run_steps(numba.config.NUMBA_NUM_THREADS, overrides)
+    single = run_steps(1, overrides)
     for name in ("position", "velocity", "density", "pressure"):
         assert np.array_equal(getattr(first, name), getattr(second, name)), name
         assert np.array_equal(getattr(first, name), getattr(single, name)), name

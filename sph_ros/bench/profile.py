@@ -16,7 +16,7 @@ PASSES = {
     "sort by cell": [(grid, ("compute_cells", "counting_sort")), (state, ("gather", "gather_columns"))],
     "neighbour search": [(grid, ("find_neighbours", "find_forward_neighbours",
                                  "find_forward_neighbours_branching", "transpose_forward",
-                                 "max_displacement_squared"))],
+                                 "forward_reach", "max_displacement_squared"))],
     "density": [(passes, ("density_summation", "tait_pressure", "dfsph_density_and_factor",
                           "continuity_density_rate")),
                 (muller2003, ("density_and_pressure",))],

@@ -316,18 +316,47 @@ def transpose_forward(forward, forward_count, cell, cell_start, dims, chunks, in
     return widest
 
 
+@nb.njit(parallel=True, cache=True, nogil=True)
+def forward_reach(index, count):
+    """max_i (j - i) over the forward rows (`find_forward_neighbours`: slots ascending, so each
+    row's last); 0 when no row has a neighbour."""
+    reach = 0
+    for i in nb.prange(count.shape[0]):
+        if count[i] > 0:
+            reach = max(reach, index[i, count[i] - 1] - i)
+    return reach
+
+
+MAX_PAIR_CHUNKS = 1024
+
+
+def pair_chunks(particle_count, reach):
+    """How many contiguous slot ranges [t n / C, (t + 1) n / C) a forward list is split into for a
+    pass that adds each pair into both of its rows (the seed model's, muller2003.py): every range at
+    least reach + 1 slots long, so that a row's pairs land in its own range or the next one, and the
+    even ranges (then the odd) can run in parallel without two writing one row; a multiple of 4
+    where there are that many, so that each half splits evenly between 2 threads (50k tank, Zen 1:
+    the seed model's forces 6.6 ms with 4 or 8 ranges, 8.8 with 6, 11.7 with 2). It depends on the
+    list only, so the sums' order does not depend on the thread count."""
+    chunks = max(1, min(particle_count // (reach + 1), MAX_PAIR_CHUNKS))
+    return chunks - chunks % 4 if chunks >= 4 else chunks
+
+
 class NeighbourList:
     """The neighbours within a radius of every particle: row i of `index` (int32) holds `count[i]`
     slots. Rows start `width` wide (26 neighbours on the rest lattice at h = 2 spacings, about 45
     with a 0.2 h skin) and grow to the widest row plus 8 when a particle has more. Preallocated: a
-    build allocates only when rows grow or the particle count changes."""
+    build allocates only when rows grow or the particle count changes. A forward list
+    (`find_forward`) holds each pair once, in the row of its lower slot, and `chunks` (`pair_chunks`)
+    for the passes that read it."""
 
     def __init__(self, width=40):
         self.width = int(width)
         self.index = np.zeros((0, self.width), dtype=np.int32)
         self.count = np.zeros(0, dtype=np.int32)
+        self.chunks = 1
         self._forward = None
-        self._search = None  # ForwardSearch, for find_mutual
+        self._search = None  # ForwardSearch
 
     def _reserve(self, n):
         if self.index.shape != (n, self.width):
@@ -361,21 +390,32 @@ class NeighbourList:
             return int(count.max()) if count.shape[0] else 0
         return self._fill(position.shape[1], write)
 
-    def find_mutual(self, position, cell, dims, cell_start, radius):
-        """Fill the list of the particles' neighbours among themselves (j != i, slot order), finding
-        each pair once (`find_forward_neighbours`) and writing it into both rows: measured at 50k,
-        25% faster on 2 threads than searching all 9 rows per particle. Returns self."""
+    def find_forward(self, position, cell, dims, cell_start, radius):
+        """Fill the list of the particles' forward neighbours among themselves: row i holds the slots
+        j > i closer than `radius`, ascending (`find_forward_neighbours`), so each pair once; sets
+        `chunks`. Returns self."""
+        self._fill_forward(position, cell, dims, cell_start, radius)
+        self.chunks = pair_chunks(position.shape[1], forward_reach(self.index, self.count))
+        return self
+
+    def _fill_forward(self, position, cell, dims, cell_start, radius):
         n = position.shape[1]
-        if self._forward is None or self._forward.count.shape[0] != n:
-            self._forward = NeighbourList(max(self.width // 2 + 8, 16))
-        forward = self._forward
         if self._search is None:
             self._search = ForwardSearch()
 
-        def write_forward(index, count):
+        def write(index, count):
             self._search(position, cell, dims, cell_start, radius, index, count)
             return int(count.max()) if n else 0
-        forward._fill(n, write_forward)
+        return self._fill(n, write)
+
+    def find_mutual(self, position, cell, dims, cell_start, radius):
+        """Fill the list of the particles' neighbours among themselves (j != i, slot order), finding
+        each pair once (`find_forward`) and writing it into both rows: measured at 50k, 25% faster on
+        2 threads than searching all 9 rows per particle. Returns self."""
+        n = position.shape[1]
+        if self._forward is None or self._forward.count.shape[0] != n:
+            self._forward = NeighbourList(max(self.width // 2 + 8, 16))
+        forward = self._forward._fill_forward(position, cell, dims, cell_start, radius)
         chunks = max(1, min(nb.get_num_threads(), n // 2048))
         return self._fill(n, lambda index, count: transpose_forward(
             forward.index, forward.count, cell, cell_start, dims, chunks, index, count))
@@ -394,16 +434,18 @@ def max_displacement_squared(position, reference):
 
 
 class NeighbourSearch:
-    """The neighbour lists a solver's passes read: `fluid` (each particle's other fluid particles) and
-    `wall` (its boundary particles), both within h + `skin` (m) of it. A Verlet list (Verlet 1967):
+    """The neighbour lists a solver's passes read: `fluid` (each particle's other fluid particles; with
+    `mutual` False each pair once, in its lower slot's row) and `wall` (its boundary particles), both
+    within h + `skin` (m) of it. A Verlet list (Verlet 1967):
     `update` sorts the particles by cell and rebuilds the lists only when some particle has moved
     more than skin / 2 since the last build, so every pair closer than h is in the lists until then;
     skin 0 rebuilds every step. `builds` counts the rebuilds."""
 
-    def __init__(self, support, skin, boundary=None):
+    def __init__(self, support, skin, boundary=None, mutual=True):
         self.support = float(support)
         self.skin = float(skin)
         self.boundary = boundary
+        self.mutual = mutual  # False: `fluid` holds each pair once (NeighbourList.find_forward)
         self.fluid = NeighbourList()
         self.wall = NeighbourList()  # stays empty without wall particles (the passes skip it)
         self.builds = 0
@@ -423,7 +465,8 @@ class NeighbourSearch:
         radius = (self.support + self.skin) * (1.0 + 1e-9)
         if radius > sorter.grid.cell_size * (1.0 + 1e-6):
             raise ValueError(f"neighbour radius {radius} m exceeds the grid cell {sorter.grid.cell_size} m")
-        self.fluid.find_mutual(state.position, sorter.sorted_cell, dims, sorter.cell_start, radius)
+        find = self.fluid.find_mutual if self.mutual else self.fluid.find_forward
+        find(state.position, sorter.sorted_cell, dims, sorter.cell_start, radius)
         b = self.boundary
         if b is not None and b.contributes:
             self.wall.find(state.position, sorter.sorted_cell, dims, b.position, b.cell_start, radius,

@@ -43,52 +43,61 @@ def gas_equation_of_state(density, rest_density, gas_constant, clamp_negative):
     return p
 
 
-@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def density_and_pressure(position, index, count, mass, h, rest_density, gas_constant, clamp_negative,
-                         density, pressure):
-    """rho_i = sum_j m_j W_poly6(x_i - x_j, h) (Müller 2003 eq. 3) over the neighbour list, plus the
-    particle itself; then the EOS."""
-    coefficient = kernels.poly6_coefficient(h)
-    h2 = h * h
-    own = kernels.poly6(0.0, h2, coefficient)
-    for i in nb.prange(position.shape[1]):
+# The passes read the forward list (grid.NeighbourList.find_forward: each pair once, in the row of its
+# lower slot) and add each pair's term into both particles, rows of even chunks in parallel and then
+# those of odd ones (grid.pair_chunks), which saves the transpose to full rows and half the pair
+# work. 50k tank, Zen 1, 2 cores: transpose 4.5 ms and the two passes 1.7 + 5.1 ms with full rows,
+# against 1.75 + 6.0 ms here (the scatter to j keeps the pair loop from vectorising).
+
+
+@nb.njit(inline="always", cache=True)
+def _poly6_rows(position, index, count, first, stop, h2, coefficient, total):
+    """total[i] and total[j] += W_poly6(x_i - x_j) for the pairs of rows first..stop-1."""
+    for i in range(first, stop):
         xi = position[0, i]
         yi = position[1, i]
         zi = position[2, i]
-        total = own
+        own = 0.0
         for k in range(count[i]):
             j = index[i, k]
             rx = xi - position[0, j]
             ry = yi - position[1, j]
             rz = zi - position[2, j]
-            total += kernels.poly6(rx * rx + ry * ry + rz * rz, h2, coefficient)
-        rho = mass * total
+            w = kernels.poly6(rx * rx + ry * ry + rz * rz, h2, coefficient)
+            own += w
+            total[j] += w
+        total[i] += own
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def density_and_pressure(position, index, count, chunks, mass, h, rest_density, gas_constant,
+                         clamp_negative, density, pressure):
+    """rho_i = sum_j m_j W_poly6(x_i - x_j, h) (Müller 2003 eq. 3) over the forward list (`chunks` its
+    `pair_chunks`), plus the particle itself; then the EOS."""
+    coefficient = kernels.poly6_coefficient(h)
+    h2 = h * h
+    n = position.shape[1]
+    own = kernels.poly6(0.0, h2, coefficient)
+    for i in nb.prange(n):
+        density[i] = own
+    for parity in range(2):
+        for half in nb.prange((chunks + 1 - parity) // 2):
+            t = 2 * half + parity
+            _poly6_rows(position, index, count, t * n // chunks, (t + 1) * n // chunks, h2,
+                        coefficient, density)
+    for i in nb.prange(n):
+        rho = mass * density[i]
         density[i] = rho
         pressure[i] = gas_equation_of_state(rho, rest_density, gas_constant, clamp_negative)
 
 
-@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def internal_accelerations(position, velocity, density, pressure, index, count, mass, h, viscosity,
-                           rest_density, pressure_enabled, viscosity_enabled, monaghan_pressure,
-                           acceleration):
-    """Pressure and viscous acceleration per particle (force per mass, m/s^2), over the neighbour list.
-
-    Pressure, Müller 2003 eq. (10) divided by rho_i:  -sum_j m_j (p_i + p_j)/(2 rho_i rho_j) grad W_spiky.
-    In the bulk sum_j m_j/rho_j grad W = 0, so this is grad p / (2 rho): a resting column holds
-    p = 2 rho g (H - z). With `monaghan_pressure` the form is Monaghan's (1992)
-    -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W, which is grad p / rho (hydrostatic p = rho g (H - z)).
-    Both are antisymmetric in i, j and conserve momentum.
-    Viscosity, eq. (14) divided by rho_i with mu = rho_0 nu:
-        rho_0 nu sum_j m_j (v_j - v_i)/(rho_i rho_j) lap W_visc,
-    which equals the seed's nu sum_j m_j (v_j - v_i)/rho_j lap W at rho_i = rho_0 and, being symmetric
-    in i and j, conserves momentum exactly."""
-    gradient_coefficient = kernels.spiky_gradient_coefficient(h)
-    laplacian_coefficient = kernels.viscosity_laplacian_coefficient(h)
-    # the switches become factors and a select, so that the pair loop has no branch and vectorises
-    # (50k tank, 2 cores, Zen 1, interleaved runs: 8.5-9.5 ms before, 4.9-5.8 after)
-    mu = rest_density * viscosity if viscosity_enabled else 0.0
-    pressure_factor = -mass if pressure_enabled else 0.0
-    for i in nb.prange(position.shape[1]):
+@nb.njit(inline="always", cache=True)
+def _force_rows(position, velocity, density, pressure, index, count, first, stop, mass, h, mu,
+                pressure_factor, monaghan_pressure, gradient_coefficient, laplacian_coefficient,
+                acceleration):
+    """acceleration[:, i] += a_ij and acceleration[:, j] -= a_ij for the pairs of rows first..stop-1
+    (equal masses: the pair's accelerations are opposite)."""
+    for i in range(first, stop):
         xi = position[0, i]
         yi = position[1, i]
         zi = position[2, i]
@@ -113,17 +122,54 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
                 (pi + pj) * 0.5 * inverse_rho_i * inverse_rho_j
             s = pressure_factor * pair * kernels.spiky_gradient_over_r(r, kernels.reciprocal(r), h,
                                                                      gradient_coefficient)
-            ax += s * rx
-            ay += s * ry
-            az += s * rz
-            s = mu * mass * inverse_rho_i * inverse_rho_j * kernels.viscosity_laplacian(
+            v = mu * mass * inverse_rho_i * inverse_rho_j * kernels.viscosity_laplacian(
                 r, h, laplacian_coefficient)
-            ax += s * (velocity[0, j] - vxi)
-            ay += s * (velocity[1, j] - vyi)
-            az += s * (velocity[2, j] - vzi)
-        acceleration[0, i] = ax
-        acceleration[1, i] = ay
-        acceleration[2, i] = az
+            fx = s * rx + v * (velocity[0, j] - vxi)
+            fy = s * ry + v * (velocity[1, j] - vyi)
+            fz = s * rz + v * (velocity[2, j] - vzi)
+            ax += fx
+            ay += fy
+            az += fz
+            acceleration[0, j] -= fx
+            acceleration[1, j] -= fy
+            acceleration[2, j] -= fz
+        acceleration[0, i] += ax
+        acceleration[1, i] += ay
+        acceleration[2, i] += az
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def internal_accelerations(position, velocity, density, pressure, index, count, chunks, mass, h,
+                           viscosity, rest_density, pressure_enabled, viscosity_enabled,
+                           monaghan_pressure, acceleration):
+    """Pressure and viscous acceleration per particle (force per mass, m/s^2), over the forward list
+    (`chunks` its `pair_chunks`).
+
+    Pressure, Müller 2003 eq. (10) divided by rho_i:  -sum_j m_j (p_i + p_j)/(2 rho_i rho_j) grad W_spiky.
+    In the bulk sum_j m_j/rho_j grad W = 0, so this is grad p / (2 rho): a resting column holds
+    p = 2 rho g (H - z). With `monaghan_pressure` the form is Monaghan's (1992)
+    -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W, which is grad p / rho (hydrostatic p = rho g (H - z)).
+    Both are antisymmetric in i, j and conserve momentum.
+    Viscosity, eq. (14) divided by rho_i with mu = rho_0 nu:
+        rho_0 nu sum_j m_j (v_j - v_i)/(rho_i rho_j) lap W_visc,
+    which equals the seed's nu sum_j m_j (v_j - v_i)/rho_j lap W at rho_i = rho_0 and, being symmetric
+    in i and j, conserves momentum exactly."""
+    gradient_coefficient = kernels.spiky_gradient_coefficient(h)
+    laplacian_coefficient = kernels.viscosity_laplacian_coefficient(h)
+    # the switches become factors and a select, so that the pair loop has no branch
+    mu = rest_density * viscosity if viscosity_enabled else 0.0
+    pressure_factor = -mass if pressure_enabled else 0.0
+    n = position.shape[1]
+    for i in nb.prange(n):
+        acceleration[0, i] = 0.0
+        acceleration[1, i] = 0.0
+        acceleration[2, i] = 0.0
+    for parity in range(2):
+        for half in nb.prange((chunks + 1 - parity) // 2):
+            t = 2 * half + parity
+            _force_rows(position, velocity, density, pressure, index, count, t * n // chunks,
+                        (t + 1) * n // chunks, mass, h, mu, pressure_factor, monaghan_pressure,
+                        gradient_coefficient, laplacian_coefficient, acceleration)
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -148,7 +194,8 @@ class Muller2003:
         self.parameters = parameters
         self.boundary = boundary  # the seed's wall rule (`CollisionBoundary`)
         self.neighbours = NeighbourSearch(parameters.effective_radius,
-                                          parameters.neighbour_skin * parameters.effective_radius)
+                                          parameters.neighbour_skin * parameters.effective_radius,
+                                          mutual=False)
 
     last_dt = None
 
@@ -174,13 +221,14 @@ class Muller2003:
         """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
         p = self.parameters
         found = self.neighbours.update(state).fluid
-        density_and_pressure(state.position, found.index, found.count, p.particle_mass,
+        density_and_pressure(state.position, found.index, found.count, found.chunks, p.particle_mass,
                              p.effective_radius, p.rest_density, p.gas_constant,
                              p.clamp_negative_pressure, state.density, state.pressure)
         internal_accelerations(state.position, state.velocity, state.density, state.pressure,
-                               found.index, found.count, p.particle_mass, p.effective_radius,
-                               p.viscosity, p.rest_density, p.pressure_enabled, p.viscosity_enabled,
-                               p.pressure_gradient == "monaghan", state.acceleration)
+                               found.index, found.count, found.chunks, p.particle_mass,
+                               p.effective_radius, p.viscosity, p.rest_density, p.pressure_enabled,
+                               p.viscosity_enabled, p.pressure_gradient == "monaghan",
+                               state.acceleration)
         if p.time_step_control is None:
             dt = p.time_step
         else:
