@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
-from sph_ros.core.solvers.muller2003 import density_and_pressure, internal_accelerations
+from sph_ros.core.solvers.muller2003 import (density_and_pressure, internal_accelerations,
+                                             pair_scratch)
 
 
 @pytest.mark.parametrize("monaghan", [False, True])
@@ -28,7 +29,7 @@ def test_pressure_and_viscosity_forces_sum_to_zero(monaghan):
     assert pressure.min() < 0 < pressure.max()  # both signs occur, so nothing cancels trivially
     internal_accelerations(position, velocity, density, pressure, found.index, found.count,
                            found.chunks, mass, h, 0.002, rest_density, True, True, monaghan,
-                           acceleration)
+                           acceleration, pair_scratch(found))
     force = mass * acceleration
     total = force.sum(axis=1)
     scale = np.abs(force).sum(axis=1)
@@ -60,7 +61,7 @@ def test_pair_passes_over_the_forward_list_equal_the_sums_over_all_pairs(monagha
                          gas_constant, False, density, pressure)
     internal_accelerations(position, velocity, density, pressure, found.index, found.count,
                            found.chunks, mass, h, viscosity, rest_density, True, True, monaghan,
-                           acceleration)
+                           acceleration, pair_scratch(found))
 
     x = position.T
     difference = x[:, None, :] - x[None, :, :]

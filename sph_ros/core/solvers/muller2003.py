@@ -47,7 +47,7 @@ def gas_equation_of_state(density, rest_density, gas_constant, clamp_negative):
 # lower slot) and add each pair's term into both particles, rows of even chunks in parallel and then
 # those of odd ones (grid.pair_chunks), which saves the transpose to full rows and half the pair
 # work. 50k tank, Zen 1, 2 cores: transpose 4.5 ms and the two passes 1.7 + 5.1 ms with full rows,
-# against 1.75 + 6.0 ms here (the scatter to j keeps the pair loop from vectorising).
+# against 1.75 + 5.8 ms here (the stores to j do not vectorise; the pair loop of the forces does).
 
 
 @nb.njit(inline="always", cache=True)
@@ -91,59 +91,13 @@ def density_and_pressure(position, index, count, chunks, mass, h, rest_density, 
         pressure[i] = gas_equation_of_state(rho, rest_density, gas_constant, clamp_negative)
 
 
-@nb.njit(inline="always", cache=True)
-def _force_rows(position, velocity, density, pressure, index, count, first, stop, mass, h, mu,
-                pressure_factor, monaghan_pressure, gradient_coefficient, laplacian_coefficient,
-                acceleration):
-    """acceleration[:, i] += a_ij and acceleration[:, j] -= a_ij for the pairs of rows first..stop-1
-    (equal masses: the pair's accelerations are opposite)."""
-    for i in range(first, stop):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
-        vxi = velocity[0, i]
-        vyi = velocity[1, i]
-        vzi = velocity[2, i]
-        inverse_rho_i = 1.0 / density[i]
-        pi = pressure[i]
-        reduced_i = pi * inverse_rho_i * inverse_rho_i
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
-        for k in range(count[i]):
-            j = index[i, k]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            r = math.sqrt(rx * rx + ry * ry + rz * rz)
-            inverse_rho_j = 1.0 / density[j]
-            pj = pressure[j]
-            pair = reduced_i + pj * inverse_rho_j * inverse_rho_j if monaghan_pressure else \
-                (pi + pj) * 0.5 * inverse_rho_i * inverse_rho_j
-            s = pressure_factor * pair * kernels.spiky_gradient_over_r(r, kernels.reciprocal(r), h,
-                                                                     gradient_coefficient)
-            v = mu * mass * inverse_rho_i * inverse_rho_j * kernels.viscosity_laplacian(
-                r, h, laplacian_coefficient)
-            fx = s * rx + v * (velocity[0, j] - vxi)
-            fy = s * ry + v * (velocity[1, j] - vyi)
-            fz = s * rz + v * (velocity[2, j] - vzi)
-            ax += fx
-            ay += fy
-            az += fz
-            acceleration[0, j] -= fx
-            acceleration[1, j] -= fy
-            acceleration[2, j] -= fz
-        acceleration[0, i] += ax
-        acceleration[1, i] += ay
-        acceleration[2, i] += az
-
-
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
 def internal_accelerations(position, velocity, density, pressure, index, count, chunks, mass, h,
                            viscosity, rest_density, pressure_enabled, viscosity_enabled,
-                           monaghan_pressure, acceleration):
+                           monaghan_pressure, acceleration, scratch):
     """Pressure and viscous acceleration per particle (force per mass, m/s^2), over the forward list
-    (`chunks` its `pair_chunks`).
+    (`chunks` its `pair_chunks`; `scratch` at least (chunks, 3, row width), `pair_scratch`): each
+    pair's a_ij is added to particle i and subtracted from j (equal masses).
 
     Pressure, Müller 2003 eq. (10) divided by rho_i:  -sum_j m_j (p_i + p_j)/(2 rho_i rho_j) grad W_spiky.
     In the bulk sum_j m_j/rho_j grad W = 0, so this is grad p / (2 rho): a resting column holds
@@ -167,9 +121,58 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
     for parity in range(2):
         for half in nb.prange((chunks + 1 - parity) // 2):
             t = 2 * half + parity
-            _force_rows(position, velocity, density, pressure, index, count, t * n // chunks,
-                        (t + 1) * n // chunks, mass, h, mu, pressure_factor, monaghan_pressure,
-                        gradient_coefficient, laplacian_coefficient, acceleration)
+            for i in range(t * n // chunks, (t + 1) * n // chunks):
+                xi = position[0, i]
+                yi = position[1, i]
+                zi = position[2, i]
+                vxi = velocity[0, i]
+                vyi = velocity[1, i]
+                vzi = velocity[2, i]
+                inverse_rho_i = 1.0 / density[i]
+                pi = pressure[i]
+                reduced_i = pi * inverse_rho_i * inverse_rho_i
+                # the pairs' a_ij into scratch first, in a loop the compiler vectorises (it cannot
+                # with the stores to j in it), then added to i and j (50k tank: 6.7 -> 5.8 ms)
+                for k in range(count[i]):
+                    j = index[i, k]
+                    rx = xi - position[0, j]
+                    ry = yi - position[1, j]
+                    rz = zi - position[2, j]
+                    r = math.sqrt(rx * rx + ry * ry + rz * rz)
+                    inverse_rho_j = 1.0 / density[j]
+                    pj = pressure[j]
+                    pair = reduced_i + pj * inverse_rho_j * inverse_rho_j if monaghan_pressure else \
+                        (pi + pj) * 0.5 * inverse_rho_i * inverse_rho_j
+                    s = pressure_factor * pair * kernels.spiky_gradient_over_r(
+                        r, kernels.reciprocal(r), h, gradient_coefficient)
+                    v = mu * mass * inverse_rho_i * inverse_rho_j * kernels.viscosity_laplacian(
+                        r, h, laplacian_coefficient)
+                    scratch[t, 0, k] = s * rx + v * (velocity[0, j] - vxi)
+                    scratch[t, 1, k] = s * ry + v * (velocity[1, j] - vyi)
+                    scratch[t, 2, k] = s * rz + v * (velocity[2, j] - vzi)
+                ax = 0.0
+                ay = 0.0
+                az = 0.0
+                for k in range(count[i]):
+                    j = index[i, k]
+                    ax += scratch[t, 0, k]
+                    ay += scratch[t, 1, k]
+                    az += scratch[t, 2, k]
+                    acceleration[0, j] -= scratch[t, 0, k]
+                    acceleration[1, j] -= scratch[t, 1, k]
+                    acceleration[2, j] -= scratch[t, 2, k]
+                acceleration[0, i] += ax
+                acceleration[1, i] += ay
+                acceleration[2, i] += az
+
+
+def pair_scratch(found, scratch=None):
+    """`scratch` if it holds (found.chunks, 3, found.width) for `internal_accelerations`, else a new
+    array of that shape."""
+    shape = (found.chunks, 3, found.width)
+    if scratch is None or any(have < need for have, need in zip(scratch.shape, shape)):
+        return np.empty(shape)
+    return scratch
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -198,6 +201,7 @@ class Muller2003:
                                           mutual=False)
 
     last_dt = None
+    _scratch = None
 
     def reset(self):
         """Forget the run so far (a new state follows): the next step starts as the first did."""
@@ -221,6 +225,7 @@ class Muller2003:
         """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
         p = self.parameters
         found = self.neighbours.update(state).fluid
+        self._scratch = pair_scratch(found, self._scratch)
         density_and_pressure(state.position, found.index, found.count, found.chunks, p.particle_mass,
                              p.effective_radius, p.rest_density, p.gas_constant,
                              p.clamp_negative_pressure, state.density, state.pressure)
@@ -228,7 +233,7 @@ class Muller2003:
                                found.index, found.count, found.chunks, p.particle_mass,
                                p.effective_radius, p.viscosity, p.rest_density, p.pressure_enabled,
                                p.viscosity_enabled, p.pressure_gradient == "monaghan",
-                               state.acceleration)
+                               state.acceleration, self._scratch)
         if p.time_step_control is None:
             dt = p.time_step
         else:
