@@ -289,7 +289,10 @@ def transpose_forward(forward, forward_count, cell, cell_start, dims, chunks, in
     The rows are split into `chunks` contiguous ranges written in parallel; the sources of a range
     starting at slot J0 all lie at or after the first slot of cell (cell[J0] - 1 - nx - nx ny), the
     farthest back a forward row reaches, so each range scans only those sources, in ascending order:
-    the result does not depend on the chunks."""
+    the result does not depend on the chunks. Forward rows ascend, so a source before the range
+    reads only its entries from J0 on (found from its end), and one in the range stops at the
+    range's end (`splash_dam_break` at t = 0.9 s, 2 chunks: 0.50 -> 0.31 ms, the second range's
+    sources reaching back a third of the particles; the tank 0.96 -> 0.92)."""
     n = forward_count.shape[0]
     last = index.shape[1] - 1
     reach = 1 + dims[0] + dims[0] * dims[1]
@@ -299,12 +302,22 @@ def transpose_forward(forward, forward_count, cell, cell_start, dims, chunks, in
         if first >= stop:
             continue
         count[first:stop] = 0
-        for i in range(cell_start[max(cell[first] - reach, 0)], stop):
-            for k in range(forward_count[i]):
+        for i in range(cell_start[max(cell[first] - reach, 0)], first):
+            k = forward_count[i]
+            while k > 0 and forward[i, k - 1] >= first:
+                k -= 1
+            for k in range(k, forward_count[i]):
                 j = forward[i, k]
-                if first <= j < stop:
+                if j < stop:
                     index[j, min(count[j], last)] = i
                     count[j] += 1
+        for i in range(first, stop):
+            for k in range(forward_count[i]):
+                j = forward[i, k]
+                if j >= stop:
+                    break
+                index[j, min(count[j], last)] = i
+                count[j] += 1
     for i in nb.prange(n):
         base = count[i]
         for k in range(forward_count[i]):
