@@ -203,8 +203,9 @@ def test_flood_fill_six_connected():
 def test_glass_distance_field_interior(glass):
     vertices, faces = _arrays(glass)
     field = geometry.container_distance_field(vertices, faces, 0.002, "outside", headroom=0.06)
-    assert field.phi.flags.c_contiguous and field.phi.dtype == np.float64
+    assert field.phi.flags.f_contiguous and field.phi.dtype == np.float64  # x fastest
     assert field.inside.dtype == np.uint8 and field.inside.shape == field.phi.shape
+    assert field.inside.flags.f_contiguous
     assert field.dims == field.phi.shape
     np.testing.assert_allclose(field.upper, field.origin + (np.array(field.dims) - 1) * 0.002)
     assert np.all(field.upper >= glass.bounds[1] + [0.004, 0.004, 0.064] - 1e-12)
