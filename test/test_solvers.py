@@ -272,41 +272,46 @@ def test_dfsph_density_solve_converges_on_a_falling_column():
     assert state.pressure[state.position[2] < 0.01].mean() > 0
 
 
-def test_dfsph_divergence_warm_start_only_where_the_velocities_do_not_expand():
-    """The divergence-free solve's warm start (dfsph.DIVERGENCE_WARM_START_COMPRESSED_ONLY): the
-    column's upper half moving down onto its lower half, the lower half moving apart, and every
-    particle carrying the last step's stiffness 1: only the particles that the velocities expand by
-    at most the tolerance (dt D(rho/rho_0)/Dt > -tolerance) and that have the free surface's
-    neighbour count keep WARM_START_SHARE of it; the others start from 0. Without the mask, all of
-    them keep it."""
+def test_dfsph_warm_start_only_where_the_particle_moves_little_in_the_step():
+    """Both solves' warm start (dfsph.WARM_START_MAX_MOVE): with speeds spread over the column and
+    every particle carrying the last step's stiffness 1, the particles that move less than
+    WARM_START_MAX_MOVE h in the step keep WARM_START_SHARE of it and the others start from 0; the
+    solver passes that limit as a speed, WARM_START_MAX_MOVE h / dt."""
     from sph_ros.core.solvers import dfsph
     sim = Simulation.from_scene("hydrostatic", {"solver": "dfsph", "particle_spacing": 0.01})
     solver, state = sim.solver, sim.raw_state
     solver._allocate(state)
     solver.neighbours.update(state)
     solver.density_and_factor(state)
-    z = state.position[2]
-    middle = 0.5 * (z.min() + z.max())
-    velocity = np.zeros_like(state.velocity)
-    velocity[2] = np.where(z > middle, -0.1, 0.02 * (z - middle) / (z.max() - z.min()))
     found, p = solver.neighbours, solver.parameters
-    rate = np.zeros(state.count)
-    passes.dfsph_density_rate(velocity, found.fluid.index, found.fluid.count, solver.pair_gradient,
-                              solver.wall_gradient, solver.boundary.contributes, rate)
-    dt, tolerance = 0.002, 1e-4
-    warm = (dt * rate > -tolerance) & (solver.neighbour_count >= solver.min_neighbours)
-    assert 0.1 * state.count < warm.sum() < 0.9 * state.count
-    assert np.any((dt * rate <= 0.0) & warm) and np.any(dt * rate <= -tolerance)  # the margin acts
-    for masked in (True, False):
+    dt = 0.0025
+    limit = dfsph.WARM_START_MAX_MOVE * p.support / dt
+    rng = np.random.default_rng(4)
+    velocity = rng.normal(size=state.velocity.shape)
+    velocity *= rng.uniform(0.0, 2.0 * limit, size=state.count) / np.linalg.norm(velocity, axis=0)
+    slow = np.linalg.norm(velocity, axis=0) < limit
+    assert 0.3 * state.count < slow.sum() < 0.7 * state.count
+    captured = {}
+    original = passes.dfsph_jacobi
+
+    def spy(*arguments):
+        captured.update(share=arguments[21], limit=arguments[22])
+        return original(*arguments)
+    passes.dfsph_jacobi = spy
+    try:
+        solver._jacobi(state, dt, 2.0, True, 1e-4, 0, dfsph.WARM_START_SHARE, np.inf, 1)
+    finally:
+        passes.dfsph_jacobi = original
+    assert captured == {"share": dfsph.WARM_START_SHARE, "limit": pytest.approx(limit)}
+    for divergence in (True, False):
         total = np.ones(state.count)
         passes.dfsph_jacobi(
-            True, velocity.copy(), state.density, solver.factor, solver.neighbour_count,
+            divergence, velocity.copy(), state.density, solver.factor, solver.neighbour_count,
             solver.min_neighbours, total, solver.stiffness, solver.rate, solver.error,
             found.fluid.index, found.fluid.count, solver.pair_gradient, solver.wall_gradient,
-            solver.boundary.contributes, 2.0, p.rest_density, dt, tolerance, 0, 0,
-            dfsph.WARM_START_SHARE, masked, np.inf, 1, 0.0, np.zeros(state.count))
-        expected = np.where(warm | (not masked), dfsph.WARM_START_SHARE, 0.0)
-        np.testing.assert_array_equal(total, expected)
+            solver.boundary.contributes, 2.0, p.rest_density, dt, 1e-4, 0, 0,
+            dfsph.WARM_START_SHARE, limit, np.inf, 1, 0.0, np.zeros(state.count))
+        np.testing.assert_array_equal(total, np.where(slow, dfsph.WARM_START_SHARE, 0.0))
 
 
 def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
@@ -341,7 +346,7 @@ def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
             found.fluid.index, found.fluid.count, solver.pair_gradient, solver.wall_gradient,
             solver.boundary.contributes, captured["wall_factor"], p.rest_density, captured["dt"],
             p.density_tolerance, p.min_iterations, p.max_iterations, dfsph.WARM_START_SHARE,
-            False, 1e9, 10**9, rho, np.zeros(state.count))
+            np.inf, 1e9, 10**9, rho, np.zeros(state.count))
         rate = np.zeros(state.count)
         passes.dfsph_density_rate(velocity, found.fluid.index, found.fluid.count,
                                   solver.pair_gradient, solver.wall_gradient,
@@ -537,11 +542,13 @@ def test_divergence_solve_has_its_own_minimum():
 
 
 def test_a_blown_up_run_stops_with_the_reason():
-    """The tank with 10 ms steps and a 0.5% density tolerance blows up within a few steps (measured:
-    0.5 -> 250 m/s in 4 steps); the step that leaves a particle faster than speed_of_sound raises
-    SimulationUnstable naming the speed, the bound and the keys to change, instead of running on
-    at ever smaller steps."""
-    sim = Simulation.from_scene("tank", {"time_step_max": 0.01, "dfsph.density_tolerance": 0.005})
+    """The tank with steps up to 10 ms under the force condition at its largest (force_factor 1,
+    sqrt(h / g) = 45 ms) and a 0.5% density tolerance blows up within a few steps (measured: 0.6 ->
+    24 m/s from the fourth step to the sixth); the step that leaves a particle faster than
+    speed_of_sound raises SimulationUnstable naming the speed, the bound and the keys to change,
+    instead of running on at ever smaller steps."""
+    sim = Simulation.from_scene("tank", {"time_step_max": 0.01, "force_factor": 1.0,
+                                         "dfsph.density_tolerance": 0.005})
     limit = sim.scene.config["speed_of_sound"]
     with pytest.raises(SimulationUnstable, match="speed_of_sound") as raised:
         for _ in range(50):

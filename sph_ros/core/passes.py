@@ -452,15 +452,14 @@ def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighb
 def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
                  rate, error, index, count, gradient, wall_gradient, use_boundary, wall_factor,
                  rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
-                 warm_compressed_only, diverged_ratio, growing_limit, chebyshev, last_applied):
+                 warm_speed_limit, diverged_ratio, growing_limit, chebyshev, last_applied):
     """One DFSPH solve's Jacobi iterations, all in compiled code (a Python loop between the parallel
     passes let the OpenMP threads fall asleep between them): the divergence-free solve
     (`divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or the
     constant-density solve (the average predicted compression, `dfsph_density_stiffness`). Starts
-    from `warm_share` x the last step's `total` stiffness (0: from zero; with `warm_compressed_only`,
-    for the divergence-free solve, only where the velocities before it do not expand the particle by
-    more than `tolerance` and it has `min_neighbours`: `dfsph.DIVERGENCE_WARM_START_COMPRESSED_ONLY`),
-    iterates while the error
+    from `warm_share` x the last step's `total` stiffness (0: from zero) at the particles slower than
+    `warm_speed_limit` (m/s; `dfsph.WARM_START_MAX_MOVE`), from zero at the others, iterates while the
+    error
     exceeds `tolerance` or fewer than `min_iterations` were made, at most `max_iterations`, and stops
     early (diverged) when the error exceeds `diverged_ratio` x max(its first value, tolerance) or
     has grown `growing_limit` iterations in a row. `total` ends as the stiffness applied.
@@ -471,14 +470,10 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
     omega_k = 4 / (4 - rho^2 omega_(k-1)); both parts are >= 0, so the solve still only adds
     stiffness. `last_applied` (N) is scratch. Returns (iterations, error)."""
     if warm_share > 0.0:
-        if warm_compressed_only:  # the rates of the velocities before the warm start
-            _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours,
-                           stiffness, rate, error, index, count, gradient, wall_gradient,
-                           use_boundary, rest_density, dt)
+        limit2 = warm_speed_limit * warm_speed_limit
         for i in range(total.shape[0]):
-            warm = not warm_compressed_only or (dt * rate[i] > -tolerance
-                                                 and neighbours[i] >= min_neighbours)
-            stiffness[i] = warm_share * total[i] if warm else 0.0
+            speed2 = velocity[0, i] ** 2 + velocity[1, i] ** 2 + velocity[2, i] ** 2
+            stiffness[i] = warm_share * total[i] if speed2 < limit2 else 0.0
             total[i] = 0.0
         dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
                               use_boundary, wall_factor, dt)

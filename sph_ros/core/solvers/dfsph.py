@@ -18,18 +18,19 @@ from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted
 # start can over-push, and since the solves only ever add compression-relieving stiffness, nothing
 # would take the excess back.
 WARM_START_SHARE = 0.5
-# The divergence-free solve warm-starts only the particles that the velocities before it do not move
-# apart by more than its tolerance (dt D(rho/rho_0)/Dt > -tolerance) and that have their
-# FREE_SURFACE_NEIGHBOURS: a particle at the free surface or one moving apart gets no stiffness of its
-# own from the last step (SPlisHSPlasH's TimeStepDFSPH::divergenceSolve warm-starts only where the flow
-# compresses). Measured on `splash_dam_break` (1 simulated s): a side jet that the last step's
-# stiffness kept kicking up the back corner rose at 7.7 m/s instead of 8.6-9.3, and the velocity CFL
-# took 293-296 steps instead of 344 (SPlisHSPlasH: 273). With SPlisHSPlasH's rule (compressed only)
-# the 10-layer hydrostatic column's bottom pressure was off by 1.5-2.7% (6 starts perturbed by
-# 1e-12 m) against 1.2-1.9% unmasked; with the tolerance's margin, 1.1-1.9%. Not in the constant-
-# density solve: on the resting tank the particles below the surface then flicker in and out of the
-# warm start, and it never settled (kinetic energy 2-4e-2 J against 1.7e-4 J after 2 s).
-DIVERGENCE_WARM_START_COMPRESSED_ONLY = True
+# Both solves warm-start only the particles that move less than WARM_START_MAX_MOVE x h in the step
+# (|v_i| dt, at the velocities the solve starts from): the last step's stiffness is a guess of this
+# step's where a particle's neighbourhood has barely changed, and the others start from zero (the
+# velocity CFL lets the fastest particle move cfl_factor x h). Measured on `splash_dam_break` (first
+# simulated second, six starts perturbed by 1e-12 m): 272-283 steps (SPlisHSPlasH: 273) against
+# 292-329 with the rule before (divergence-free solve only, where its velocities did not expand a
+# particle by more than the tolerance: a side jet that the last step's stiffness kept kicking up the
+# back corner), and at 0.1 h 273-306; real-time factor 0.552 against 0.504 (3 interleaved runs), the
+# rule before having cost a pass of its own. Resting scenes are untouched: the tank's 14.8
+# iterations per step, and the 10-layer hydrostatic column's bottom pressure (10 starts: 1.0-1.9%,
+# mean 1.41%, against 0.9-2.0%, mean 1.27%). Without the divergence-free solve's warm start the
+# column was off by 1.9% on average (14 starts; 1.2% with it).
+WARM_START_MAX_MOVE = 0.05
 # When the constant-density solve fails (see `DFSPH.density_solve`), the next steps are cut to
 # STEP_CUT of the step and grow back by STEP_RECOVERY per good step. Measured: in the a/48 dam break
 # (48 layers) the mirrored-wall solve diverged in the third step, and its uncorrected compression shot
@@ -295,12 +296,12 @@ class DFSPH:
         p = self.parameters
         share = WARM_START_SHARE if p.warm_start and warm else 0.0
         self.density_iterations, self.density_error = self._jacobi(
-            state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share,
-            False, DIVERGED, GROWING, CHEBYSHEV_RHO)
+            state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share, DIVERGED,
+            GROWING, CHEBYSHEV_RHO)
         return self.density_error <= p.density_tolerance
 
     def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
-                compressed_only, diverged_ratio, growing_limit, chebyshev=0.0):
+                diverged_ratio, growing_limit, chebyshev=0.0):
         """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients:
         (iterations, final error)."""
         p, found = self.parameters, self.neighbours
@@ -310,8 +311,8 @@ class DFSPH:
             self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
             found.fluid.count, self.pair_gradient, self.wall_gradient,
             self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
-            p.max_iterations, share, compressed_only, diverged_ratio, growing_limit, chebyshev,
-            self._last_applied)
+            p.max_iterations, share, WARM_START_MAX_MOVE * p.support / dt, diverged_ratio,
+            growing_limit, chebyshev, self._last_applied)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
@@ -320,4 +321,4 @@ class DFSPH:
         share = WARM_START_SHARE if p.warm_start else 0.0
         self.divergence_iterations, self.divergence_error = self._jacobi(
             state, dt, self.wall_factor, True, p.divergence_tolerance, p.min_divergence_iterations,
-            share, DIVERGENCE_WARM_START_COMPRESSED_ONLY, np.inf, p.max_iterations + 1)
+            share, np.inf, p.max_iterations + 1)
