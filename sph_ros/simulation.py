@@ -180,7 +180,8 @@ class Simulation:
         default): such a run has blown up, and its CFL step would shrink towards zero instead of
         ending. Measured: the tank with time_step_max 0.01 and dfsph.density_tolerance 0.005 went
         from 0.5 to 250 m/s within 4 steps, then ran on at 1e-5 s steps while its neighbour lists
-        grew.
+        grew (with the warm start of `dfsph.WARM_START_MAX_MOVE` that tank stays calm; force_factor 1
+        as well takes it to 24 m/s in 6 steps).
 
         Particles that end the step off the container's interior (over its rim, off the distance
         field's grid, or through a wall: the guard's `outside`) are removed from the run and counted in
