@@ -458,11 +458,10 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
     (`divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or the
     constant-density solve (the average predicted compression, `dfsph_density_stiffness`). Starts
     from `warm_share` x the last step's `total` stiffness (0: from zero) at the particles slower than
-    `warm_speed_limit` (m/s; `dfsph.WARM_START_MAX_MOVE`), from zero at the others, iterates while the
-    error
-    exceeds `tolerance` or fewer than `min_iterations` were made, at most `max_iterations`, and stops
-    early (diverged) when the error exceeds `diverged_ratio` x max(its first value, tolerance) or
-    has grown `growing_limit` iterations in a row. `total` ends as the stiffness applied.
+    `warm_speed_limit` (m/s; `dfsph.WARM_START_MAX_MOVE`), from zero at the others, iterates while
+    the error exceeds `tolerance` or fewer than `min_iterations` were made, at most
+    `max_iterations`, and stops early (diverged) when the error exceeds `diverged_ratio` x max(its
+    first value, tolerance) or has grown `growing_limit` iterations in a row. `total` ends as the stiffness applied.
     `chebyshev` > 0: Chebyshev acceleration with that spectral-radius estimate rho (Golub & Varga
     1961; Wang 2015, "A Chebyshev semi-iterative approach for accelerating projective and
     position-based dynamics", SIGGRAPH Asia): iteration k applies omega_k kappa + (omega_k - 1) x the

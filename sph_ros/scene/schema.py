@@ -408,7 +408,8 @@ _ALL = (
     Key("dfsph.divergence_solver", "bool", True,
         description="Run the divergence-free solve (off: constant-density solve only)."),
     Key("dfsph.warm_start", "bool", True,
-        description="Start each solve from the previous step's pressure (fewer iterations)."),
+        description="Start each solve from half the previous step's pressure (fewer iterations), "
+                    "at the particles that move less than 0.05 h in the step."),
     Key("dfsph.relaxation", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, maximum=1.0,
         default_text="1 at the default support; less for wider ones",
         description="Relaxation omega of both solves' Jacobi updates. By default the largest that "
