@@ -14,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -332,3 +333,23 @@ class SimProbe(RosProbe):
         response = self.call(GetParameters, f"/{node_name}/get_parameters",
                              GetParameters.Request(names=list(names)))
         return [parameter_value_to_python(v) for v in response.values]
+
+
+def jittered_cloud(side=15, n=None, spacing=0.01, jitter=0.2, seed=3, cell_factor=1.0):
+    """A cubic lattice of side^3 points (the first n), each moved by a normal jitter x spacing, sorted
+    by the cells of a grid of cell_factor x h (h = 2 spacings), with normal velocities (sigma 0.5 m/s):
+    (position (3, n), velocity (3, n), sorter, grid, h), SI units."""
+    from sph_ros.core.grid import CellSorter, NeighbourGrid
+
+    rng = np.random.default_rng(seed)
+    lattice = np.stack(np.meshgrid(*[np.arange(side) * spacing] * 3, indexing="ij"), -1).reshape(-1, 3)
+    lattice = lattice[:n] if n is not None else lattice
+    points = lattice + rng.normal(0, jitter * spacing, size=lattice.shape)
+    h = 2 * spacing
+    grid = NeighbourGrid.covering(points.min(0), points.max(0), cell_factor * h)
+    sorter = CellSorter(grid, len(points))
+    position = np.ascontiguousarray(points.T)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, len(points))))
+    return position, velocity, sorter, grid, h

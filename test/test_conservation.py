@@ -2,24 +2,17 @@
 import numpy as np
 import pytest
 
-from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
+from conftest import jittered_cloud
+from sph_ros.core.grid import NeighbourList
 from sph_ros.core.solvers.muller2003 import (density_and_pressure, internal_accelerations,
                                              pair_scratch)
 
 
 @pytest.mark.parametrize("monaghan", [False, True])
 def test_pressure_and_viscosity_forces_sum_to_zero(monaghan):
-    rng = np.random.default_rng(3)
     n, spacing = 3000, 0.01
-    h, mass, rest_density = 2 * spacing, 1000 * spacing**3, 1000.0
-    lattice = np.stack(np.meshgrid(*[np.arange(15) * spacing] * 3, indexing="ij"), -1).reshape(-1, 3)[:n]
-    points = lattice + rng.normal(0, 0.2 * spacing, size=lattice.shape)
-    grid = NeighbourGrid.covering(points.min(0), points.max(0), 1.2 * h)
-    sorter = CellSorter(grid, n)
-    position = np.ascontiguousarray(points.T)
-    sorter.sort(position)
-    position = np.ascontiguousarray(position[:, sorter.order])
-    velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, n)))
+    position, velocity, sorter, grid, h = jittered_cloud(n=n, spacing=spacing, cell_factor=1.2)
+    mass, rest_density = 1000 * spacing**3, 1000.0
     density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
     # lists reaching beyond h (a Verlet skin), which the passes must cut at h
     found = NeighbourList().find_forward(position, sorter.sorted_cell, grid.dims, sorter.cell_start,
@@ -42,18 +35,10 @@ def test_pair_passes_over_the_forward_list_equal_the_sums_over_all_pairs(monagha
     """The seed model's passes add each pair of the forward list into both particles, chunk by chunk
     (grid.pair_chunks): density and accelerations equal Müller 2003 eqs. (3), (10)/(Monaghan) and
     (14) summed directly over every pair closer than h."""
-    rng = np.random.default_rng(11)
     spacing = 0.01
-    h, mass, rest_density, gas_constant, viscosity = 2 * spacing, 1000 * spacing**3, 1000.0, 50.0, 0.002
-    lattice = np.stack(np.meshgrid(*[np.arange(16) * spacing] * 3, indexing="ij"), -1).reshape(-1, 3)
-    points = lattice + rng.normal(0, 0.15 * spacing, size=lattice.shape)
-    n = len(points)
-    grid = NeighbourGrid.covering(points.min(0), points.max(0), h)
-    sorter = CellSorter(grid, n)
-    position = np.ascontiguousarray(points.T)
-    sorter.sort(position)
-    position = np.ascontiguousarray(position[:, sorter.order])
-    velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, n)))
+    position, velocity, sorter, grid, h = jittered_cloud(side=16, spacing=spacing, jitter=0.15, seed=11)
+    n = position.shape[1]
+    mass, rest_density, gas_constant, viscosity = 1000 * spacing**3, 1000.0, 50.0, 0.002
     found = NeighbourList().find_forward(position, sorter.sorted_cell, grid.dims, sorter.cell_start, h)
     assert found.chunks >= 4  # several chunks, so that pairs cross from one chunk into the next
     density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import jittered_cloud
 from sph_ros.core import kernels, passes, terms
 from sph_ros.core.boundary import akinci_volumes, collide
 from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
@@ -174,20 +175,6 @@ def test_akinci_volume_of_a_flat_layer():
     assert volume[centre] == pytest.approx(expected, rel=1e-9)
 
 
-def _random_cloud(n=3000, spacing=0.01, seed=3):
-    rng = np.random.default_rng(seed)
-    lattice = np.stack(np.meshgrid(*[np.arange(15) * spacing] * 3, indexing="ij"), -1).reshape(-1, 3)[:n]
-    points = lattice + rng.normal(0, 0.2 * spacing, size=lattice.shape)
-    h = 2 * spacing
-    grid = NeighbourGrid.covering(points.min(0), points.max(0), h)
-    sorter = CellSorter(grid, n)
-    position = np.ascontiguousarray(points.T)
-    sorter.sort(position)
-    position = np.ascontiguousarray(position[:, sorter.order])
-    velocity = np.ascontiguousarray(rng.normal(0, 0.5, size=(3, n)))
-    return position, velocity, sorter, grid, h
-
-
 def test_passes_compiled_per_kernel_evaluate_that_kernel():
     """`kernels.per_kernel`: each kernel's density summation, called in turn in one process (so that
     a compiled or cached pass shared between kernels would show), gives the centre of a rest lattice
@@ -220,7 +207,7 @@ def test_passes_compiled_per_kernel_evaluate_that_kernel():
 def test_wcsph_forces_conserve_momentum(kind):
     """Pressure (Monaghan's symmetric form), laminar and artificial viscosity: with no walls the
     internal forces sum to zero to round-off."""
-    position, velocity, sorter, grid, h = _random_cloud()
+    position, velocity, sorter, grid, h = jittered_cloud(n=3000)
     n = position.shape[1]
     mass, rho0 = 1000 * 0.01**3, 1000.0
     density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
