@@ -186,7 +186,7 @@ class Simulation:
         Particles that end the step off the container's interior (over its rim, off the distance
         field's grid, or through a wall: the guard's `outside`) are removed from the run and counted in
         `spilled_count`: the field models nothing out there, and spilled fluid that piled up in the
-        field's margin beside the walls blew the run up (measured: the tank shaken sideways at 3
+        field's margin beside the walls blew the run up (measured: the 15 cm tank shaken sideways at 3
         m/s^2 and 1 Hz spilled 885 particles by t = 1.45 s and blew up at 1.8 s). A particle still
         in wall material stays: the guard's projection can leave one there at a corner, where the
         trilinear field is inexact (the seed model's tank: 0.7 mm deep at its 4 floor corners),

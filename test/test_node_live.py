@@ -116,7 +116,7 @@ def test_clouds_decode_with_the_declared_layout(probe):
     assert cloud.point_step == 32 and cloud.height == 1 and not cloud.is_bigendian
     assert cloud.row_step == 32 * cloud.width and len(cloud.data) == cloud.row_step
     values = probe.wait_diagnostics()
-    assert cloud.width == int(values["particles"]) > 1000
+    assert cloud.width == int(values["particles"]) >= 1000
     p = unpack_particles(cloud)
     assert cloud.is_dense and np.isfinite(p.view("<f4")).all()
     assert np.all(p["density"] > 0.0)

@@ -19,7 +19,7 @@ def test_make_run_starts_sim_node(tmp_path):
             t, cloud = probe.wait_cloud(timeout=300, what="a cloud from `make run`")
         except AssertionError:
             raise AssertionError(process.output())
-        assert cloud.width > 1000 and cloud.header.frame_id == "container"
+        assert cloud.width >= 1000 and cloud.header.frame_id == "container"
         assert "sim_node --ros-args -p scene:=tank" in process.output()
         os.killpg(process.proc.pid, signal.SIGINT)
         process.wait(30)

@@ -93,7 +93,7 @@ def test_snapshots_hold_time_and_arrays_of_the_same_step(run):
     shots = [snapshot(runner, rec) for _ in range(3)]
     for s in shots:
         assert s.time_ns == round(s.time * 1e9)
-        assert s.position.shape == (1600, 3) and s.density.shape == (1600,)
+        assert s.position.shape == (1000, 3) and s.density.shape == (1000,)
     steps = [s.step_count for s in shots]
     assert steps == sorted(steps)
 
@@ -124,8 +124,11 @@ def test_snapshots_are_paced_by_the_snapshot_period_and_follow_its_changes():
     with rec.lock:
         counts = [s.step_count for s in rec.snapshots]
     assert counts[:8] == [math.ceil(k * 10.5 - 1e-6) for k in range(8)]
+    # the change lands between two steps the solver chooses: old gaps (10, 11), maybe one shorter
+    # gap at the change, then only the new period's
     gaps = np.diff(counts[8:quiet])
-    assert len(gaps) > 10 and set(gaps[2:]) == {4}, gaps
+    fours = np.flatnonzero(gaps == 4)
+    assert len(fours) >= 5 and np.all(gaps[fours[0]:] == 4) and np.all(gaps[:fours[0]] <= 11), gaps
     with pytest.raises(ValueError, match="snapshot period"):
         runner.set_snapshot_period(-1.0)
 
@@ -139,7 +142,7 @@ def test_statistics_report_the_state():
     try:
         stats = wait_for(lambda: (s := runner.statistics())["steps_per_second"] > 0 and s,
                          what="a statistics window")
-        assert stats["achieved_real_time_factor"] > 0 and stats["particles"] == 1600
+        assert stats["achieved_real_time_factor"] > 0 and stats["particles"] == 1000
         assert stats["dt"] == 0.001 and stats["error"] is None
     finally:
         assert runner.stop(5.0)

@@ -6,6 +6,7 @@ import numba
 import numpy as np
 import pytest
 
+from sph_ros.bench.speed import DEEP_TANK_FLUID
 from sph_ros.simulation import Simulation
 
 G = 9.81
@@ -47,9 +48,11 @@ def settle(overrides, settle_s=3.0, average_s=1.0, samples=20):
 
 
 # The tank with the seed's model (muller2003, no wall particles), weakly compressible at C = 50
-# m^2/s^2, Monaghan's pressure form so that the published pressure is hydrostatic
+# m^2/s^2, Monaghan's pressure form so that the published pressure is hydrostatic; 15 cm of water
+# (the default's 10 cm leave its pressure fit, 2 h from the floor and the surface, no particles)
 SEED_MODEL_TANK = {"solver": "muller2003", "gas_constant": 50.0, "viscosity": 0.002,
-                   "time_step": 0.001, "pressure_gradient": "monaghan"}
+                   "time_step": 0.001, "pressure_gradient": "monaghan",
+                   "fluid": DEEP_TANK_FLUID}
 
 
 @pytest.fixture(scope="module")
@@ -80,15 +83,15 @@ def test_default_tank_settles(settled_tank):
     d = sim.diagnostics
     state = sim.state
     speed = np.linalg.norm(state.velocity, axis=1)
-    depth = 0.15
-    # at rest: typical speed well below the gravity-wave speed sqrt(g H) = 1.2 m/s
+    depth = 0.1
+    # at rest: typical speed well below the gravity-wave speed sqrt(g H) = 1.0 m/s
     assert np.percentile(speed, 99) < 0.05 * math.sqrt(G * depth)
     assert d["outside_count"] == 0
     assert d["nonfinite_count"] == 0
     # mass: particle count times mass unchanged
     assert sim.particle_count == len(start.position)
-    # 12 kg of water: the cubic spline's mass is rho_0 / lattice sum, 2.8e-5 above rho_0 s^3
-    assert sim.particle_count * sim.scene.config["particle_mass"] == pytest.approx(12.0, rel=1e-4)
+    # 8 kg of water: the cubic spline's mass is rho_0 / lattice sum, 2.8e-5 above rho_0 s^3
+    assert sim.particle_count * sim.scene.config["particle_mass"] == pytest.approx(8.0, rel=1e-4)
 
 
 def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):

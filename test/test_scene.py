@@ -60,16 +60,16 @@ def test_preset_builds_with_particles_inside(name, scenes):
     assert np.all(field.upper >= hi + 2 * c + [0, 0, scene.config["container"]["headroom"]] - 1e-12)
 
 
-@pytest.mark.parametrize("name, count", [("tank", 12000), ("dam_break", 16 * 4 * 16),
+@pytest.mark.parametrize("name, count", [("tank", 8000), ("dam_break", 16 * 4 * 16),
                                          ("l_tank", 1500)])
 def test_preset_particle_counts(name, count, scenes):
     assert scenes[name].positions.shape == (count, 3)
 
 
-def test_tank_fills_the_floor_half_full(scenes):
+def test_tank_fills_the_floor_a_third_full(scenes):
     p = scenes["tank"].positions
     np.testing.assert_allclose(p.min(axis=0), [-0.195, -0.095, 0.005], atol=1e-12)
-    np.testing.assert_allclose(p.max(axis=0), [0.195, 0.095, 0.145], atol=1e-12)
+    np.testing.assert_allclose(p.max(axis=0), [0.195, 0.095, 0.095], atol=1e-12)
     # rho_0 / (the cubic spline's lattice sum), 2.8e-5 above rho_0 s^3
     assert scenes["tank"].config["particle_mass"] == pytest.approx(1000 * 0.01 ** 3, rel=1e-4)
     assert scenes["tank"].config["effective_radius"] == pytest.approx(0.02)

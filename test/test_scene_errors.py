@@ -208,10 +208,10 @@ def test_fluid_region_outside_the_container(tmp_path):
 def test_too_many_particles(tmp_path):
     _, message = _error(tmp_path, _tank(max_particles=5000))
     assert "key 'max_particles'" in message
-    assert "makes 12,000 particles, more than max_particles = 5,000" in message
+    assert "makes 8,000 particles, more than max_particles = 5,000" in message
     # far over: refused on the estimate, before the distance field or any lattice is allocated
     _, message = _error(tmp_path, _tank(particle_spacing=0.0002, container__sdf_cell_size=0.005))
-    assert "key 'max_particles'" in message and "about 1,500,000,000 particles" in message
+    assert "key 'max_particles'" in message and "about 1,000,000,000 particles" in message
 
 
 def test_distance_field_too_large(tmp_path):

@@ -14,6 +14,7 @@ from sph_ros.core.state import ParticleState
 from sph_ros.core.solvers.dfsph import default_relaxation
 from sph_ros.core.timestep import TimeStepControl, mean
 from sph_ros.scene import SceneError, build_scene, load_scene
+from sph_ros.bench.speed import DEEP_TANK_FLUID
 from sph_ros.simulation import Simulation, SimulationUnstable
 
 H = 0.02
@@ -149,7 +150,7 @@ def test_akinci_layer_lies_behind_the_wall_face_and_the_tank_runs(solver):
     sim.step()  # its density pass sees the resting lattice
     state = sim.raw_state
     beside = (np.abs(state.position[0]) > 0.19) & (np.abs(state.position[1]) < 0.08) \
-        & (state.position[2] > 0.03) & (state.position[2] < 0.12)
+        & (state.position[2] > 0.03) & (state.position[2] < 0.07)  # 2 h off the floor and surface
     assert beside.sum() > 100
     assert np.allclose(state.density[beside] / 1000.0, 1.064, atol=0.005)
     for _ in range(40):
@@ -529,13 +530,13 @@ def test_divergence_solve_has_its_own_minimum():
 
 
 def test_a_blown_up_run_stops_with_the_reason():
-    """The tank with steps up to 10 ms under the force condition at its largest (force_factor 1,
+    """The tank with 15 cm of water (the 10 cm of the default stay calm), steps up to 10 ms under the force condition at its largest (force_factor 1,
     sqrt(h / g) = 45 ms) and a 0.5% density tolerance blows up within a few steps (measured: 0.6 ->
     24 m/s from the fourth step to the sixth); the step that leaves a particle faster than
     speed_of_sound raises SimulationUnstable naming the speed, the bound and the keys to change,
     instead of running on at ever smaller steps."""
     sim = Simulation.from_scene("tank", {"time_step_max": 0.01, "force_factor": 1.0,
-                                         "dfsph.density_tolerance": 0.005})
+                                         "dfsph.density_tolerance": 0.005, "fluid": DEEP_TANK_FLUID})
     limit = sim.scene.config["speed_of_sound"]
     with pytest.raises(SimulationUnstable, match="speed_of_sound") as raised:
         for _ in range(50):

@@ -178,7 +178,7 @@ def main(argv=None):
     speed_parser.add_argument("--case", action="append", metavar="LABEL",
                               help="only this case of the list (repeatable), e.g. --case 1M")
     speed_parser.add_argument("--terms", action="store_true",
-                              help="the 10k tank with wcsph/dfsph, one term on or off at a time")
+                              help="the 12k tank with wcsph/dfsph, one term on or off at a time")
     speed_parser.add_argument("--profile", action="store_true",
                               help="also time each pass (neighbour search, density, forces, pressure "
                                    "solve, boundary, integration, message build) per step")

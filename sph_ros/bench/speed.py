@@ -7,10 +7,15 @@ import numpy as np
 from ..simulation import Simulation
 
 _TANK_FIELD = {"container.sdf_cell_size": 0.005}
+# The tank's `fluid` with the 0.4 x 0.2 x 0.15 m of water that the default tank held until it became
+# 10 cm deep (config/scenes/tank.yaml): the refined tanks and the terms' tank keep it, so that their
+# figures stay comparable.
+DEEP_TANK_FLUID = [{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.2, 0.1, 0.15]}}]
+_DEEP_WATER = {"fluid": DEEP_TANK_FLUID, **_TANK_FIELD}
 
 
 # (label, scene, overrides): the default tank, then the tank refined from 12k to 1M particles (spacings
-# that divide the tank's 0.4 x 0.2 x 0.15 m of water, so the wall particles continue the lattice),
+# that divide its 0.4 x 0.2 x 0.15 m of water, `_DEEP_WATER`, so the wall particles continue the lattice),
 # the 50k tank with each solver, and SPlisHSPlasH's dam break (`--peer` times SPlisHSPlasH itself)
 def _refined_tank(cells_along_x, solver="muller2003"):
     """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003) or
@@ -18,7 +23,7 @@ def _refined_tank(cells_along_x, solver="muller2003"):
     tank (24 layers) at the 12k tank's 5 ms blew up in its eighth step (speeds 1.3 m/s by then); at
     3.1 ms it settles."""
     spacing = 0.4 / cells_along_x
-    overrides = {"solver": solver, "particle_spacing": spacing, **_TANK_FIELD}
+    overrides = {"solver": solver, "particle_spacing": spacing, **_DEEP_WATER}
     if solver == "muller2003":  # the tank's seed-model settings (config/scenes/tank.yaml)
         overrides.update(time_step=0.001 * spacing / 0.01, viscosity=0.002)
     if solver == "dfsph":
@@ -39,7 +44,7 @@ SPEED_CASES = [
 
 # "Model only what a scene needs": the tank (12k particles) (laminar viscosity off unless said), one
 # term on or off at a time (`bench speed --terms`); a term that is off is skipped or has a zero factor.
-_BASE = {"particle_spacing": 0.01, "viscosity": 0.0, **_TANK_FIELD}
+_BASE = {"particle_spacing": 0.01, "viscosity": 0.0, **_DEEP_WATER}
 TERM_CASES = [
     ("wcsph", "tank", {"solver": "wcsph", **_BASE}),
     ("wcsph -AV", "tank", {"solver": "wcsph", **_BASE, "artificial_viscosity": 0.0}),

@@ -373,8 +373,8 @@ def _solver_defaults(ctx, config):
     if solver == "dfsph" and config["boundary"] == "collision":
         ctx.fail(("boundary",), "solver dfsph needs wall particles: 'particles' (its default) or "
                                 "'akinci'; with the seed's collision rule alone its pressure solve "
-                                "does not see the walls (measured: the resting tank lost 750 of its "
-                                "12000 particles through the floor in 3 s), got 'collision'")
+                                "does not see the walls (measured: a resting 12000-particle tank lost "
+                                "750 particles through the floor in 3 s), got 'collision'")
     if not config["adaptive_time_step"] and config["time_step"] is None:
         ctx.fail(("time_step",), "missing; a fixed step (adaptive_time_step false) needs "
                                  f"{SCHEMA['time_step'].rule_text()}")
