@@ -8,10 +8,10 @@ from ..simulation import Simulation
 
 _TANK_FIELD = {"container.sdf_cell_size": 0.005}
 # The tank's `fluid` with the 0.4 x 0.2 x 0.15 m of water that the default tank held until it became
-# 10 cm deep (config/scenes/tank.yaml): the refined tanks and the terms' tank keep it, so that their
-# figures stay comparable.
+# 10 cm deep (config/scenes/tank.yaml): the refined tanks and the terms' tank keep it, and dfsph's
+# default 0.1% tolerance (the tank's own is 0.2%), so that their figures stay comparable.
 DEEP_TANK_FLUID = [{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.2, 0.1, 0.15]}}]
-_DEEP_WATER = {"fluid": DEEP_TANK_FLUID, **_TANK_FIELD}
+_DEEP_WATER = {"fluid": DEEP_TANK_FLUID, "dfsph.density_tolerance": 0.001, **_TANK_FIELD}
 
 
 # (label, scene, overrides): the default tank, then the tank refined from 12k to 1M particles (spacings
