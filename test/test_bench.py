@@ -116,9 +116,8 @@ def test_speed_json_and_profile(capsys):
 def test_speed_reports_a_case_that_blows_up_and_runs_the_others(capsys, monkeypatch):
     """A case whose run becomes unstable is reported with its error; the next case still runs (the
     refined dfsph tank had blown up and taken every later case with it). The tank with 15 cm of
-    water at 10 ms steps
-    under the force condition at its largest (force_factor 1) and a 0.5% tolerance blows up within a
-    few steps (test_solvers.py, test_a_blown_up_run_stops_with_the_reason)."""
+    water at 10 ms steps under the force condition at its largest (force_factor 1) and a 0.5%
+    tolerance blows up within a few steps (test_solvers.py, test_a_blown_up_run_stops_with_the_reason)."""
     monkeypatch.setattr(cli, "SPEED_CASES", [
         ("boom", "tank", {"time_step_max": 0.01, "force_factor": 1.0,
                           "dfsph.density_tolerance": 0.005, "fluid": DEEP_TANK_FLUID}),

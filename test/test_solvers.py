@@ -530,13 +530,14 @@ def test_divergence_solve_has_its_own_minimum():
 
 
 def test_a_blown_up_run_stops_with_the_reason():
-    """The tank with 15 cm of water (the 10 cm of the default stay calm), steps up to 10 ms under the force condition at its largest (force_factor 1,
-    sqrt(h / g) = 45 ms) and a 0.5% density tolerance blows up within a few steps (measured: 0.6 ->
-    24 m/s from the fourth step to the sixth); the step that leaves a particle faster than
-    speed_of_sound raises SimulationUnstable naming the speed, the bound and the keys to change,
-    instead of running on at ever smaller steps."""
+    """The tank with 15 cm of water (the default's 10 cm stay calm), steps up to 10 ms under the force
+    condition at its largest (force_factor 1, sqrt(h / g) = 45 ms) and a 0.5% density tolerance
+    blows up within a few steps (measured: 0.6 -> 24 m/s from the fourth step to the sixth); the
+    step that leaves a particle faster than speed_of_sound raises SimulationUnstable naming the
+    speed, the bound and the keys to change, instead of running on at ever smaller steps."""
     sim = Simulation.from_scene("tank", {"time_step_max": 0.01, "force_factor": 1.0,
-                                         "dfsph.density_tolerance": 0.005, "fluid": DEEP_TANK_FLUID})
+                                         "dfsph.density_tolerance": 0.005,
+                                         "fluid": DEEP_TANK_FLUID})
     limit = sim.scene.config["speed_of_sound"]
     with pytest.raises(SimulationUnstable, match="speed_of_sound") as raised:
         for _ in range(50):

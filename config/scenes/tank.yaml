@@ -7,9 +7,10 @@ container:
 fluid:
   - box: {min: [-0.2, -0.1, 0.0], max: [0.2, 0.1, 0.1]}   # the whole floor, 0.1 m deep
 # -> 40 x 20 x 10 = 8000 particles, issue 6's floor for the live tank. Measured (2 cores, sim_node at
-# 30 Hz, `bench node`): real-time factor 0.35-0.38 against 0.19-0.22 with the 15 cm (12000 particles,
-# 15 layers) of the first releases; the constant-density solve needs 8 instead of 15 iterations per
-# step in 10 layers. A tilt reaches the floor at the high wall at 27 degrees (the rim at 45).
+# 30 Hz, `bench node`, both at dfsph's 0.1% default tolerance): real-time factor 0.35-0.38 against
+# 0.19-0.22 with the 15 cm (12000 particles, 15 layers) of the first releases; the constant-density
+# solve needs 8 instead of 15 iterations per step in 10 layers. A tilt reaches the floor at the high
+# wall at 27 degrees (the rim at 45).
 particle_spacing: 0.01
 rest_density: 1000.0
 # No laminar viscosity: dfsph's artificial viscosity (alpha 0.1, the default) keeps it calm. (With

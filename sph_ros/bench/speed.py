@@ -15,8 +15,9 @@ _DEEP_WATER = {"fluid": DEEP_TANK_FLUID, "dfsph.density_tolerance": 0.001, **_TA
 
 
 # (label, scene, overrides): the default tank, then the tank refined from 12k to 1M particles (spacings
-# that divide its 0.4 x 0.2 x 0.15 m of water, `_DEEP_WATER`, so the wall particles continue the lattice),
-# the 50k tank with each solver, and SPlisHSPlasH's dam break (`--peer` times SPlisHSPlasH itself)
+# that divide its 0.4 x 0.2 x 0.15 m of water, `_DEEP_WATER`, so the wall particles continue the
+# lattice), the 50k tank with each solver, and SPlisHSPlasH's dam break (`--peer` times SPlisHSPlasH
+# itself)
 def _refined_tank(cells_along_x, solver="muller2003"):
     """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003) or
     its largest step (dfsph) scaled with the spacing (the CFL limit ~ h). Measured: dfsph on the 50k
