@@ -178,9 +178,9 @@ class Simulation:
         """One solver step; returns its dt (s). Raises `SimulationUnstable` when the step leaves a
         particle faster than the scene's speed_of_sound (10 x its expected maximum speed by
         default): such a run has blown up, and its CFL step would shrink towards zero instead of
-        ending. Measured: the tank with time_step_max 0.01 and dfsph.density_tolerance 0.005 went
-        from 0.5 to 250 m/s within 4 steps, then ran on at 1e-5 s steps while its neighbour lists
-        grew (with the warm start of `dfsph.WARM_START_MAX_MOVE` that tank stays calm; force_factor 1
+        ending. Measured: the 15 cm tank with time_step_max 0.01 and dfsph.density_tolerance 0.005
+        went from 0.5 to 250 m/s within 4 steps, then ran on at 1e-5 s steps while its neighbour
+        lists grew (with the warm start of `dfsph.WARM_START_MAX_MOVE` that tank stays calm; force_factor 1
         as well takes it to 24 m/s in 6 steps).
 
         Particles that end the step off the container's interior (over its rim, off the distance

@@ -83,7 +83,9 @@ def test_default_tank_settles(settled_tank):
     d = sim.diagnostics
     state = sim.state
     speed = np.linalg.norm(state.velocity, axis=1)
-    depth = 0.1
+    config = sim.scene.config
+    lx, ly = config["container"]["size"][:2]
+    depth = sim.particle_count * config["particle_mass"] / (config["rest_density"] * lx * ly)
     # at rest: typical speed well below the gravity-wave speed sqrt(g H) = 1.0 m/s
     assert np.percentile(speed, 99) < 0.05 * math.sqrt(G * depth)
     assert d["outside_count"] == 0
@@ -91,7 +93,7 @@ def test_default_tank_settles(settled_tank):
     # mass: particle count times mass unchanged
     assert sim.particle_count == len(start.position)
     # 8 kg of water: the cubic spline's mass is rho_0 / lattice sum, 2.8e-5 above rho_0 s^3
-    assert sim.particle_count * sim.scene.config["particle_mass"] == pytest.approx(8.0, rel=1e-4)
+    assert sim.particle_count * config["particle_mass"] == pytest.approx(8.0, rel=1e-4)
 
 
 def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):
