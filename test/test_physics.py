@@ -98,14 +98,19 @@ def test_default_tank_settles(settled_tank):
 
 def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):
     """The shipped tank (dfsph, wall particles): the bottom pressure (the interior profile's fit at
-    z = 0, time-averaged) is rho_0 g H within 5%, H = mass / (rho_0 floor area), and the profile's
-    slope -rho_0 g within 10%; its average density error is within 1% (issue 6's bound)."""
+    z = 0, time-averaged) is rho_0 g (H - s / 2) within 3%, H = mass / (rho_0 floor area), s the
+    spacing, and the profile's slope -rho_0 g within 10%; its average density error is within 1%
+    (issue 6's bound). The pressure vanishes at the top layer's centres, half a spacing below H: the
+    solve clamps p >= 0 and the top layer, short of neighbours above, is under rest density.
+    Measured: 0.944-0.950 rho_0 g H (0.994-1.000 of the expectation) over averaging windows of 1 and
+    3 s; in the 15 layers of the first releases' tank that offset was 3%, in the 10 of this one 5%."""
     sim, _, bottom, slope = settled_tank
     config = sim.scene.config
     assert config["solver"] == "dfsph" and config["boundary"] == "particles"
     lx, ly = config["container"]["size"][:2]
     depth = sim.particle_count * config["particle_mass"] / (config["rest_density"] * lx * ly)
-    assert bottom == pytest.approx(config["rest_density"] * G * depth, rel=0.05)
+    zero_pressure_height = depth - config["particle_spacing"] / 2
+    assert bottom == pytest.approx(config["rest_density"] * G * zero_pressure_height, rel=0.03)
     assert -slope == pytest.approx(config["rest_density"] * G, rel=0.10)
     assert sim.diagnostics["density_error_avg"] < 0.01
 

@@ -18,14 +18,20 @@ PI = math.pi
 # spline are computed): a particle's neighbours fall on either side of q = 1/2 at random, and the
 # mispredicted branch had made dfsph's density-and-factor pass 1.9x slower (measured, 12k tank).
 # Divisions by r use max(r, _TINY), so that the unselected piece stays finite at r = 0.
-_TINY = 1e-30  # m: far below any real pair distance, and 1/_TINY stays finite however small h is
+_TINY = np.float32(1e-15)  # m: far below any real pair distance; 1/_TINY is finite in float32 too
+_TINY_SQUARED = np.float32(1e-30)
+# The kernels' constants are float32 and exact in both precisions: a kernel evaluated on float32
+# arguments stays in float32 (dfsph's density pass, `passes.dfsph_density_and_factor`), on float64
+# arguments in float64, with the same results as with float64 literals.
+_ZERO, _HALF, _ONE, _TWO, _THREE, _FOUR, _SIX, _TWENTY = (
+    np.float32(value) for value in (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 20.0))
 
 
 @nb.njit(inline="always", cache=True)
 def reciprocal(r):
     """1 / r (1/m) for a pair distance r, finite at r = 0 (`_TINY`); the gradients take it as an
     argument, so that `kernel_gradient_over_r` divides once for its three kernels."""
-    return 1.0 / max(r, _TINY)
+    return _ONE / max(r, _TINY)
 
 
 @nb.njit(cache=True)
@@ -61,14 +67,14 @@ def viscosity_laplacian_coefficient(h):
 @nb.njit(inline="always", cache=True)
 def poly6(r2, h2, coefficient):
     """W_poly6 from the squared distance r2 (m^2) and h2 = h^2; zero outside the support."""
-    d = max(h2 - r2, 0.0)
+    d = max(h2 - r2, _ZERO)
     return coefficient * d * d * d
 
 
 @nb.njit(inline="always", cache=True)
 def spiky(r, h, coefficient):
     """W_spiky(r) = 15/(pi h^6) (h - r)^3."""
-    d = max(h - r, 0.0)
+    d = max(h - r, _ZERO)
     return coefficient * d * d * d
 
 
@@ -78,9 +84,9 @@ def spiky_gradient_over_r(r, inverse_r, h, gradient_coefficient):
     inverse_r = `reciprocal(r)`.
 
     Zero at r = 0 (coincident particles exert no pressure force on each other in a given direction)."""
-    d = max(h - r, 0.0)
+    d = max(h - r, _ZERO)
     value = gradient_coefficient * d * d * inverse_r
-    return value if r > 0.0 else 0.0
+    return value if r > _ZERO else _ZERO
 
 
 @nb.njit(inline="always", cache=True)
@@ -146,10 +152,10 @@ def wendland_c2_coefficient(h):
 def cubic_spline(r, h, coefficient):
     """W_cubic(r) with support h."""
     q = r / h
-    d = max(1.0 - q, 0.0)
-    inner = coefficient * (6.0 * q * q * (q - 1.0) + 1.0)
-    outer = 2.0 * coefficient * d * d * d
-    return inner if q <= 0.5 else outer
+    d = max(_ONE - q, _ZERO)
+    inner = coefficient * (_SIX * q * q * (q - _ONE) + _ONE)
+    outer = _TWO * coefficient * d * d * d
+    return inner if q <= _HALF else outer
 
 
 @nb.njit(inline="always", cache=True)
@@ -157,27 +163,27 @@ def cubic_spline_gradient_over_r(r, inverse_r, h, coefficient):
     """F(r) with grad W_cubic = F(r) r_vec: 6k(3q - 2)/h^2 for q <= 1/2, -6k(1 - q)^2 / (h^2 q) beyond;
     inverse_r = `reciprocal(r)`."""
     q = r / h
-    d = max(1.0 - q, 0.0)
-    inner = 6.0 * coefficient * (3.0 * q - 2.0) / (h * h)
-    outer = -6.0 * coefficient * d * d / h * inverse_r
-    return inner if q <= 0.5 else outer
+    d = max(_ONE - q, _ZERO)
+    inner = _SIX * coefficient * (_THREE * q - _TWO) / (h * h)
+    outer = -_SIX * coefficient * d * d / h * inverse_r
+    return inner if q <= _HALF else outer
 
 
 @nb.njit(inline="always", cache=True)
 def wendland_c2(r, h, coefficient):
     """W_wendland(r) = 21/(2 pi h^3) (1 - q)^4 (1 + 4q)."""
     q = r / h
-    d = max(1.0 - q, 0.0)
+    d = max(_ONE - q, _ZERO)
     d2 = d * d
-    return coefficient * d2 * d2 * (1.0 + 4.0 * q)
+    return coefficient * d2 * d2 * (_ONE + _FOUR * q)
 
 
 @nb.njit(inline="always", cache=True)
 def wendland_c2_gradient_over_r(r, h, coefficient):
     """F(r) with grad W_wendland = F(r) r_vec: -20 c (1 - q)^3 / h^2."""
     q = r / h
-    d = max(1.0 - q, 0.0)
-    return -20.0 * coefficient * d * d * d / (h * h)
+    d = max(_ONE - q, _ZERO)
+    return -_TWENTY * coefficient * d * d * d / (h * h)
 
 
 @nb.njit(cache=True)
@@ -216,7 +222,26 @@ def kernel_gradient_over_r(kind, r, h, coefficient):
         value = cubic_spline_gradient_over_r(r, inverse_r, h, coefficient)
     else:
         value = wendland_c2_gradient_over_r(r, h, coefficient)
-    return value if r > 0.0 else 0.0
+    return value if r > _ZERO else _ZERO
+
+
+@nb.njit(inline="always", cache=True)
+def kernel_value_and_gradient_over_r(kind, r2, h, value_coefficient, gradient_coefficient):
+    """(W, F) of kernel `kind` from the squared distance r2, as `kernel_value` and
+    `kernel_gradient_over_r` give them, with r and 1/r from one reciprocal square root (on float32
+    arguments the compiler's estimate and a Newton step instead of a square root and a division)."""
+    inverse_r = _ONE / math.sqrt(max(r2, _TINY_SQUARED))
+    r = r2 * inverse_r
+    if kind == MULLER2003:
+        value = poly6(r2, h * h, value_coefficient)
+        gradient = spiky_gradient_over_r(r, inverse_r, h, gradient_coefficient)
+    elif kind == CUBIC_SPLINE:
+        value = cubic_spline(r, h, value_coefficient)
+        gradient = cubic_spline_gradient_over_r(r, inverse_r, h, gradient_coefficient)
+    else:
+        value = wendland_c2(r, h, value_coefficient)
+        gradient = wendland_c2_gradient_over_r(r, h, gradient_coefficient)
+    return value, (gradient if r > _ZERO else _ZERO)
 
 
 def lattice_sum(kind, h, spacing):

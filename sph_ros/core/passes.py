@@ -16,11 +16,13 @@ on thread counts.
 import math
 
 import numba as nb
+import numpy as np
 
 from . import kernels, terms
 from .timestep import mean
 
 _PARALLEL = dict(parallel=True, fastmath=True, cache=True, nogil=True)
+_ZERO_32, _ONE_32 = np.float32(0.0), np.float32(1.0)
 
 
 @kernels.per_kernel
@@ -206,7 +208,14 @@ def dfsph_density_and_factor(kind):
     the neighbour count (fluid and wall), each pair's V grad W_ij into gradient[:, i, n] (list entry
     n; 0 beyond h) and G_b into wall_gradient[:, i]: the pressure solve's iterations reuse them,
     since positions do not change within it (1/m; the walls, at rest, enter the iterations only
-    through G_b)."""
+    through G_b).
+
+    The fluid pairs are evaluated in float32 (x_i - x_j, W, grad W and the row's sums; the walls and
+    the density's sum of fluid, self and walls in float64): the gradients are stored in float32
+    anyway (`dfsph.PAIR_GRADIENT_DTYPE`), and the float32 sums are good to about 1e-6 of rho_0,
+    far below the solves' tolerances (5e-4 to 2e-3). The pass, resting tank after 2.5 s (Zen 1, 2
+    cores): 0.83-0.85 ms against 1.02 in float64 (the pair loop, four lanes wide either way since
+    the positions are float64, no longer takes a float64 square root and division per pair)."""
     @nb.njit(**_PARALLEL)
     def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
                                  use_boundary, wall_factor, relaxation, mass, rest_density, h,
@@ -215,30 +224,32 @@ def dfsph_density_and_factor(kind):
         h2 = h * h
         volume = mass / rest_density
         own = kernels.kernel_value(kind, 0.0, h, cw)
+        h_32, cw_32, cg_32 = np.float32(h), np.float32(cw), np.float32(cg)
+        h2_32, volume_32 = np.float32(h2), np.float32(volume)
         for i in nb.prange(position.shape[1]):
             xi = position[0, i]
             yi = position[1, i]
             zi = position[2, i]
-            fluid = own
+            fluid = np.float32(0.0)
             wall = 0.0
-            gx = 0.0
-            gy = 0.0
-            gz = 0.0
+            gx = np.float32(0.0)
+            gy = np.float32(0.0)
+            gz = np.float32(0.0)
             bx = 0.0
             by = 0.0
             bz = 0.0
-            squares = 0.0
-            found = 0
+            squares = np.float32(0.0)
+            inside = np.float32(0.0)
             for n in range(count[i]):
                 j = index[i, n]
-                rx = xi - position[0, j]
-                ry = yi - position[1, j]
-                rz = zi - position[2, j]
+                rx = np.float32(xi - position[0, j])
+                ry = np.float32(yi - position[1, j])
+                rz = np.float32(zi - position[2, j])
                 r2 = rx * rx + ry * ry + rz * rz
-                inside = r2 < h2
-                fluid += kernels.kernel_value(kind, r2, h, cw)
-                found += inside
-                s = volume * kernels.kernel_gradient_over_r(kind, math.sqrt(r2), h, cg)
+                w, f = kernels.kernel_value_and_gradient_over_r(kind, r2, h_32, cw_32, cg_32)
+                fluid += w
+                inside += _ONE_32 if r2 < h2_32 else _ZERO_32
+                s = volume_32 * f
                 gradient[0, i, n] = s * rx
                 gradient[1, i, n] = s * ry
                 gradient[2, i, n] = s * rz
@@ -246,6 +257,7 @@ def dfsph_density_and_factor(kind):
                 gy += s * ry
                 gz += s * rz
                 squares += s * s * r2
+            found = int(inside)
             if use_boundary:
                 for n in range(b_count[i]):
                     b = b_index[i, n]
@@ -259,7 +271,7 @@ def dfsph_density_and_factor(kind):
                     bx += s * rx
                     by += s * ry
                     bz += s * rz
-            density[i] = mass * fluid + rest_density * wall
+            density[i] = mass * (own + fluid) + rest_density * wall
             wall_gradient[0, i] = bx
             wall_gradient[1, i] = by
             wall_gradient[2, i] = bz
