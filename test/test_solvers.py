@@ -433,10 +433,11 @@ def test_viscous_pair_over_one_denominator_equals_the_terms(nu, alpha):
 
 
 def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evaluated_again():
-    """dfsph's viscous pass reads the pair gradients V grad W_ij of its density pass instead of
-    evaluating the kernel again: on a moving splash (laminar viscosity) and the tank (artificial
-    viscosity) the accelerations equal those with the kernel gradient evaluated per pair (here, in
-    Python) to the rounding of the stored float32 gradients (measured: 2.6e-8 of the largest)."""
+    """dfsph's viscous pass reads the pair gradients V grad W_ij and scales w_ij of its density pass
+    instead of evaluating the kernel again and reading the positions: on a moving splash (laminar
+    viscosity) and the tank (artificial viscosity) the accelerations equal those with the kernel
+    gradient evaluated per pair (here, in Python, float64) to the rounding of the pass's float32
+    (within 1e-6 of the largest)."""
     for scene in ("splash_dam_break", "tank"):
         sim = Simulation.from_scene(scene, {"particle_spacing": 0.1} if scene == "splash_dam_break"
                                     else {"particle_spacing": 0.02})
@@ -461,9 +462,10 @@ def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evalua
                                            p.speed_of_sound, 0.5 * p.support)
                 expected[:, i] += s * r
         passes.viscous_accelerations_from_gradients(
-            state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
-            solver.pair_gradient, p.rest_density / p.particle_mass, p.particle_mass, p.support,
-            p.kinematic_viscosity, p.artificial_viscosity, p.speed_of_sound, reused)
+            state.velocity, state.density, found.fluid.index, found.fluid.count,
+            solver.pair_gradient, solver.pair_scale, p.rest_density / p.particle_mass,
+            p.particle_mass, p.support, p.kinematic_viscosity, p.artificial_viscosity,
+            p.speed_of_sound, reused)
         scale = np.abs(expected).max()
         assert scale > 0.01, scene
         np.testing.assert_allclose(reused, expected, rtol=0, atol=1e-6 * scale)

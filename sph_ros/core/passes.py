@@ -22,7 +22,8 @@ from . import kernels, terms
 from .timestep import mean
 
 _PARALLEL = dict(parallel=True, fastmath=True, cache=True, nogil=True)
-_ZERO_32, _ONE_32 = np.float32(0.0), np.float32(1.0)
+_ZERO_32, _ONE_32, _TWO_32, _FIVE_32 = (np.float32(value) for value in (0.0, 1.0, 2.0, 5.0))
+_TINY_32 = np.float32(1e-30)
 
 
 @kernels.per_kernel
@@ -68,6 +69,16 @@ def tait_pressure(density, rest_density, stiffness, pressure, reduced):
 
 
 @nb.njit(inline="always", cache=True)
+def viscous_pair_numerator(v_dot_x, rho_i, rho_j, mass, kinematic_viscosity, alpha, speed_of_sound, hs):
+    """`viscous_pair` times D rho_i rho_j (rho_i + rho_j), with v_dot_x; or, with v_dot_x / D for
+    v_dot_x, `viscous_pair` times rho_i rho_j (rho_i + rho_j). Its constants are float32 and exact,
+    so float32 arguments keep it in float32 (dfsph's viscous pass)."""
+    both = rho_i + rho_j
+    return mass * (_FIVE_32 * kinematic_viscosity * v_dot_x * both * both
+                   + _TWO_32 * alpha * speed_of_sound * hs * min(v_dot_x, _ZERO_32) * rho_i * rho_j)
+
+
+@nb.njit(inline="always", cache=True)
 def viscous_pair(v_dot_x, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha, speed_of_sound, hs):
     """s_ij with a_i += s_ij grad W_ij, from v_ij . x_ij (m^2/s): the laminar viscosity (Monaghan
     2005, `terms.laminar_viscosity`) with the symmetric m (1/rho_i + 1/rho_j) / 2, plus the
@@ -78,47 +89,46 @@ def viscous_pair(v_dot_x, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha, sp
     and their three divisions in the loop, wcsph's force pass had not: 50k tank, 2 cores, Zen 1,
     16.9 ms then, 9.0 ms with this and the kernels' shared 1 / r (`kernels.kernel_gradient_over_r`;
     interleaved runs on a busier host: 13.8-14.2 against 9.2-11.1)."""
-    both = rho_i + rho_j
-    product = rho_i * rho_j
-    return mass * (5.0 * kinematic_viscosity * v_dot_x * both * both
-                   + 2.0 * alpha * speed_of_sound * hs * min(v_dot_x, 0.0) * product) / (
-        (r2 + terms.SOFTENING * hs * hs) * product * both)
+    return viscous_pair_numerator(v_dot_x, rho_i, rho_j, mass, kinematic_viscosity, alpha,
+                                  speed_of_sound, hs) / (
+        (r2 + terms.SOFTENING * hs * hs) * rho_i * rho_j * (rho_i + rho_j))
 
 
 @nb.njit(**_PARALLEL)
-def viscous_accelerations_from_gradients(position, velocity, density, index, count, gradient,
+def viscous_accelerations_from_gradients(velocity, density, index, count, gradient, pair_scale,
                                          inverse_volume, mass, h, kinematic_viscosity, alpha,
                                          speed_of_sound, acceleration):
     """acceleration_i = sum_j viscous_pair_ij grad W_ij, the viscous accelerations from the fluid
-    neighbours (walls are free slip), with the step's pair gradients V grad W_ij (dfsph's, from
-    `dfsph_density_and_factor`; `inverse_volume` = 1 / V, 1/m^3) instead of evaluating the kernel
-    again: 2.4x faster on the tank and `splash_dam_break` (2.85 against 1.20 ms, 1.53 against
-    0.67 ms, 2 cores). Overwrites `acceleration`."""
-    hs = 0.5 * h
-    for i in nb.prange(position.shape[1]):
-        xi = position[0, i]
-        yi = position[1, i]
-        zi = position[2, i]
+    neighbours (walls are free slip), from the step's pair gradients g_ij = V grad W_ij = F_ij x_ij
+    and pair_scale w_ij = -F_ij D_ij > 0 (both dfsph's, from `dfsph_density_and_factor`;
+    `inverse_volume` = 1 / V, 1/m^3): v_ij . x_ij / D_ij = -(v_ij . g_ij) / w_ij, so the pass reads no
+    positions and does not evaluate the kernel, and w_ij > 0 lets the division join the densities'
+    (`viscous_pair_numerator` is linear in v.x / D but for the sign of min(v.x, 0)). In float32, as
+    the gradients. Overwrites `acceleration`."""
+    hs = np.float32(0.5 * h)
+    mass_32 = np.float32(inverse_volume * mass)
+    nu_32, alpha_32, c_32 = np.float32(kinematic_viscosity), np.float32(alpha), np.float32(speed_of_sound)
+    for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
         vyi = velocity[1, i]
         vzi = velocity[2, i]
-        rho_i = density[i]
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
+        rho_i = np.float32(density[i])
+        ax = _ZERO_32
+        ay = _ZERO_32
+        az = _ZERO_32
         for n in range(count[i]):
             j = index[i, n]
-            rx = xi - position[0, j]
-            ry = yi - position[1, j]
-            rz = zi - position[2, j]
-            v_dot_x = ((vxi - velocity[0, j]) * rx + (vyi - velocity[1, j]) * ry
-                       + (vzi - velocity[2, j]) * rz)
-            s = inverse_volume * viscous_pair(v_dot_x, rx * rx + ry * ry + rz * rz, rho_i,
-                                              density[j], mass, kinematic_viscosity, alpha,
-                                              speed_of_sound, hs)
-            ax += s * gradient[0, i, n]
-            ay += s * gradient[1, i, n]
-            az += s * gradient[2, i, n]
+            gx = gradient[0, i, n]
+            gy = gradient[1, i, n]
+            gz = gradient[2, i, n]
+            v_dot_x = -(np.float32(vxi - velocity[0, j]) * gx + np.float32(vyi - velocity[1, j]) * gy
+                        + np.float32(vzi - velocity[2, j]) * gz)  # times w_ij / D_ij
+            rho_j = np.float32(density[j])
+            s = viscous_pair_numerator(v_dot_x, rho_i, rho_j, mass_32, nu_32, alpha_32, c_32, hs) / (
+                pair_scale[i, n] * rho_i * rho_j * (rho_i + rho_j))
+            ax += s * gx
+            ay += s * gy
+            az += s * gz
         acceleration[0, i] = ax
         acceleration[1, i] = ay
         acceleration[2, i] = az
@@ -205,8 +215,11 @@ def dfsph_density_and_factor(kind):
     """rho_i (as `density_summation`), the DFSPH factor times the Jacobi relaxation omega,
     alpha_i = omega / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
     G_b = sum_b V_b grad W_ib (m^2; Bender & Koschier 2017, Sec. 3, in volumes; c the wall factor),
-    the neighbour count (fluid and wall), each pair's V grad W_ij into gradient[:, i, n] (list entry
-    n; 0 beyond h) and G_b into wall_gradient[:, i]: the pressure solve's iterations reuse them,
+    the neighbour count (fluid and wall), each pair's V grad W_ij = F_ij x_ij into gradient[:, i, n]
+    (list entry n; 0 beyond h), w_ij = -F_ij (r^2 + 0.01 h_s^2) > 0 into pair_scale[i, n] (the
+    kernels decrease, so F_ij <= 0; at least _TINY_32, where F_ij = 0;
+    `viscous_accelerations_from_gradients`, float32 (N, width)) and G_b into wall_gradient[:, i]:
+    the pressure solve's iterations reuse them,
     since positions do not change within it (1/m; the walls, at rest, enter the iterations only
     through G_b).
 
@@ -219,13 +232,14 @@ def dfsph_density_and_factor(kind):
     @nb.njit(**_PARALLEL)
     def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
                                  use_boundary, wall_factor, relaxation, mass, rest_density, h,
-                                 density, factor, neighbours, gradient, wall_gradient):
+                                 density, factor, neighbours, gradient, pair_scale, wall_gradient):
         cw, cg = kernels.kernel_coefficients(kind, h)
         h2 = h * h
         volume = mass / rest_density
         own = kernels.kernel_value(kind, 0.0, h, cw)
         h_32, cw_32, cg_32 = np.float32(h), np.float32(cw), np.float32(cg)
         h2_32, volume_32 = np.float32(h2), np.float32(volume)
+        softening_32 = np.float32(terms.SOFTENING * (0.5 * h) ** 2)
         for i in nb.prange(position.shape[1]):
             xi = position[0, i]
             yi = position[1, i]
@@ -253,6 +267,7 @@ def dfsph_density_and_factor(kind):
                 gradient[0, i, n] = s * rx
                 gradient[1, i, n] = s * ry
                 gradient[2, i, n] = s * rz
+                pair_scale[i, n] = max(-s * (r2 + softening_32), _TINY_32)
                 gx += s * rx
                 gy += s * ry
                 gz += s * rz

@@ -130,6 +130,7 @@ class DFSPH:
         spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
         self.min_neighbours = int(round(FREE_SURFACE_NEIGHBOURS * (parameters.support / (2.0 * spacing)) ** 3))
         self.pair_gradient = None
+        self.pair_scale = None  # 1 / (F_ij D_ij) per pair (`passes.dfsph_density_and_factor`)
         self.wall_gradient = None  # G_b = sum_b V_b grad W_ib per particle, (3, N), 1/m
         self._shift = np.zeros(3)
         self.reset()
@@ -208,6 +209,7 @@ class DFSPH:
         (reallocated only when the rows grow), and the walls' sums G_b, (3, N) float64."""
         rows = self.neighbours.fluid.index
         for name, shape, dtype in (("pair_gradient", (3,) + rows.shape, PAIR_GRADIENT_DTYPE),
+                                   ("pair_scale", rows.shape, PAIR_GRADIENT_DTYPE),
                                    ("wall_gradient", (3, rows.shape[0]), np.float64)):
             if getattr(self, name, None) is None or getattr(self, name).shape != shape:
                 setattr(self, name, np.zeros(shape, dtype=dtype))
@@ -233,9 +235,10 @@ class DFSPH:
         p, b, found = self.parameters, self.boundary, self.neighbours
         if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
             passes.viscous_accelerations_from_gradients(
-                state.position, state.velocity, state.density, found.fluid.index, found.fluid.count,
-                self.pair_gradient, p.rest_density / p.particle_mass, p.particle_mass, p.support,
-                p.kinematic_viscosity, p.artificial_viscosity, p.speed_of_sound, state.acceleration)
+                state.velocity, state.density, found.fluid.index, found.fluid.count,
+                self.pair_gradient, self.pair_scale, p.rest_density / p.particle_mass,
+                p.particle_mass, p.support, p.kinematic_viscosity, p.artificial_viscosity,
+                p.speed_of_sound, state.acceleration)
         else:
             state.acceleration[:] = 0.0
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
@@ -289,7 +292,7 @@ class DFSPH:
         passes.dfsph_density_and_factor(p.kernel, state.position, *self._lists(), wall_factor,
                                         p.relaxation, p.particle_mass, p.rest_density, p.support,
                                         state.density, self.factor, self.neighbour_count,
-                                        self.pair_gradient, self.wall_gradient)
+                                        self.pair_gradient, self.pair_scale, self.wall_gradient)
 
     def _density_iterations(self, state, dt, wall_factor, warm=True):
         """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""
