@@ -70,9 +70,10 @@ def tait_pressure(density, rest_density, stiffness, pressure, reduced):
 
 @nb.njit(inline="always", cache=True)
 def viscous_pair_numerator(v_dot_x, rho_i, rho_j, mass, kinematic_viscosity, alpha, speed_of_sound, hs):
-    """`viscous_pair` times D rho_i rho_j (rho_i + rho_j), with v_dot_x; or, with v_dot_x / D for
-    v_dot_x, `viscous_pair` times rho_i rho_j (rho_i + rho_j). Its constants are float32 and exact,
-    so float32 arguments keep it in float32 (dfsph's viscous pass)."""
+    """The numerator of `viscous_pair` = this / (D rho_i rho_j (rho_i + rho_j)). Linear in v_dot_x
+    but for the sign that min(v_dot_x, 0) takes, so a positive factor of v_dot_x can move to the
+    denominator (`viscous_accelerations_from_gradients`). Its constants are float32 and exact, so
+    float32 arguments keep it in float32."""
     both = rho_i + rho_j
     return mass * (_FIVE_32 * kinematic_viscosity * v_dot_x * both * both
                    + _TWO_32 * alpha * speed_of_sound * hs * min(v_dot_x, _ZERO_32) * rho_i * rho_j)
@@ -219,9 +220,8 @@ def dfsph_density_and_factor(kind):
     (list entry n; 0 beyond h), w_ij = -F_ij (r^2 + 0.01 h_s^2) > 0 into pair_scale[i, n] (the
     kernels decrease, so F_ij <= 0; at least _TINY_32, where F_ij = 0;
     `viscous_accelerations_from_gradients`, float32 (N, width)) and G_b into wall_gradient[:, i]:
-    the pressure solve's iterations reuse them,
-    since positions do not change within it (1/m; the walls, at rest, enter the iterations only
-    through G_b).
+    the pressure solve's iterations reuse them, since positions do not change within it (1/m; the
+    walls, at rest, enter the iterations only through G_b).
 
     The fluid pairs are evaluated in float32 (x_i - x_j, W, grad W and the row's sums; the walls and
     the density's sum of fluid, self and walls in float64): the gradients are stored in float32
@@ -244,16 +244,16 @@ def dfsph_density_and_factor(kind):
             xi = position[0, i]
             yi = position[1, i]
             zi = position[2, i]
-            fluid = np.float32(0.0)
+            fluid = _ZERO_32
             wall = 0.0
-            gx = np.float32(0.0)
-            gy = np.float32(0.0)
-            gz = np.float32(0.0)
+            gx = _ZERO_32
+            gy = _ZERO_32
+            gz = _ZERO_32
             bx = 0.0
             by = 0.0
             bz = 0.0
-            squares = np.float32(0.0)
-            inside = np.float32(0.0)
+            squares = _ZERO_32
+            inside = _ZERO_32
             for n in range(count[i]):
                 j = index[i, n]
                 rx = np.float32(xi - position[0, j])

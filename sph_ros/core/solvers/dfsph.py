@@ -130,7 +130,7 @@ class DFSPH:
         spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
         self.min_neighbours = int(round(FREE_SURFACE_NEIGHBOURS * (parameters.support / (2.0 * spacing)) ** 3))
         self.pair_gradient = None
-        self.pair_scale = None  # 1 / (F_ij D_ij) per pair (`passes.dfsph_density_and_factor`)
+        self.pair_scale = None  # w_ij = -F_ij D_ij per pair (`passes.dfsph_density_and_factor`)
         self.wall_gradient = None  # G_b = sum_b V_b grad W_ib per particle, (3, N), 1/m
         self._shift = np.zeros(3)
         self.reset()
@@ -205,8 +205,9 @@ class DFSPH:
                 found.wall.count, b.contributes)
 
     def _reserve_gradients(self):
-        """The pair gradients, (3, N, width) of `PAIR_GRADIENT_DTYPE` matching the fluid lists' rows
-        (reallocated only when the rows grow), and the walls' sums G_b, (3, N) float64."""
+        """The pair gradients, (3, N, width) of `PAIR_GRADIENT_DTYPE` matching the fluid lists' rows,
+        and the pair scales w_ij, (N, width) of the same type (both reallocated only when the rows
+        grow), and the walls' sums G_b, (3, N) float64."""
         rows = self.neighbours.fluid.index
         for name, shape, dtype in (("pair_gradient", (3,) + rows.shape, PAIR_GRADIENT_DTYPE),
                                    ("pair_scale", rows.shape, PAIR_GRADIENT_DTYPE),
