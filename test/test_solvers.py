@@ -298,7 +298,8 @@ def test_dfsph_warm_start_only_where_the_particle_moves_little_in_the_step():
             solver.min_neighbours, total, solver.stiffness, solver.rate, solver.error,
             found.fluid.index, found.fluid.count, solver.pair_gradient, solver.wall_gradient,
             solver.boundary.contributes, 2.0, p.rest_density, dt, 1e-4, 0, 0,
-            dfsph.WARM_START_SHARE, limit, np.inf, 1, 0.0, np.zeros(state.count))
+            dfsph.WARM_START_SHARE, limit, np.inf, 1, 0.0, np.zeros(state.count),
+            (solver.pair_scale, dfsph._NO_VISCOSITY, state.acceleration), False)
         np.testing.assert_array_equal(total, np.where(slow, dfsph.WARM_START_SHARE, 0.0))
 
 
@@ -334,7 +335,8 @@ def test_chebyshev_acceleration_halves_the_density_solve_of_a_resting_column():
             found.fluid.index, found.fluid.count, solver.pair_gradient, solver.wall_gradient,
             solver.boundary.contributes, captured["wall_factor"], p.rest_density, captured["dt"],
             p.density_tolerance, p.min_iterations, p.max_iterations, dfsph.WARM_START_SHARE,
-            np.inf, 1e9, 10**9, rho, np.zeros(state.count))
+            np.inf, 1e9, 10**9, rho, np.zeros(state.count),
+            (solver.pair_scale, dfsph._NO_VISCOSITY, state.acceleration), False)
         rate = np.zeros(state.count)
         passes.dfsph_density_rate(velocity, found.fluid.index, found.fluid.count,
                                   solver.pair_gradient, solver.wall_gradient,
@@ -389,19 +391,69 @@ def test_scene_keys_of_the_solvers():
 
 
 def test_disabled_terms_are_not_computed(monkeypatch):
-    """dfsph: with artificial viscosity 0 and no viscosity the non-pressure pass is skipped (wcsph
-    sums its viscous terms in the pressure pass, with zero factors when off)."""
-    calls = []
-    original = passes.viscous_accelerations_from_gradients
+    """dfsph: with artificial viscosity 0 and no viscosity no viscous term is computed, neither by
+    the viscous pass nor in the divergence-free solve (wcsph sums its viscous terms in the pressure
+    pass, with zero factors when off); with a viscosity the divergence-free solve computes it (its
+    viscous flag, the last argument of `passes.dfsph_jacobi`) and the viscous pass runs only
+    without that solve."""
+    calls, solves = [], []
+    original, jacobi = passes.viscous_accelerations_from_gradients, passes.dfsph_jacobi
     monkeypatch.setattr(passes, "viscous_accelerations_from_gradients",
                         lambda *a: calls.append(1) or original(*a))
-    off = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "artificial_viscosity": 0.0,
-                                                "solver": "dfsph"})
+    monkeypatch.setattr(passes, "dfsph_jacobi",
+                        lambda *a: solves.append((a[0], a[-1])) or jacobi(*a))
+    base = {"particle_spacing": 0.02, "solver": "dfsph"}
+    off = Simulation.from_scene("hydrostatic", {**base, "artificial_viscosity": 0.0})
     off.step()
-    assert calls == []
-    on = Simulation.from_scene("hydrostatic", {"particle_spacing": 0.02, "solver": "dfsph"})
+    assert calls == [] and solves == [(True, False), (False, False)]
+    del solves[:]
+    on = Simulation.from_scene("hydrostatic", base)
     on.step()
-    assert calls == [1]
+    assert calls == [] and solves == [(True, True), (False, False)]
+    del solves[:]
+    without = Simulation.from_scene("hydrostatic", {**base, "dfsph.divergence_solver": False})
+    without.step()
+    assert calls == [1] and solves == [(False, False)]
+
+
+def test_divergence_solve_computes_the_viscous_accelerations_of_its_final_velocities():
+    """`passes.dfsph_jacobi` with the viscous flag: the accelerations it leaves are the viscous
+    pass's on the velocities it leaves, when its last rate pass computes them (it stops at its
+    minimum iterations) and when it stops before it may (diverged: then the pass runs after the
+    loop); the rate pass with the viscous terms gives the rate pass's rates."""
+    from sph_ros.core.solvers import dfsph
+
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
+    sim.gravity = (4.0, 1.0, -9.0)
+    for _ in range(30):
+        sim.step()
+    solver, state, p = sim.solver, sim.raw_state, sim.solver.parameters
+    found = solver.neighbours.update(state)
+    solver.density_and_factor(state)
+    coefficients = solver._viscous_coefficients()
+    lists = (found.fluid.index, found.fluid.count, solver.pair_gradient)
+    for min_iterations, diverged_ratio in ((3, np.inf), (5, 0.0)):
+        velocity, total = state.velocity.copy(), state.kappa_divergence.copy()
+        acceleration = np.full_like(state.acceleration, np.nan)
+        iterations, _ = passes.dfsph_jacobi(
+            True, velocity, state.density, solver.factor, solver.neighbour_count,
+            solver.min_neighbours, total, solver.stiffness, solver.rate, solver.error, *lists,
+            solver.wall_gradient, solver.boundary.contributes, 2.0, p.rest_density, 0.005, 1.0,
+            min_iterations, 20, dfsph.WARM_START_SHARE, 1e9, diverged_ratio, 21, 0.0,
+            np.zeros(state.count), (solver.pair_scale, coefficients, acceleration), True)
+        assert iterations == (min_iterations if diverged_ratio else 1)
+        expected = np.zeros_like(acceleration)
+        passes.viscous_accelerations_from_gradients(velocity, state.density, *lists,
+                                                    solver.pair_scale, coefficients, expected)
+        assert np.abs(expected).max() > 0.01
+        np.testing.assert_allclose(acceleration, expected, rtol=0, atol=1e-6 * np.abs(expected).max())
+    rate, fused_rate = np.zeros(state.count), np.zeros(state.count)
+    passes.dfsph_density_rate(state.velocity, *lists, solver.wall_gradient,
+                              solver.boundary.contributes, rate)
+    passes.dfsph_density_rate_and_viscous(state.velocity, state.density, *lists, solver.pair_scale,
+                                          solver.wall_gradient, solver.boundary.contributes,
+                                          coefficients, fused_rate, acceleration)
+    np.testing.assert_allclose(fused_rate, rate, rtol=1e-12, atol=1e-12 * np.abs(rate).max())
 
 
 def _viscous_pair_by_terms(dv, r, rho_i, rho_j, mass, nu, alpha, c0, hs):
@@ -463,9 +515,7 @@ def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evalua
                 expected[:, i] += s * r
         passes.viscous_accelerations_from_gradients(
             state.velocity, state.density, found.fluid.index, found.fluid.count,
-            solver.pair_gradient, solver.pair_scale, p.rest_density / p.particle_mass,
-            p.particle_mass, p.support, p.kinematic_viscosity, p.artificial_viscosity,
-            p.speed_of_sound, reused)
+            solver.pair_gradient, solver.pair_scale, solver._viscous_coefficients(), reused)
         scale = np.abs(expected).max()
         assert scale > 0.01, scene
         np.testing.assert_allclose(reused, expected, rtol=0, atol=1e-6 * scale)

@@ -95,20 +95,33 @@ def viscous_pair(v_dot_x, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha, sp
         (r2 + terms.SOFTENING * hs * hs) * rho_i * rho_j * (rho_i + rho_j))
 
 
+@nb.njit(inline="always", cache=True)
+def viscous_pair_from_gradient(v_dot_g, rho_i, rho_j, pair_scale, mass, kinematic_viscosity, alpha,
+                               speed_of_sound, hs):
+    """`viscous_pair` from v_ij . g_ij and w_ij (`viscous_accelerations_from_gradients`), float32."""
+    return viscous_pair_numerator(-v_dot_g, rho_i, rho_j, mass, kinematic_viscosity, alpha,
+                                  speed_of_sound, hs) / (pair_scale * rho_i * rho_j * (rho_i + rho_j))
+
+
+def viscous_coefficients(inverse_volume, mass, h, kinematic_viscosity, alpha, speed_of_sound):
+    """The float32 (m / V, h_s, nu, alpha, c0) of `viscous_accelerations_from_gradients` and
+    `dfsph_density_rate_and_viscous`, as a tuple."""
+    return tuple(np.float32(value) for value in (inverse_volume * mass, 0.5 * h,
+                                                 kinematic_viscosity, alpha, speed_of_sound))
+
+
 @nb.njit(**_PARALLEL)
 def viscous_accelerations_from_gradients(velocity, density, index, count, gradient, pair_scale,
-                                         inverse_volume, mass, h, kinematic_viscosity, alpha,
-                                         speed_of_sound, acceleration):
+                                         coefficients, acceleration):
     """acceleration_i = sum_j viscous_pair_ij grad W_ij, the viscous accelerations from the fluid
     neighbours (walls are free slip), from the step's pair gradients g_ij = V grad W_ij = F_ij x_ij
-    and pair_scale w_ij = -F_ij D_ij > 0 (both dfsph's, from `dfsph_density_and_factor`;
-    `inverse_volume` = 1 / V, 1/m^3): v_ij . x_ij / D_ij = -(v_ij . g_ij) / w_ij, so the pass reads no
+    and pair_scale w_ij = -F_ij D_ij > 0 (both dfsph's, from `dfsph_density_and_factor`):
+    v_ij . x_ij / D_ij = -(v_ij . g_ij) / w_ij, so the pass reads no
     positions and does not evaluate the kernel, and w_ij > 0 lets the division join the densities'
     (`viscous_pair_numerator` is linear in v.x / D but for the sign of min(v.x, 0)). In float32, as
-    the gradients. Overwrites `acceleration`."""
-    hs = np.float32(0.5 * h)
-    mass_32 = np.float32(inverse_volume * mass)
-    nu_32, alpha_32, c_32 = np.float32(kinematic_viscosity), np.float32(alpha), np.float32(speed_of_sound)
+    the gradients, with `coefficients` from `viscous_coefficients` (`inverse_volume` = 1 / V, 1/m^3).
+    Overwrites `acceleration`."""
+    mass_32, hs, nu_32, alpha_32, c_32 = coefficients
     for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
         vyi = velocity[1, i]
@@ -122,11 +135,10 @@ def viscous_accelerations_from_gradients(velocity, density, index, count, gradie
             gx = gradient[0, i, n]
             gy = gradient[1, i, n]
             gz = gradient[2, i, n]
-            v_dot_x = -(np.float32(vxi - velocity[0, j]) * gx + np.float32(vyi - velocity[1, j]) * gy
-                        + np.float32(vzi - velocity[2, j]) * gz)  # times w_ij / D_ij
-            rho_j = np.float32(density[j])
-            s = viscous_pair_numerator(v_dot_x, rho_i, rho_j, mass_32, nu_32, alpha_32, c_32, hs) / (
-                pair_scale[i, n] * rho_i * rho_j * (rho_i + rho_j))
+            s = viscous_pair_from_gradient(
+                np.float32(vxi - velocity[0, j]) * gx + np.float32(vyi - velocity[1, j]) * gy
+                + np.float32(vzi - velocity[2, j]) * gz, rho_i, np.float32(density[j]),
+                pair_scale[i, n], mass_32, nu_32, alpha_32, c_32, hs)
             ax += s * gx
             ay += s * gy
             az += s * gz
@@ -316,6 +328,46 @@ def dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boun
         rate[i] = total
 
 
+@nb.njit(**_PARALLEL)
+def dfsph_density_rate_and_viscous(velocity, density, index, count, gradient, pair_scale,
+                                   wall_gradient, use_boundary, coefficients, rate, acceleration):
+    """`dfsph_density_rate` and `viscous_accelerations_from_gradients` in one pass over the pairs,
+    which both read v_j and g_ij: the divergence-free solve's rate passes that may be its last
+    (`dfsph_jacobi`), whose velocities the viscous terms need. Resting tank (Zen 1, 2 cores): 0.50
+    against 0.24 + 0.45 ms for the two passes."""
+    mass_32, hs, nu_32, alpha_32, c_32 = coefficients
+    for i in nb.prange(velocity.shape[1]):
+        vxi = velocity[0, i]
+        vyi = velocity[1, i]
+        vzi = velocity[2, i]
+        rho_i = np.float32(density[i])
+        total = 0.0
+        ax = _ZERO_32
+        ay = _ZERO_32
+        az = _ZERO_32
+        for n in range(count[i]):
+            j = index[i, n]
+            gx = gradient[0, i, n]
+            gy = gradient[1, i, n]
+            gz = gradient[2, i, n]
+            dvx = vxi - velocity[0, j]
+            dvy = vyi - velocity[1, j]
+            dvz = vzi - velocity[2, j]
+            total += dvx * gx + dvy * gy + dvz * gz
+            s = viscous_pair_from_gradient(
+                np.float32(dvx) * gx + np.float32(dvy) * gy + np.float32(dvz) * gz, rho_i,
+                np.float32(density[j]), pair_scale[i, n], mass_32, nu_32, alpha_32, c_32, hs)
+            ax += s * gx
+            ay += s * gy
+            az += s * gz
+        if use_boundary:
+            total += vxi * wall_gradient[0, i] + vyi * wall_gradient[1, i] + vzi * wall_gradient[2, i]
+        rate[i] = total
+        acceleration[0, i] = ax
+        acceleration[1, i] = ay
+        acceleration[2, i] = az
+
+
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
 def dfsph_density_stiffness(density, rate, factor, rest_density, dt, stiffness, error):
     """Constant-density solve, one Jacobi update: the predicted compression
@@ -465,9 +517,16 @@ def stiffness_pressure(stiffness, density, rest_density, pressure):
 
 @nb.njit(cache=True, nogil=True)
 def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours, stiffness, rate,
-                   error, index, count, gradient, wall_gradient, use_boundary, rest_density, dt):
-    """The rates of the current velocities, the next stiffness from them, and the solve's error."""
-    dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boundary, rate)
+                   error, index, count, gradient, wall_gradient, use_boundary, rest_density, dt,
+                   viscous, with_viscous):
+    """The rates of the current velocities (and, `with_viscous`, the viscous accelerations of
+    `viscous` = (pair_scale, coefficients, acceleration); `dfsph_density_rate_and_viscous`), the
+    next stiffness from them, and the solve's error."""
+    if with_viscous:
+        dfsph_density_rate_and_viscous(velocity, density, index, count, gradient, viscous[0],
+                                       wall_gradient, use_boundary, viscous[1], rate, viscous[2])
+    else:
+        dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boundary, rate)
     if divergence:
         dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
         return dt * mean(error)
@@ -479,7 +538,8 @@ def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighb
 def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
                  rate, error, index, count, gradient, wall_gradient, use_boundary, wall_factor,
                  rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
-                 warm_speed_limit, diverged_ratio, growing_limit, chebyshev, last_applied):
+                 warm_speed_limit, diverged_ratio, growing_limit, chebyshev, last_applied, viscous,
+                 viscous_enabled):
     """One DFSPH solve's Jacobi iterations, all in compiled code (a Python loop between the parallel
     passes let the OpenMP threads fall asleep between them): the divergence-free solve
     (`divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or the
@@ -494,7 +554,12 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
     position-based dynamics", SIGGRAPH Asia): iteration k applies omega_k kappa + (omega_k - 1) x the
     stiffness applied in iteration k - 1, omega_1 = 1, omega_2 = 2 / (2 - rho^2),
     omega_k = 4 / (4 - rho^2 omega_(k-1)); both parts are >= 0, so the solve still only adds
-    stiffness. `last_applied` (N) is scratch. Returns (iterations, error)."""
+    stiffness. `last_applied` (N) is scratch. `viscous_enabled`: the viscous accelerations of the
+    final velocities into viscous[2] (`viscous` = (pair_scale, coefficients, acceleration), see
+    `_jacobi_update`), computed in every rate pass that may be the last (from min(min_iterations,
+    max_iterations) iterations on), or after the loop if it ended before. Returns (iterations,
+    error)."""
+    may_end = min(min_iterations, max_iterations)
     if warm_share > 0.0:
         limit2 = warm_speed_limit * warm_speed_limit
         for i in range(total.shape[0]):
@@ -505,9 +570,11 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
                               use_boundary, wall_factor, dt)
     else:
         total[:] = 0.0
+    with_viscous = viscous_enabled and may_end == 0
     current = first = _jacobi_update(divergence, velocity, density, factor, neighbours,
                                      min_neighbours, stiffness, rate, error, index, count, gradient,
-                                     wall_gradient, use_boundary, rest_density, dt)
+                                     wall_gradient, use_boundary, rest_density, dt, viscous,
+                                     with_viscous)
     iterations = 0
     growing = 0
     omega = 1.0
@@ -524,11 +591,15 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
         dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
                               use_boundary, wall_factor, dt)
         previous = current
+        with_viscous = viscous_enabled and iterations + 1 >= may_end
         current = _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours,
                                  stiffness, rate, error, index, count, gradient, wall_gradient,
-                                 use_boundary, rest_density, dt)
+                                 use_boundary, rest_density, dt, viscous, with_viscous)
         iterations += 1
         growing = growing + 1 if current > previous else 0
         if current > diverged_ratio * max(first, tolerance) or growing >= growing_limit:
             break
+    if viscous_enabled and not with_viscous:
+        viscous_accelerations_from_gradients(velocity, density, index, count, gradient, viscous[0],
+                                             viscous[1], viscous[2])
     return iterations, current

@@ -1,6 +1,7 @@
 """Divergence-free SPH (Bender & Koschier 2015, "Divergence-free smoothed particle hydrodynamics",
 SCA; 2017, TVCG 23(3)): per step one neighbour search, then a divergence-free solve on the velocities
-of the last step, the non-pressure forces, a velocity-CFL step, a constant-density solve on the
+of the last step, the non-pressure forces (the viscosity from that solve's last rate pass, on the
+velocities it leaves), a velocity-CFL step, a constant-density solve on the
 predicted velocities and the position update. Both solves are Jacobi iterations on per-particle
 stiffnesses kappa with the factor alpha_i computed once per step, warm-started from the last step,
 stopped at the scene's tolerances. Walls: boundary particles (Akinci et al. 2012).
@@ -74,6 +75,9 @@ FREE_SURFACE_NEIGHBOURS = 20
 # machine, 2 interleaved rounds, M particle-steps/s: the tank 0.45 / 0.51 against 0.49 / 0.59, the 50k
 # tank 0.32 / 0.34 against 0.43 / 0.46, `splash_dam_break` rtf 0.352 / 0.378 against 0.452 / 0.453.
 PAIR_GRADIENT_DTYPE = np.float32
+# `DFSPH._jacobi`'s viscous coefficients for a solve that computes no viscosity (the types of
+# `passes.viscous_coefficients`)
+_NO_VISCOSITY = (np.float32(0.0),) * 5
 JACOBI_REFERENCE_KERNEL = "cubic_spline"
 JACOBI_REFERENCE_SUPPORT = 2.0  # spacings
 
@@ -185,9 +189,10 @@ class DFSPH:
         dt = self.time_step(state)
         self.neighbours.update(state)
         self.density_and_factor(state)
+        viscous_done = False
         if p.divergence_solver and p.pressure_enabled:
-            self.divergence_solve(state, dt)
-        self.nonpressure_accelerations(state, body_acceleration)
+            viscous_done = self.divergence_solve(state, dt)
+        self.nonpressure_accelerations(state, body_acceleration, viscous_done)
         dt = self.choose_time_step(state, body_acceleration, dt)
         kick(state.velocity, state.acceleration, body_acceleration, dt)
         if p.pressure_enabled:
@@ -231,16 +236,28 @@ class DFSPH:
     def density_and_factor(self, state):
         self._factor(state, self.wall_factor)
 
-    def nonpressure_accelerations(self, state, body_acceleration):
-        """Viscosities (if enabled) and the walls' hydrostatic mirror pressure (boundary particles)."""
+    @property
+    def viscous(self):
+        """Whether the scene has a laminar or an artificial viscosity."""
+        p = self.parameters
+        return p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0
+
+    def _viscous_coefficients(self):
+        p = self.parameters
+        return passes.viscous_coefficients(p.rest_density / p.particle_mass, p.particle_mass,
+                                           p.support, p.kinematic_viscosity,
+                                           p.artificial_viscosity, p.speed_of_sound)
+
+    def nonpressure_accelerations(self, state, body_acceleration, viscous_done=False):
+        """Viscosities (if enabled; `viscous_done`: already in state.acceleration, from the
+        divergence-free solve) and the walls' hydrostatic mirror pressure (boundary particles)."""
         p, b, found = self.parameters, self.boundary, self.neighbours
-        if p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0:
+        if self.viscous and not viscous_done:
             passes.viscous_accelerations_from_gradients(
                 state.velocity, state.density, found.fluid.index, found.fluid.count,
-                self.pair_gradient, self.pair_scale, p.rest_density / p.particle_mass,
-                p.particle_mass, p.support, p.kinematic_viscosity, p.artificial_viscosity,
-                p.speed_of_sound, state.acceleration)
-        else:
+                self.pair_gradient, self.pair_scale, self._viscous_coefficients(),
+                state.acceleration)
+        elif not self.viscous:
             state.acceleration[:] = 0.0
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
             passes.dfsph_wall_hydrostatic(p.kernel, state.position, state.density,
@@ -305,24 +322,30 @@ class DFSPH:
         return self.density_error <= p.density_tolerance
 
     def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
-                diverged_ratio, growing_limit, chebyshev=0.0):
-        """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients:
+                diverged_ratio, growing_limit, chebyshev=0.0, viscous=False):
+        """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients, with `viscous` the
+        viscous accelerations of its final velocities into state.acceleration:
         (iterations, final error)."""
         p, found = self.parameters, self.neighbours
         total = state.kappa_divergence if divergence else state.kappa_density
+        coefficients = self._viscous_coefficients() if viscous else _NO_VISCOSITY
         return passes.dfsph_jacobi(
             divergence, state.velocity, state.density, self.factor, self.neighbour_count,
             self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
             found.fluid.count, self.pair_gradient, self.wall_gradient,
             self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
             p.max_iterations, share, WARM_START_MAX_MOVE * p.support / dt, diverged_ratio,
-            growing_limit, chebyshev, self._last_applied)
+            growing_limit, chebyshev, self._last_applied,
+            (self.pair_scale, coefficients, state.acceleration), viscous)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
-        compression rate is at most the tolerance."""
+        compression rate is at most the tolerance. The viscous accelerations of the velocities it
+        leaves (the non-pressure forces') come from its last rate pass
+        (`passes.dfsph_density_rate_and_viscous`); returns whether they did."""
         p = self.parameters
         share = WARM_START_SHARE if p.warm_start else 0.0
         self.divergence_iterations, self.divergence_error = self._jacobi(
             state, dt, self.wall_factor, True, p.divergence_tolerance, p.min_divergence_iterations,
-            share, np.inf, p.max_iterations + 1)
+            share, np.inf, p.max_iterations + 1, 0.0, self.viscous)
+        return self.viscous
