@@ -105,7 +105,7 @@ def viscous_pair_from_gradient(v_dot_g, rho_i, rho_j, pair_scale, mass, kinemati
 
 def viscous_coefficients(inverse_volume, mass, h, kinematic_viscosity, alpha, speed_of_sound):
     """The float32 (m / V, h_s, nu, alpha, c0) of `viscous_accelerations_from_gradients` and
-    `dfsph_density_rate_and_viscous`, as a tuple."""
+    `dfsph_density_rate_and_viscous`, as a tuple (`inverse_volume` = 1 / V, 1/m^3; h the support)."""
     return tuple(np.float32(value) for value in (inverse_volume * mass, 0.5 * h,
                                                  kinematic_viscosity, alpha, speed_of_sound))
 
@@ -116,11 +116,11 @@ def viscous_accelerations_from_gradients(velocity, density, index, count, gradie
     """acceleration_i = sum_j viscous_pair_ij grad W_ij, the viscous accelerations from the fluid
     neighbours (walls are free slip), from the step's pair gradients g_ij = V grad W_ij = F_ij x_ij
     and pair_scale w_ij = -F_ij D_ij > 0 (both dfsph's, from `dfsph_density_and_factor`):
-    v_ij . x_ij / D_ij = -(v_ij . g_ij) / w_ij, so the pass reads no
-    positions and does not evaluate the kernel, and w_ij > 0 lets the division join the densities'
-    (`viscous_pair_numerator` is linear in v.x / D but for the sign of min(v.x, 0)). In float32, as
-    the gradients, with `coefficients` from `viscous_coefficients` (`inverse_volume` = 1 / V, 1/m^3).
-    Overwrites `acceleration`."""
+    v_ij . x_ij / D_ij = -(v_ij . g_ij) / w_ij, so the pass reads no positions and does not evaluate
+    the kernel, and w_ij > 0 lets the division join the densities' (`viscous_pair_numerator` is
+    linear in v.x / D but for the sign of min(v.x, 0)). In float32, as the gradients, with
+    `coefficients` from `viscous_coefficients`. Overwrites `acceleration`. dfsph calls it only where
+    its divergence-free solve does not compute the same (`dfsph_density_rate_and_viscous`)."""
     mass_32, hs, nu_32, alpha_32, c_32 = coefficients
     for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
