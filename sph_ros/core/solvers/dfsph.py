@@ -68,12 +68,14 @@ FREE_SURFACE_NEIGHBOURS = 20
 # kept expanding (0.9 s after gravity: rho / rho_0 0.73-0.92 over the top 3 cm, 7.2% average density
 # error; Wendland C2 at 3 spacings, 0.66-0.97), since an overshooting update leaves under-density that
 # the clamped solve never takes back; with omega = 0.8 it settled slowly, with 0.65 and 0.5 it held.
-# The pair gradients V grad W_ij that the density pass stores and every iteration reads, float32:
-# the passes are bound by the bytes they move (the splash: 6.6 MB written per step in float64), and
-# the solve's tolerance (0.05-0.1% of the density) is far above float32's 6e-8; g_ji = -g_ij stays
-# exact (rounding is symmetric), so the pressure forces still conserve momentum. Measured on the Zen 1
-# machine, 2 interleaved rounds, M particle-steps/s: the tank 0.45 / 0.51 against 0.49 / 0.59, the 50k
-# tank 0.32 / 0.34 against 0.43 / 0.46, `splash_dam_break` rtf 0.352 / 0.378 against 0.452 / 0.453.
+# The pair gradients V grad W_ij that the density pass stores and every iteration reads, float32
+# (and the pair scales w_ij of the viscosity): faster, and the solve's tolerance (0.05-0.1% of the
+# density) is far above float32's 6e-8; g_ji = -g_ij stays exact (rounding is symmetric), so the
+# pressure forces still conserve momentum. Measured on the Zen 1 machine, 2 interleaved rounds, M
+# particle-steps/s, float32 against float64: the tank 0.49 / 0.59 against 0.45 / 0.51, the 50k tank
+# 0.43 / 0.46 against 0.32 / 0.34, `splash_dam_break` rtf 0.452 / 0.453 against 0.352 / 0.378. Not
+# for bandwidth, as first thought: the iterations' time per pair is flat from 1.2 to 12 MB of
+# gradients (docs/speed_notes.md, fifth session); more likely the narrower loads.
 PAIR_GRADIENT_DTYPE = np.float32
 # `DFSPH._jacobi`'s viscous coefficients for a solve that computes no viscosity (the types of
 # `passes.viscous_coefficients`)
