@@ -416,6 +416,19 @@ def test_disabled_terms_are_not_computed(monkeypatch):
     assert calls == [1] and solves == [(False, False)]
 
 
+def _tilted_dfsph_state(scene, spacing):
+    """(solver, state, parameters, neighbours) of dfsph `scene` 30 steps under a tilted gravity, its
+    lists and pair gradients made for the current positions."""
+    sim = Simulation.from_scene(scene, {"particle_spacing": spacing})
+    sim.gravity = (4.0, 1.0, -9.0)
+    for _ in range(30):
+        sim.step()
+    solver, state = sim.solver, sim.raw_state
+    found = solver.neighbours.update(state)
+    solver.density_and_factor(state)
+    return solver, state, solver.parameters, found
+
+
 def test_divergence_solve_computes_the_viscous_accelerations_of_its_final_velocities():
     """`passes.dfsph_jacobi` with the viscous flag: the accelerations it leaves are the viscous
     pass's on the velocities it leaves, when its last rate pass computes them (it stops at its
@@ -423,13 +436,7 @@ def test_divergence_solve_computes_the_viscous_accelerations_of_its_final_veloci
     loop); the rate pass with the viscous terms gives the rate pass's rates."""
     from sph_ros.core.solvers import dfsph
 
-    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
-    sim.gravity = (4.0, 1.0, -9.0)
-    for _ in range(30):
-        sim.step()
-    solver, state, p = sim.solver, sim.raw_state, sim.solver.parameters
-    found = solver.neighbours.update(state)
-    solver.density_and_factor(state)
+    solver, state, p, found = _tilted_dfsph_state("tank", 0.02)
     coefficients = solver._viscous_coefficients()
     lists = (found.fluid.index, found.fluid.count, solver.pair_gradient)
     for min_iterations, diverged_ratio in ((3, np.inf), (5, 0.0)):
@@ -491,14 +498,8 @@ def test_dfsph_viscosity_from_the_stored_pair_gradients_equals_the_kernel_evalua
     gradient evaluated per pair (here, in Python, float64) to the rounding of the pass's float32
     (within 1e-6 of the largest)."""
     for scene in ("splash_dam_break", "tank"):
-        sim = Simulation.from_scene(scene, {"particle_spacing": 0.1} if scene == "splash_dam_break"
-                                    else {"particle_spacing": 0.02})
-        sim.gravity = (4.0, 1.0, -9.0)
-        for _ in range(30):
-            sim.step()
-        solver, state, p = sim.solver, sim.raw_state, sim.solver.parameters
-        found = solver.neighbours.update(state)
-        solver.density_and_factor(state)
+        solver, state, p, found = _tilted_dfsph_state(scene, 0.1 if scene == "splash_dam_break"
+                                                      else 0.02)
         assert p.kinematic_viscosity > 0.0 or p.artificial_viscosity > 0.0
         expected, reused = np.zeros_like(state.acceleration), np.ones_like(state.acceleration)
         x, v, rho = state.position, state.velocity, state.density
