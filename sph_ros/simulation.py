@@ -8,6 +8,8 @@
 Not thread-safe by itself: a caller that steps in one thread and reads in another holds a lock.
 """
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
@@ -16,6 +18,7 @@ from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary
 from .core.diagnostics import state_diagnostics
 from .core.grid import NeighbourGrid
 from .core.kernels import KERNELS, lattice_gradient_norm
+from .core.solvers import SolverParameters
 from .core.solvers.dfsph import DFSPH, DFSPHParameters
 from .core.solvers.muller2003 import Muller2003, Muller2003Parameters
 from .core.solvers.wcsph import WCSPH, WCSPHParameters
@@ -63,59 +66,84 @@ def make_boundary(config, distance_field, grid, boundary_positions=None):
     return CollisionBoundary(distance_field, grid, config["restitution"], config["friction"])
 
 
+def common_parameters(config, speed_of_sound):
+    """The `SolverParameters` fields of a resolved scene config, as keywords; `speed_of_sound` is
+    the c0 of the adaptive step's CFL condition (0 for dfsph, which is incompressible)."""
+    terms = config["terms"]
+    viscosity = config["viscosity"] if terms["viscosity"] else 0.0
+    return dict(rest_density=config["rest_density"], particle_mass=config["particle_mass"],
+                support=config["effective_radius"], kernel=KERNELS[config["kernel"]],
+                time_step=time_step_control(config, speed_of_sound, viscosity),
+                kinematic_viscosity=viscosity, pressure_enabled=terms["pressure"],
+                neighbour_skin=config["neighbour_skin"])
+
+
+def accurate_parameters(config, speed_of_sound):
+    """`common_parameters` and the `AccurateSolverParameters` fields (wcsph, dfsph)."""
+    return dict(common_parameters(config, speed_of_sound), speed_of_sound=config["speed_of_sound"],
+                artificial_viscosity=config["artificial_viscosity"],
+                gradient_norm=gradient_norm(config))
+
+
+def muller2003_parameters(config):
+    """The seed model's parameters; its adaptive step's c0 is sqrt(gas_constant)."""
+    return Muller2003Parameters(
+        **common_parameters(config, math.sqrt(config["gas_constant"])),
+        gas_constant=config["gas_constant"],
+        clamp_negative_pressure=config["clamp_negative_pressure"],
+        pressure_gradient=config.get("pressure_gradient", "muller2003"))
+
+
+def wcsph_parameters(config):
+    return WCSPHParameters(**accurate_parameters(config, config["speed_of_sound"]),
+                           density_diffusion=config["density_diffusion"])
+
+
+def dfsph_parameters(config):
+    settings = config["dfsph"]
+    return DFSPHParameters(
+        **accurate_parameters(config, 0.0),
+        density_tolerance=settings["density_tolerance"],
+        divergence_tolerance=settings["divergence_tolerance"],
+        min_iterations=settings["min_iterations"], max_iterations=settings["max_iterations"],
+        min_divergence_iterations=settings["min_divergence_iterations"],
+        divergence_solver=settings["divergence_solver"], warm_start=settings["warm_start"],
+        relaxation=settings["relaxation"])
+
+
+@dataclass(frozen=True)
+class SolverKind:
+    """One entry of SOLVERS: the solver class, its parameter class, and the function that builds
+    those parameters from a resolved scene config."""
+
+    solver: type
+    parameters: type
+    make_parameters: Callable[[dict], SolverParameters]
+
+
+# scene key `solver` -> its classes and the one place its parameters are made from a scene config
+SOLVERS = {
+    "muller2003": SolverKind(Muller2003, Muller2003Parameters, muller2003_parameters),
+    "wcsph": SolverKind(WCSPH, WCSPHParameters, wcsph_parameters),
+    "dfsph": SolverKind(DFSPH, DFSPHParameters, dfsph_parameters),
+}
+
+
+def solver_parameters(config):
+    """The parameters of the solver a resolved scene config asks for (scene key `solver`)."""
+    kind = SOLVERS.get(config["solver"])
+    if kind is None:
+        raise ValueError(f"scene key 'solver': unknown solver {config['solver']!r}")
+    return kind.make_parameters(config)
+
+
 def make_solver(config, distance_field, boundary_positions=None, grid=None):
     """The solver a resolved scene config asks for (scene key `solver`); `boundary_positions` (M, 3)
     are the scene's wall particles (scene key boundary: particles)."""
-    terms = config["terms"]
+    parameters = solver_parameters(config)
     grid = solver_grid(config, distance_field) if grid is None else grid
-    viscosity = config["viscosity"] if terms["viscosity"] else 0.0
-    if config["solver"] == "muller2003":
-        control = None
-        if config["adaptive_time_step"]:
-            control = time_step_control(config, math.sqrt(config["gas_constant"]), viscosity)
-        parameters = Muller2003Parameters(
-            rest_density=config["rest_density"],
-            gas_constant=config["gas_constant"],
-            viscosity=config["viscosity"],
-            effective_radius=config["effective_radius"],
-            particle_mass=config["particle_mass"],
-            time_step=config["time_step"] if config["time_step"] is not None else config["time_step_max"],
-            clamp_negative_pressure=config["clamp_negative_pressure"],
-            pressure_gradient=config.get("pressure_gradient", "muller2003"),
-            pressure_enabled=terms["pressure"],
-            viscosity_enabled=terms["viscosity"],
-            time_step_control=control,
-            neighbour_skin=config["neighbour_skin"],
-        )
-        return Muller2003(parameters, make_boundary(config, distance_field, grid))
     boundary = make_boundary(config, distance_field, grid, boundary_positions)
-    if config["solver"] == "wcsph":
-        parameters = WCSPHParameters(
-            rest_density=config["rest_density"], particle_mass=config["particle_mass"],
-            support=config["effective_radius"], speed_of_sound=config["speed_of_sound"],
-            kernel=KERNELS[config["kernel"]], kinematic_viscosity=viscosity,
-            artificial_viscosity=config["artificial_viscosity"],
-            density_diffusion=config["density_diffusion"], pressure_enabled=terms["pressure"],
-            time_step=time_step_control(config, config["speed_of_sound"], viscosity),
-            gradient_correction=1.0 / gradient_norm(config), neighbour_skin=config["neighbour_skin"])
-        return WCSPH(parameters, boundary)
-    if config["solver"] == "dfsph":
-        settings = config["dfsph"]
-        parameters = DFSPHParameters(
-            rest_density=config["rest_density"], particle_mass=config["particle_mass"],
-            support=config["effective_radius"], kernel=KERNELS[config["kernel"]],
-            kinematic_viscosity=viscosity, artificial_viscosity=config["artificial_viscosity"],
-            speed_of_sound=config["speed_of_sound"],
-            density_tolerance=settings["density_tolerance"],
-            divergence_tolerance=settings["divergence_tolerance"],
-            min_iterations=settings["min_iterations"], max_iterations=settings["max_iterations"],
-            min_divergence_iterations=settings["min_divergence_iterations"],
-            divergence_solver=settings["divergence_solver"], warm_start=settings["warm_start"],
-            relaxation=settings["relaxation"], pressure_enabled=terms["pressure"],
-            time_step=time_step_control(config, 0.0, viscosity), gradient_norm=gradient_norm(config),
-            neighbour_skin=config["neighbour_skin"])
-        return DFSPH(parameters, boundary)
-    raise ValueError(f"scene key 'solver': unknown solver {config['solver']!r}")
+    return SOLVERS[config["solver"]].solver(parameters, boundary)
 
 
 class SimulationUnstable(RuntimeError):
@@ -178,19 +206,15 @@ class Simulation:
         """One solver step; returns its dt (s). Raises `SimulationUnstable` when the step leaves a
         particle faster than the scene's speed_of_sound (10 x its expected maximum speed by
         default): such a run has blown up, and its CFL step would shrink towards zero instead of
-        ending. Measured: the 15 cm tank with time_step_max 0.01 and dfsph.density_tolerance 0.005
-        went from 0.5 to 250 m/s within 4 steps, then ran on at 1e-5 s steps while its neighbour
-        lists grew (with the warm start of `dfsph.WARM_START_MAX_MOVE` that tank stays calm; force_factor 1
-        as well takes it to 24 m/s in 6 steps).
+        ending (docs/solver_design.md, "Simulation.step: the speed limit").
 
         Particles that end the step off the container's interior (over its rim, off the distance
         field's grid, or through a wall: the guard's `outside`) are removed from the run and counted in
-        `spilled_count`: the field models nothing out there, and spilled fluid that piled up in the
-        field's margin beside the walls blew the run up (measured: the 15 cm tank shaken sideways at 3
-        m/s^2 and 1 Hz spilled 885 particles by t = 1.45 s and blew up at 1.8 s). A particle still
-        in wall material stays: the guard's projection can leave one there at a corner, where the
-        trilinear field is inexact (the seed model's tank: 0.7 mm deep at its 4 floor corners),
-        and the next step's guard takes it out."""
+        `spilled_count`: the field models nothing out there, and spilled fluid that piles up in the
+        field's margin beside the walls blows the run up (docs/solver_design.md, "Simulation.step:
+        spilled particles"). A particle still in wall material stays: the guard's projection can
+        leave one there at a corner, where the trilinear field is inexact, and the next step's guard
+        takes it out."""
         dt = self.solver.step(self._state, self._body_acceleration)
         self.time += dt
         self.step_count += 1

@@ -88,6 +88,8 @@ def _trimesh_signed(mesh, points, monkeypatch):
 
 @pytest.mark.parametrize("name", ["box", "glass"])
 def test_signed_distance_matches_trimesh(name, request, monkeypatch):
+    """The signed distance of points near and far equals trimesh's in magnitude and sign (NEGATIVE
+    inside here)."""
     mesh = request.getfixturevalue(name)
     vertices, faces = _arrays(mesh)
     points = _random_points(mesh, 400, seed=1)
@@ -106,6 +108,8 @@ def test_signed_distance_matches_trimesh(name, request, monkeypatch):
 
 
 def test_winding_number_classifies_glass(glass):
+    """The winding number is 1 in the glass's solid and 0 elsewhere, and flips sign with the faces'
+    orientation."""
     vertices, faces = _arrays(glass)
     rng = np.random.default_rng(2)
     points = rng.uniform([-0.05, -0.05, -0.03], [0.05, 0.05, 0.13], (3000, 3))
@@ -119,8 +123,7 @@ def test_winding_number_classifies_glass(glass):
     sure = margin > 1e-3
     w = geometry.winding_number(vertices, faces, points[sure])
     assert np.all(np.abs(w - in_solid[sure]) < 1e-9)
-    assert np.array_equal(geometry.inside_mesh(vertices, faces, points[sure]), in_solid[sure])
-    # reversed faces: winding -1 inside, inside_mesh unchanged
+    # reversed faces: winding -1 inside
     w_rev = geometry.winding_number(vertices, faces[:, ::-1].copy(), points[sure][:50])
     np.testing.assert_allclose(w_rev, -w[:50], atol=1e-9)
 
@@ -132,6 +135,8 @@ def _grid_for(mesh, cell, headroom=0.0):
 
 @pytest.mark.parametrize("name", ["box", "glass"])
 def test_grid_signed_distance_is_exact_in_band(name, request):
+    """The grid's signed distance is exact within the band and the band's value beyond, with either
+    sign method."""
     mesh = request.getfixturevalue(name)
     vertices, faces = _arrays(mesh)
     cell = 0.004
@@ -155,7 +160,8 @@ def test_grid_signed_distance_is_exact_in_band(name, request):
 
 
 def test_parity_grid_on_mesh_aligned_with_nodes():
-    """A box tank whose faces, edges and vertices all lie on grid nodes' planes and rows."""
+    """Ray parity classifies every node of a box tank whose faces, edges and vertices lie on the
+    grid's planes and rows."""
     mesh = box_tank([0.4, 0.2, 0.3], 0.01)
     vertices, faces = _arrays(mesh)
     cell = 0.005
@@ -169,7 +175,8 @@ def test_parity_grid_on_mesh_aligned_with_nodes():
 
 
 def test_signed_distance_grid_speed(glass):
-    """~200k nodes x ~400 faces: far under 2 s once compiled (2 cores)."""
+    """The glass's signed distance grid at 2 mm cells (over 150k nodes) is built in under 2 s once
+    compiled."""
     vertices, faces = _arrays(glass)
     cell = 0.002
     origin, dims = _grid_for(glass, cell, headroom=0.06)
@@ -184,6 +191,7 @@ def test_signed_distance_grid_speed(glass):
 
 
 def test_flood_fill_six_connected():
+    """The flood fill passes through faces of nodes only: a wall stops it, a hole lets it through."""
     passable = np.ones((5, 5, 5), np.uint8)
     passable[2, :, :] = 0  # a wall across x
     seeds = np.zeros_like(passable)
@@ -201,6 +209,8 @@ def test_flood_fill_six_connected():
 
 
 def test_glass_distance_field_interior(glass):
+    """The glass's field marks its cavity and the column above the opening as inside, its material
+    and surroundings not."""
     vertices, faces = _arrays(glass)
     field = geometry.container_distance_field(vertices, faces, 0.002, "outside", headroom=0.06)
     assert field.phi.flags.f_contiguous and field.phi.dtype == np.float64  # x fastest
@@ -231,6 +241,7 @@ def test_glass_distance_field_interior(glass):
 
 
 def test_closed_mesh_fluid_inside(box):
+    """For fluid inside a closed mesh, inside is exactly phi > 0, clamped to the band in the middle."""
     vertices, faces = _arrays(box)
     field = geometry.container_distance_field(vertices, faces, 0.005, "inside")
     assert np.array_equal(field.inside == 1, field.phi > 0)

@@ -1,10 +1,13 @@
-"""The seed's kernels: normalised over their support, derivatives match finite differences."""
+"""The kernels: normalised over their support, gradients that are their derivatives, and the passes
+compiled once per kernel."""
 import math
 
 import numpy as np
 import pytest
 
-from sph_ros.core import kernels
+from pass_arguments import NO_WALLS, fluid_lists
+from sph_ros.core import kernels, passes
+from sph_ros.core.grid import CellSorter, NeighbourGrid, NeighbourList
 
 H = 0.02
 
@@ -26,10 +29,12 @@ def radial_integral(f, h):
     ],
 )
 def test_kernel_integrates_to_one(name, kernel):
+    """Each of Müller 2003's kernels integrates to one over its support sphere."""
     assert radial_integral(kernel, H) == pytest.approx(1.0, abs=1e-3), name
 
 
 def test_kernels_vanish_outside_support():
+    """Every kernel and the viscosity Laplacian are zero just beyond the support radius h."""
     assert kernels.poly6(H * H * 1.0001, H * H, kernels.poly6_coefficient(H)) == 0.0
     assert kernels.spiky(H * 1.0001, H, kernels.spiky_coefficient(H)) == 0.0
     assert kernels.viscosity_kernel(H * 1.0001, H, kernels.viscosity_coefficient(H)) == 0.0
@@ -38,6 +43,8 @@ def test_kernels_vanish_outside_support():
 
 @pytest.mark.parametrize("fraction", [0.1, 0.3, 0.5, 0.7, 0.95])
 def test_spiky_gradient_matches_finite_difference(fraction):
+    """The spiky gradient's radial component is the finite-difference derivative of W_spiky, and
+    points inward."""
     r = fraction * H
     step = 1e-7 * H
     coefficient = kernels.spiky_coefficient(H)
@@ -50,6 +57,7 @@ def test_spiky_gradient_matches_finite_difference(fraction):
 
 @pytest.mark.parametrize("fraction", [0.1, 0.3, 0.5, 0.7, 0.95])
 def test_viscosity_laplacian_matches_finite_difference(fraction):
+    """The viscosity kernel's Laplacian is the finite-difference 3D Laplacian of W_viscosity."""
     r = fraction * H
     step = 1e-5 * H
     coefficient = kernels.viscosity_coefficient(H)
@@ -93,10 +101,60 @@ def periodic_jacobi_eigenvalue(kind, support_ratio, n=14, iterations=200):
 @pytest.mark.parametrize("name, support_ratio", [("cubic_spline", 2.0), ("cubic_spline", 2.5),
                                                  ("wendland_c2", 3.0)])
 def test_lattice_jacobi_eigenvalue_matches_a_power_iteration(name, support_ratio):
-    """The Fourier-symbol maximum equals the largest eigenvalue found by iterating the real-space
-    operator on a periodic lattice (which holds only the modes that fit it: at most equal)."""
+    """The Fourier-symbol maximum equals, and bounds from above, the largest eigenvalue that power
+    iteration finds for the real-space operator on a periodic lattice."""
     kind = kernels.KERNELS[name]
     symbol = kernels.lattice_jacobi_eigenvalue(kind, support_ratio)
     iterated = periodic_jacobi_eigenvalue(kind, support_ratio)
     assert iterated == pytest.approx(symbol, rel=0.02)
     assert iterated <= symbol * (1.0 + 1e-6)
+
+
+@pytest.mark.parametrize("kind", [kernels.CUBIC_SPLINE, kernels.WENDLAND_C2])
+def test_kernel_is_normalised_and_its_gradient_is_the_derivative(kind):
+    """The cubic spline and Wendland C2 integrate to one, vanish beyond h, and their gradient is
+    their derivative."""
+    cw, cg = kernels.kernel_coefficients(kind, H)
+    assert radial_integral(lambda r: kernels.kernel_value(kind, r * r, H, cw), H) == pytest.approx(1.0, abs=1e-6)
+    assert kernels.kernel_value(kind, (1.0001 * H) ** 2, H, cw) == 0.0
+    for fraction in (0.1, 0.3, 0.5, 0.7, 0.95):
+        r, step = fraction * H, 1e-7 * H
+        derivative = (kernels.kernel_value(kind, (r + step) ** 2, H, cw)
+                      - kernels.kernel_value(kind, (r - step) ** 2, H, cw)) / (2 * step)
+        assert kernels.kernel_gradient_over_r(kind, r, H, cg) * r == pytest.approx(derivative, rel=1e-5)
+
+
+def test_passes_compiled_per_kernel_evaluate_that_kernel():
+    """`kernels.per_kernel`: each kernel's density summation, called in turn in one process (so that
+    a compiled or cached pass shared between kernels would show), gives the centre of a rest lattice
+    that kernel's own lattice sum m sum_j W_j."""
+    spacing, h, mass = 0.01, 0.02, 1e-3
+    axis = np.arange(-3, 4) * spacing
+    position = np.ascontiguousarray(np.stack(np.meshgrid(axis, axis, axis, indexing="ij")).reshape(3, -1))
+    n = position.shape[1]
+    centre = int(np.argmin((position ** 2).sum(axis=0)))
+    grid = NeighbourGrid.covering(position.min(1) - h, position.max(1) + h, h)
+    sorter = CellSorter(grid, n)
+    sorter.sort(position)
+    position = np.ascontiguousarray(position[:, sorter.order])
+    centre = int(np.nonzero(sorter.order == centre)[0][0])
+    found = NeighbourList().find_mutual(position, sorter.sorted_cell, grid.dims, sorter.cell_start, h)
+    densities = {}
+    for kind in (kernels.CUBIC_SPLINE, kernels.WENDLAND_C2, kernels.MULLER2003, kernels.CUBIC_SPLINE):
+        density = np.zeros(n)
+        passes.density_summation(kind, position, fluid_lists(found), NO_WALLS,
+                                 passes.FluidConstants(mass, 1000.0, h), density)
+        expected = mass * kernels.lattice_sum(kind, h, spacing)
+        assert density[centre] == pytest.approx(expected, rel=1e-9), kind
+        densities[kind] = density[centre]
+    values = sorted(densities.values())
+    assert values[1] > 1.005 * values[0] and values[2] > 1.005 * values[1]
+
+
+def test_lattice_gradient_norm():
+    """G0 of the cubic spline is 1.0201 at h = 2 spacings and within 0.2% of 1 at 2.2 spacings, and
+    Wendland C2's is 0.9501 at 2 spacings."""
+    assert kernels.lattice_gradient_norm(kernels.CUBIC_SPLINE, 0.02, 0.01) == pytest.approx(1.0201, abs=1e-4)
+    assert kernels.lattice_gradient_norm(kernels.CUBIC_SPLINE, 0.022, 0.01) == pytest.approx(1.0, abs=2e-3)
+    assert kernels.lattice_gradient_norm(kernels.WENDLAND_C2, 0.02, 0.01) == pytest.approx(0.9501, abs=1e-4)
+

@@ -28,6 +28,8 @@ def grid_pairs(points, grid, radius, width=40):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_grid_neighbours_equal_brute_force(seed):
+    """The grid's pairs equal the brute-force pairs, points on cell borders, grid corners and off
+    the grid included."""
     rng = np.random.default_rng(seed)
     h = 0.1
     lower, upper = np.array([0.0, 0.0, 0.0]), np.array([0.55, 0.4, 0.3])
@@ -46,8 +48,8 @@ def test_grid_neighbours_equal_brute_force(seed):
 
 
 def test_rows_that_start_too_narrow_grow_and_lose_nothing():
-    """Every starting row width, including those that a particle's candidates (itself included)
-    overflow by exactly one, ends in the brute-force neighbour sets."""
+    """Lists started at any row width, one that a particle's candidates overflow by exactly one
+    included, grow to hold the brute-force neighbour sets."""
     rng = np.random.default_rng(5)
     h = 0.1
     points = rng.uniform(0.0, 0.4, size=(400, 3))
@@ -59,10 +61,8 @@ def test_rows_that_start_too_narrow_grow_and_lose_nothing():
 
 
 def test_rows_against_other_targets_lose_nothing_at_any_starting_width():
-    """`NeighbourList.find` (a particle's neighbours among other points: the wall list) at every
-    starting width, including a row that fits its neighbours exactly: the search writes each
-    candidate into the row's next slot before it knows whether it is close, so such a row had kept
-    a far candidate in its last slot; each row must hold exactly the brute-force set."""
+    """`NeighbourList.find` (the neighbours among other points, as the wall list) holds exactly the
+    brute-force sets at every starting width, a row that fits its neighbours exactly included."""
     rng = np.random.default_rng(3)
     h = 0.1
     lower, upper = np.zeros(3), np.array([0.5, 0.4, 0.3])
@@ -105,9 +105,8 @@ def test_rows_against_other_targets_lose_nothing_at_any_starting_width():
 
 
 def test_crowded_cell_rows_longer_than_one_mask_lose_nothing():
-    """The searches test a cell row's candidates in blocks of 64 (one bit each): particles crowded
-    into a few cells (a clump as in a splash's corner, rows of 150-450 candidates, some exactly on
-    block edges) give the brute-force sets, among themselves and against other points."""
+    """Particles crowded into a few cells, so that a cell row's candidates fill several 64-bit masks
+    and end on a mask's edge, get the brute-force sets among themselves and against other points."""
     rng = np.random.default_rng(11)
     h = 0.1
     clump = rng.uniform(0.12, 0.19, size=(450, 3))
@@ -132,9 +131,8 @@ def test_crowded_cell_rows_longer_than_one_mask_lose_nothing():
 
 
 def test_the_parallel_transpose_writes_the_same_rows_for_any_split():
-    """The full rows built from the forward ones are the same, slot for slot, whether one range or
-    several are written (the threads' split), and hold the brute-force neighbour sets; points
-    outside the grid (clamped into its border cells) included."""
+    """The full rows transposed from the forward ones hold the brute-force sets and are the same,
+    slot for slot, for any split into parallel ranges, points off the grid included."""
     rng = np.random.default_rng(11)
     h = 0.1
     lower, upper = np.zeros(3), np.array([1.6, 1.0, 0.8])
@@ -177,6 +175,8 @@ def test_the_parallel_transpose_writes_the_same_rows_for_any_split():
 
 
 def test_sort_orders_particles_by_cell():
+    """The counting sort orders the particles by cell, permutes them all, and starts each cell's
+    slots at its count's prefix sum."""
     rng = np.random.default_rng(7)
     grid = NeighbourGrid.covering([0, 0, 0], [1, 1, 1], 0.1)
     position = np.ascontiguousarray(rng.uniform(0, 1, size=(3, 5000)))
@@ -189,8 +189,8 @@ def test_sort_orders_particles_by_cell():
 
 
 def test_verlet_lists_are_rebuilt_only_after_half_the_skin_and_give_the_same_step():
-    """With a skin the lists last until some particle has moved skin/2, and a step computed from
-    them equals the step computed from lists rebuilt every step (the passes cut at h)."""
+    """Lists with a skin are rebuilt only after some particle has moved half the skin, and the steps
+    they give equal those of lists rebuilt every step."""
     from sph_ros.simulation import Simulation
 
     overrides = {"solver": "wcsph", "particle_spacing": 0.02}
@@ -213,8 +213,8 @@ def test_verlet_lists_are_rebuilt_only_after_half_the_skin_and_give_the_same_ste
 
 
 def test_wcsph_keeps_its_lists_for_several_steps_by_default_and_the_others_search_every_step():
-    """wcsph's default skin (0.1 h) lasts several of its acoustic steps; dfsph and the seed's
-    model search every step (their steps move the fastest particle past a skin's half at once)."""
+    """wcsph's default skin of 0.1 h lasts several of its steps, while dfsph and the seed's model,
+    with no skin, search every step."""
     from sph_ros.simulation import Simulation
 
     for solver, extra in (("wcsph", {}), ("dfsph", {}),
@@ -231,8 +231,8 @@ def test_wcsph_keeps_its_lists_for_several_steps_by_default_and_the_others_searc
 
 
 def test_the_forward_search_keeps_the_faster_of_its_two_variants(monkeypatch):
-    """`ForwardSearch` alternates the two searches over its first 2 x TRIALS builds and keeps the
-    one with the smaller median time: here whichever of them is made 5 ms slower loses."""
+    """`ForwardSearch` keeps the search with the smaller median time over its first 2 x TRIALS
+    builds, whichever of the two is made slower."""
     import time
 
     rng = np.random.default_rng(5)

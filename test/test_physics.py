@@ -74,11 +74,13 @@ def settled_seed_tank():
 
 
 def test_default_tank_has_at_least_8000_particles(settled_tank):
+    """The default tank holds at least 8000 particles."""
     sim = settled_tank[0]
     assert sim.particle_count >= 8000
 
 
 def test_default_tank_settles(settled_tank):
+    """The default tank comes to rest with no particle outside, none non-finite and none lost."""
     sim, start, _, _ = settled_tank
     d = sim.diagnostics
     state = sim.state
@@ -97,13 +99,10 @@ def test_default_tank_settles(settled_tank):
 
 
 def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):
-    """The shipped tank (dfsph, wall particles): the bottom pressure (the interior profile's fit at
-    z = 0, time-averaged) is rho_0 g (H - s / 2) within 3%, H = mass / (rho_0 floor area), s the
-    spacing, and the profile's slope -rho_0 g within 10%; its average density error is within 1%
-    (issue 6's bound). The pressure vanishes at the top layer's centres, half a spacing below H: the
-    solve clamps p >= 0 and the top layer, short of neighbours above, is under rest density.
-    Measured: 0.944-0.950 rho_0 g H (0.994-1.000 of the expectation) over averaging windows of 1 and
-    3 s; in the 15 layers of the first releases' tank that offset was 3%, in the 10 of this one 5%."""
+    """The shipped tank's (dfsph, wall particles) time-averaged bottom pressure is
+    rho_0 g (H - s / 2) within 3% (the solve's p >= 0 vanishes at the top layer's centres, half a
+    spacing s below the depth H), its pressure slope -rho_0 g within 10% and its average density
+    error within 1%."""
     sim, _, bottom, slope = settled_tank
     config = sim.scene.config
     assert config["solver"] == "dfsph" and config["boundary"] == "particles"
@@ -116,10 +115,8 @@ def test_default_tank_bottom_pressure_is_hydrostatic(settled_tank):
 
 
 def test_seed_model_tank_bottom_pressure_is_hydrostatic(settled_monaghan_tank):
-    """The seed's model with Monaghan's form: the floor carries the fluid's weight within 10%
-    (measured: 0.93); the profile's slope within 20% of -rho_0 g (measured 1.14: the bulk is ~4%
-    denser than rho_0 and the spiky gradient on a near-lattice underestimates grad p; no wall
-    particles in the seed's model)."""
+    """The seed's model with Monaghan's pressure form carries the fluid's weight on the floor within
+    10% and has a pressure slope within 20% of -rho_0 g."""
     sim, _, bottom, slope = settled_monaghan_tank
     config = sim.scene.config
     assert config["pressure_gradient"] == "monaghan"
@@ -146,6 +143,8 @@ def wall_heights(position, lx, band):
 
 
 def test_tilted_gravity_moves_fluid_to_low_side():
+    """Under a 20 degree tilt the liquid moves downhill and its surface leans against the low
+    wall."""
     sim = Simulation.from_scene("tank", {**SEED_MODEL_TANK, "particle_spacing": 0.015,
                                          "time_step": 0.0008})
     sim.advance(1.0)
@@ -163,6 +162,8 @@ def test_tilted_gravity_moves_fluid_to_low_side():
 
 
 def test_glass_holds_its_fluid_under_a_tilt():
+    """The glass tilted by 15 degrees keeps every particle inside its wall, base and rim,
+    leaning to the low side."""
     sim = Simulation.from_scene("glass")
     container = sim.scene.config["container"]
     tilt = math.radians(15.0)
@@ -195,9 +196,9 @@ def run_steps(threads, overrides, steps=60):
 
 @pytest.mark.parametrize("overrides", [{}, SEED_MODEL_TANK], ids=["dfsph", "muller2003"])
 def test_stepping_is_deterministic_for_any_thread_count(overrides):
-    """Each particle's sums run in a fixed order (cell-sorted, serial counting sort; the seed model's
-    pair chunks depend on the list alone), so the same start gives identical arrays, also between 1
-    and all threads."""
+    """The same start gives identical arrays with 1 thread and with all, since each particle's sums
+    run in a fixed order (cell-sorted, serial counting sort; the seed model's pair chunks depend on
+    the list alone)."""
     first = run_steps(numba.config.NUMBA_NUM_THREADS, overrides)
     second = run_steps(numba.config.NUMBA_NUM_THREADS, overrides)
     single = run_steps(1, overrides)

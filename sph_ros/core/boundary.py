@@ -6,8 +6,13 @@ behind the wall: it is projected back along the wall normal n = grad phi / |grad
 x' = x - (n.(x - x_s)) n, with n.(x - x_s) = -phi), and if it moves into the wall its velocity is
 reflected with restitution e_wall and friction mu_fric (the seed's
 v' = (1 - mu_fric)(v - (1 + e_wall)(n.v) n)). The cost does not depend on the facet count.
+
+The wall-particle variants below add the walls' share to the fluid's density and pressure forces
+(Akinci et al. 2012, "Versatile rigid-fluid coupling for incompressible SPH", eqs. 4, 5 and 10;
+Adami et al. 2012 for the mirrored pressure) and keep this rule as their guard.
 """
 import math
+from collections import namedtuple
 
 import numba as nb
 import numpy as np
@@ -74,13 +79,19 @@ def off_interior(d, inside, gx, gy, gz, cell_size):
             and inside[int(gx + 0.5), int(gy + 0.5), int(gz + 0.5)] == 0)
 
 
+# The settings of the seed's wall response (`reflect`): restitution e_wall and friction mu_fric,
+# both dimensionless.
+WallResponse = namedtuple("WallResponse", ("restitution", "friction"))
+
+
 @nb.njit(cache=True, nogil=True)
-def interior_cells(phi, inside, origin, cell_size, grid_origin, grid_cell_size, grid_dims, interior):
+def interior_cells(field, grid_origin, grid_cell_size, grid_dims, interior):
     """interior[c] = 1 for the cells c of a neighbour grid (origin, cell size, dims; cells numbered
     x fastest) where the wall rule cannot act, else 0: the cell with a margin of one field node lies
-    on the field's grid, and phi > 0 and inside = 1 at every field node there. Trilinear phi in the
-    cell is then a mix of positive nodes and the nearest node of any point is inside, so `collide`
-    leaves a particle there as it is and not outside."""
+    on the grid of `field` (a `geometry.FieldArrays`), and phi > 0 and inside = 1 at every field
+    node there. Trilinear phi in the cell is then a mix of positive nodes and the nearest node of
+    any point is inside, so `collide` leaves a particle there as it is and not outside."""
+    phi, inside, origin, cell_size = field
     nx, ny, nz = grid_dims[0], grid_dims[1], grid_dims[2]
     inverse = 1.0 / cell_size
     first = np.empty(3, dtype=np.int64)
@@ -108,15 +119,17 @@ def interior_cells(phi, inside, origin, cell_size, grid_origin, grid_cell_size, 
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def collide(position, velocity, phi, inside, origin, cell_size, restitution, friction, outside,
-            grid_origin, grid_inverse_cell_size, grid_dims, interior):
-    """Apply the wall rule to every particle (position, velocity: (3, N), in place); outside[i]
-    then tells whether particle i lies off the container's interior (as `count_outside` judges it,
-    wall material apart: a projected particle sits on a face). Particles in a neighbour-grid cell
-    marked in `interior` (`interior_cells`) are skipped, unchanged and not outside, without sampling
-    phi, whose reads miss the cache within a step (the splash dam break: 0.5 ms of an 8 ms step,
-    0.1 ms repeated alone). Measured (bench speed --profile, 2 runs each, ms per step): the tank
-    0.49-0.61 against 0.90-1.01 unskipped, the 50k tank 1.41-1.55 against 1.68-1.82."""
+def collide(position, velocity, field, response, grid, interior, outside):
+    """Apply the wall rule of `field` (a `geometry.FieldArrays`) with the `WallResponse` `response`
+    to every particle (position, velocity: (3, N), in place); outside[i] then tells whether particle
+    i lies off the container's interior (as `count_outside` judges it, wall material apart: a
+    projected particle sits on a face). Particles in a cell of the neighbour grid `grid` (a
+    `grid.GridGeometry`) marked in `interior` (`interior_cells`) are skipped, unchanged and not
+    outside, without sampling phi, whose reads miss the cache within a step (figures:
+    docs/speed_notes.md, "The wall rule (`collide`, every solver's last pass) skips")."""
+    phi, inside, origin, cell_size = field
+    restitution, friction = response
+    grid_origin, grid_inverse_cell_size, grid_dims = grid
     inverse_cell_size = 1.0 / cell_size
     upper_x = origin[0] + (phi.shape[0] - 1) * cell_size
     upper_y = origin[1] + (phi.shape[1] - 1) * cell_size
@@ -241,8 +254,7 @@ class CollisionBoundary:
 
     def __init__(self, distance_field, grid, restitution, friction):
         self.distance_field = distance_field
-        self.restitution = restitution
-        self.friction = friction
+        self.response = WallResponse(float(restitution), float(friction))
         self.position = np.zeros((3, 0))
         self.volume = np.zeros(0)
         self.cell_start = np.zeros(grid.cell_count + 1, dtype=np.int64)
@@ -250,8 +262,7 @@ class CollisionBoundary:
         self.outside = np.zeros(0, dtype=np.bool_)  # of the fluid, after each `guard`
         self.grid = grid
         self.interior = np.zeros(grid.cell_count, dtype=np.uint8)  # `interior_cells`
-        interior_cells(distance_field.phi, distance_field.inside, distance_field.origin,
-                       distance_field.cell_size, grid.origin, grid.cell_size, grid.dims, self.interior)
+        interior_cells(distance_field.arrays, grid.origin, grid.cell_size, grid.dims, self.interior)
 
     @property
     def count(self):
@@ -260,13 +271,10 @@ class CollisionBoundary:
     def guard(self, state):
         """Project particles behind a wall back and reflect their wall-ward velocity (in place);
         `outside` (N,) then marks those off the container's interior."""
-        field = self.distance_field
         if self.outside.shape != (state.count,):
             self.outside = np.zeros(state.count, dtype=np.bool_)
-        grid = self.grid
-        collide(state.position, state.velocity, field.phi, field.inside, field.origin,
-                field.cell_size, self.restitution, self.friction, self.outside, grid.origin,
-                1.0 / grid.cell_size, grid.dims, self.interior)
+        collide(state.position, state.velocity, self.distance_field.arrays, self.response,
+                self.grid.geometry, self.interior, self.outside)
 
 
 class LatticeBoundary(CollisionBoundary):

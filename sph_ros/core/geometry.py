@@ -9,8 +9,9 @@ node (i, j, k) sits at origin + (i, j, k) * cell_size.
   of a triangle by Van Oosterom & Strackee 1983); about 1 inside a closed mesh, 0 outside.
 - `mesh_inside_grid`: inside/outside of every node of a grid at once, by ray parity along the grid's
   x rows (one ray per row, a jitter of about 1e-6 cell off the row and a tie rule that counts a ray
-  through a shared edge exactly once). For ~200k nodes it costs milliseconds, where the winding number
-  costs nodes x faces solid angles (about 0.5 s for 175k nodes x 384 faces on 2 cores).
+  through a shared edge exactly once). Each row meets only the faces spanning its height, where the
+  winding number costs nodes x faces solid angles (figures: docs/core_design.md, section
+  "geometry.mesh_inside_grid").
 - `mesh_signed_distance_grid`: exact distance in a narrow band around the surface (each triangle
   updates the nodes of its bounding box grown by the band), |d| clamped to the band elsewhere, sign
   from `mesh_inside_grid`; NEGATIVE inside the mesh.
@@ -18,6 +19,7 @@ node (i, j, k) sits at origin + (i, j, k) * cell_size.
   fluid side, negative in wall material, plus the mask of the container's interior).
 """
 import math
+from collections import namedtuple
 
 import numba as nb
 import numpy as np
@@ -28,9 +30,30 @@ _RAY_JITTER_Y = 1.3107e-6
 _RAY_JITTER_Z = 0.7919e-6
 
 
+# A triangle as three vertices, each an (x, y, z) tuple in metres: the unit the distance functions
+# take, so that a call names a point and a triangle instead of twelve coordinates.
+Triangle = namedtuple("Triangle", ("a", "b", "c"))
+
+
 @nb.njit(inline="always", cache=True)
-def closest_point_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
-    """The point of triangle abc closest to p (Ericson 2005, 5.1.5: Voronoi regions of the triangle)."""
+def mesh_triangle(vertices, faces, f):
+    """Face f of the mesh (`vertices` (V, 3), `faces` (F, 3)) as a `Triangle`."""
+    a = faces[f, 0]
+    b = faces[f, 1]
+    c = faces[f, 2]
+    return Triangle((vertices[a, 0], vertices[a, 1], vertices[a, 2]),
+                    (vertices[b, 0], vertices[b, 1], vertices[b, 2]),
+                    (vertices[c, 0], vertices[c, 1], vertices[c, 2]))
+
+
+@nb.njit(inline="always", cache=True)
+def closest_point_on_triangle(point, triangle):
+    """The point (x, y, z) of `triangle` closest to `point` (x, y, z), metres (Ericson 2005, 5.1.5:
+    the Voronoi regions of the triangle's vertices, edges and face)."""
+    px, py, pz = point
+    ax, ay, az = triangle.a
+    bx, by, bz = triangle.b
+    cx, cy, cz = triangle.c
     abx = bx - ax
     aby = by - ay
     abz = bz - az
@@ -79,12 +102,12 @@ def closest_point_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 
 @nb.njit(inline="always", cache=True)
-def point_triangle_distance_squared(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
-    """Squared exact distance from p to triangle abc (m^2)."""
-    qx, qy, qz = closest_point_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
-    dx = px - qx
-    dy = py - qy
-    dz = pz - qz
+def point_triangle_distance_squared(point, triangle):
+    """Squared exact distance from `point` (x, y, z) to `triangle` (m^2)."""
+    qx, qy, qz = closest_point_on_triangle(point, triangle)
+    dx = point[0] - qx
+    dy = point[1] - qy
+    dz = point[2] - qz
     return dx * dx + dy * dy + dz * dz
 
 
@@ -99,14 +122,7 @@ def mesh_unsigned_distance(vertices, faces, points):
         pz = points[p, 2]
         best = np.inf
         for f in range(faces.shape[0]):
-            a = faces[f, 0]
-            b = faces[f, 1]
-            c = faces[f, 2]
-            d2 = point_triangle_distance_squared(
-                px, py, pz,
-                vertices[a, 0], vertices[a, 1], vertices[a, 2],
-                vertices[b, 0], vertices[b, 1], vertices[b, 2],
-                vertices[c, 0], vertices[c, 1], vertices[c, 2])
+            d2 = point_triangle_distance_squared((px, py, pz), mesh_triangle(vertices, faces, f))
             if d2 < best:
                 best = d2
         out[p] = math.sqrt(best)
@@ -151,14 +167,6 @@ def winding_number(vertices, faces, points):
     return out
 
 
-def inside_mesh(vertices, faces, points):
-    """True for points inside the closed mesh (winding number > 1/2), any orientation of the faces."""
-    w = winding_number(np.ascontiguousarray(vertices, dtype=np.float64),
-                       np.ascontiguousarray(faces, dtype=np.int64),
-                       np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64))
-    return np.abs(w) > 0.5
-
-
 @nb.njit(inline="always", cache=True)
 def _edge_sign(vertices, u, v, qy, qz):
     """Side of (qy, qz) against the yz projection of directed edge u -> v, as -1 or +1.
@@ -187,8 +195,8 @@ def _edge_sign(vertices, u, v, qy, qz):
 
 @nb.njit(cache=True)
 def _sorted(values, n):
-    """values[:n] in increasing order (insertion sort: a row crosses a mesh a few times; and numba's
-    np.sort costs seconds of compile time)."""
+    """values[:n] in increasing order (insertion sort: a row crosses a mesh a few times, and numba's
+    np.sort would add much to the compile time)."""
     out = values[:n].copy()
     for a in range(1, n):
         x = out[a]
@@ -324,18 +332,12 @@ def _unsigned_distance_band(vertices, faces, origin, cell_size, nx, ny, nz, band
         for f in range(nf):
             if i < box[f, 0] or i > box[f, 1]:
                 continue
-            a = faces[f, 0]
-            b = faces[f, 1]
-            c = faces[f, 2]
+            triangle = mesh_triangle(vertices, faces, f)
             for j in range(box[f, 2], box[f, 3] + 1):
                 y = origin[1] + j * cell_size
                 for k in range(box[f, 4], box[f, 5] + 1):
                     z = origin[2] + k * cell_size
-                    d = point_triangle_distance_squared(
-                        x, y, z,
-                        vertices[a, 0], vertices[a, 1], vertices[a, 2],
-                        vertices[b, 0], vertices[b, 1], vertices[b, 2],
-                        vertices[c, 0], vertices[c, 1], vertices[c, 2])
+                    d = point_triangle_distance_squared((x, y, z), triangle)
                     if d < d2[i, j, k]:
                         d2[i, j, k] = d
     return np.sqrt(d2)
@@ -447,6 +449,11 @@ def open_vessel_interior(phi, rim_k):
     return inside
 
 
+# The distance field's arrays as compiled code reads them (`DistanceField.arrays`): phi (m), the
+# inside mask, the position of node (0, 0, 0) (m) and the node spacing (m).
+FieldArrays = namedtuple("FieldArrays", ("phi", "inside", "origin", "cell_size"))
+
+
 class DistanceField:
     """The container's signed distance field on a grid; plain arrays only.
 
@@ -458,9 +465,8 @@ class DistanceField:
     cell_size float, m. band float, m. Outside the grid counts as wall.
 
     Both arrays are stored x fastest (Fortran order), as the neighbour grid numbers its cells, so
-    that particles sorted by cell sample nearby nodes from the same cache lines: the wall rule
-    (`boundary.collide`) on `splash_dam_break` took 0.42 ms per step against 0.175 (z fastest, the
-    19 MB field missing the cache within a step)."""
+    that particles sorted by cell sample nearby nodes from the same cache lines in the wall rule
+    (`boundary.collide`; figures: docs/speed_notes.md, "The distance field is stored x fastest")."""
 
     def __init__(self, phi, inside, origin, cell_size, band):
         self.phi = np.asfortranarray(phi, dtype=np.float64)
@@ -477,13 +483,14 @@ class DistanceField:
         return tuple(int(n) for n in self.phi.shape)
 
     @property
+    def arrays(self):
+        """The field as a `FieldArrays`, the bundle the compiled wall rule takes."""
+        return FieldArrays(self.phi, self.inside, self.origin, self.cell_size)
+
+    @property
     def upper(self):
         """Position of the last node, origin + (dims - 1) * cell_size (m)."""
         return self.origin + (np.asarray(self.dims) - 1) * self.cell_size
-
-    def node_positions(self, index):
-        """Positions (M, 3) of integer node indices (M, 3)."""
-        return self.origin + np.asarray(index, dtype=np.float64) * self.cell_size
 
     def __repr__(self):
         nx, ny, nz = self.dims
@@ -543,13 +550,11 @@ def _surface_feet(vertices, faces, points, max_distance, tolerance, offset, out,
         py = points[p, 1]
         pz = points[p, 2]
         for f in range(faces.shape[0]):
-            a = faces[f, 0]
-            b = faces[f, 1]
-            c = faces[f, 2]
-            ax, ay, az = vertices[a, 0], vertices[a, 1], vertices[a, 2]
-            bx, by, bz = vertices[b, 0], vertices[b, 1], vertices[b, 2]
-            cx, cy, cz = vertices[c, 0], vertices[c, 1], vertices[c, 2]
-            qx, qy, qz = closest_point_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+            triangle = mesh_triangle(vertices, faces, f)
+            ax, ay, az = triangle.a
+            bx, by, bz = triangle.b
+            cx, cy, cz = triangle.c
+            qx, qy, qz = closest_point_on_triangle((px, py, pz), triangle)
             dx = px - qx
             dy = py - qy
             dz = pz - qz

@@ -1,16 +1,22 @@
 """Neighbour search: a uniform grid with cells as wide as the search radius (h, plus the Verlet skin
-if any), a counting sort of the particles by cell (replacing the seed's O(n^2) neighbour map), and the
-neighbour lists built from it once per step, which every SPH pass then reads.
+if any), a counting sort of the particles by cell (O(N) per step, against the O(N^2) of testing
+every pair), and the neighbour lists built from it once per step, which every SPH pass then reads.
 
 Cells are numbered x fastest, so the three cells (cx-1..cx+1, cy, cz) of a row are consecutive and
 their particles form ONE contiguous index range after sorting: a particle's candidates are 9 ranges.
 Positions are structure-of-arrays, shape (3, N), metres.
 """
 import time
+from collections import namedtuple
 
 import numba as nb
 import numpy as np
 from numba.cpython.unsafe.numbers import trailing_zeros
+
+
+# The grid's geometry as compiled code reads it (`NeighbourGrid.geometry`): origin (3,) m, the
+# inverse of the cell size (1/m) and the cell counts (3,).
+GridGeometry = namedtuple("GridGeometry", ("origin", "inverse_cell_size", "dims"))
 
 
 class NeighbourGrid:
@@ -24,6 +30,11 @@ class NeighbourGrid:
         self.cell_size = float(cell_size)
         self.dims = np.ascontiguousarray(dims, dtype=np.int64)
         self.cell_count = int(np.prod(self.dims))
+
+    @property
+    def geometry(self):
+        """The grid as a `GridGeometry`, the bundle compiled passes take."""
+        return GridGeometry(self.origin, 1.0 / self.cell_size, self.dims)
 
     @classmethod
     def covering(cls, lower, upper, cell_size):
@@ -112,18 +123,20 @@ _MASK_BITS = 64  # candidates per mask (a row of 3 cells holds about 24 at rest)
 
 
 @nb.njit(inline="always", cache=True)
-def _append_close(xi, yi, zi, tx, ty, tz, begin, end, r2max, row, k):
-    """Append the slots j in [begin, end) with |x_i - x_j|^2 < r2max to `row` from position k (rows
-    overflowing keep counting, writing their last slot); returns the new k.
+def _append_close(point, targets, begin, end, r2max, row, k):
+    """Append the slots j in [begin, end) of `targets` (the tuple of the targets' x, y, z arrays)
+    with |point - x_j|^2 < r2max to `row` from position k (rows overflowing keep counting, writing
+    their last slot); returns the new k. `point` is (x, y, z), m.
 
     Each block of up to 64 candidates is tested into the bits of one mask (a loop the compiler
     vectorises, with no store), and then the set bits are written out in order, lowest first
     (count trailing zeros, clear the lowest bit). Testing each candidate with a branch mispredicts
     on about every close one (whether a candidate is close is random in a moving fluid), and writing
     every candidate to the row's next slot without a branch makes each store's address wait for the
-    comparisons before it, which holds back the loads after it. Forward search, Zen 1, 2 cores:
-    the 50k tank after 100 steps 6.5 ms against 13.0 (branch) and 20.5 (branch-free slots); the
-    tank after 150 steps 1.43 against 2.7 and 4.8; the splash dam break 0.93 against 1.71 and 1.7."""
+    comparisons before it, which holds back the loads after it (figures: docs/speed_notes.md, the
+    masks of "The searches test the candidates of a cell row")."""
+    xi, yi, zi = point
+    tx, ty, tz = targets
     last = row.shape[0] - 1
     one = np.uint64(1)
     while begin < end:
@@ -168,13 +181,9 @@ def find_neighbours(position, cell, dims, target_position, target_cell_start, ta
     in slot order: index[i, :count[i]]. Rows hold at most index.shape[1]; count[i] is the full
     number, so a caller sees when rows must grow. A particle whose cell has no target around it
     (`target_near`, `occupied_around`) gets an empty row without scanning the 9 cell rows: for the
-    walls, much of the fluid (the wall search after 100 steps, 2 cores: `splash_dam_break` 0.76
-    against 1.15 ms, the tank 0.77 against 1.34; with the masks of `_append_close`, Zen 1, after 150
-    steps: the splash 0.57, the tank 0.61)."""
+    walls, much of the fluid (figures: docs/core_design.md, "grid.find_neighbours")."""
     r2max = radius * radius
-    tx = target_position[0]
-    ty = target_position[1]
-    tz = target_position[2]
+    targets = (target_position[0], target_position[1], target_position[2])
     for i in nb.prange(position.shape[1]):
         if target_near[cell[i]] == 0:
             count[i] = 0
@@ -184,7 +193,7 @@ def find_neighbours(position, cell, dims, target_position, target_cell_start, ta
         for dz in range(-1, 2):
             for dy in range(-1, 2):
                 begin, end = row_range(target_cell_start, dims, cx, cy, cz, dy, dz)
-                k = _append_close(position[0, i], position[1, i], position[2, i], tx, ty, tz, begin,
+                k = _append_close((position[0, i], position[1, i], position[2, i]), targets, begin,
                                   end, r2max, index[i], k)
         count[i] = k
 
@@ -199,14 +208,16 @@ def find_forward_neighbours(position, cell, dims, cell_start, radius, index, cou
     tx = position[0]
     ty = position[1]
     tz = position[2]
+    targets = (tx, ty, tz)
     for i in nb.prange(position.shape[1]):
         cx, cy, cz = cell_coordinates(cell[i], dims)
+        point = (tx[i], ty[i], tz[i])
         begin, end = row_range(cell_start, dims, cx, cy, cz, 0, 0)
-        k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, i + 1, end, r2max, index[i], 0)
+        k = _append_close(point, targets, i + 1, end, r2max, index[i], 0)
         for r in range(4):
             dy, dz = (1, 0) if r == 0 else (r - 2, 1)
             begin, end = row_range(cell_start, dims, cx, cy, cz, dy, dz)
-            k = _append_close(tx[i], ty[i], tz[i], tx, ty, tz, begin, end, r2max, index[i], k)
+            k = _append_close(point, targets, begin, end, r2max, index[i], k)
         count[i] = k
 
 
@@ -244,16 +255,10 @@ def find_forward_neighbours_branching(position, cell, dims, cell_start, radius, 
 
 class ForwardSearch:
     """Picks the faster of the two forward searches by timing them on the run's own builds: which
-    one wins depends on the CPU and on the flow. Measured (ms, 2 cores): on an AVX-512 machine the
-    branch-free one that `find_forward_neighbours` then was (every candidate written to the row's
-    next slot) took the splash dam break after 100 steps from 1.23-1.33 to 0.84-0.93 and the tank
-    after 300 from 1.97-2.15 to 1.60-1.80 against the branching one; on a Zen 1 (AVX2) the branching
-    one was faster on the tilted tank after 300 steps (3.70 against 4.80) and the 50k tank (15.1
-    against 23.8). With the masks of `_append_close` instead, `find_forward_neighbours` took half
-    the branching one's time on the Zen 1 (`_append_close`); the AVX-512 machine was not measured.
-    Both write the same rows, so the choice changes only the speed. Builds 1 to 2 x TRIALS
-    alternate between them, then the one with the smaller median time is kept, and the trial is
-    repeated every RETRY builds (the flow changes)."""
+    one wins depends on the CPU and on the flow (figures: docs/speed_notes.md, "Which of two
+    forward searches is faster can depend on the CPU"). Both write the same rows, so the choice
+    changes only the speed. Builds 1 to 2 x TRIALS alternate between them, then the one with the
+    smaller median time is kept, and the trial is repeated every RETRY builds (the flow changes)."""
 
     TRIALS = 3
     RETRY = 2000
@@ -291,8 +296,8 @@ def transpose_forward(forward, forward_count, cell, cell_start, dims, chunks, in
     farthest back a forward row reaches, so each range scans only those sources, in ascending order:
     the result does not depend on the chunks. Forward rows ascend, so a source before the range
     reads only its entries from J0 on (found from its end), and one in the range stops at the
-    range's end (`splash_dam_break` at t = 0.9 s, 2 chunks: 0.50 -> 0.31 ms, the second range's
-    sources reaching back a third of the particles; the tank 0.96 -> 0.92)."""
+    range's end, so that a range far along the particles does not scan every row back to the
+    farthest reach (figures: docs/speed_notes.md, "The transpose reads less")."""
     n = forward_count.shape[0]
     last = index.shape[1] - 1
     reach = 1 + dims[0] + dims[0] * dims[1]
@@ -348,9 +353,9 @@ def pair_chunks(particle_count, reach):
     pass that adds each pair into both of its rows (the seed model's, muller2003.py): every range at
     least reach + 1 slots long, so that a row's pairs land in its own range or the next one, and the
     even ranges (then the odd) can run in parallel without two writing one row; a multiple of 4
-    where there are that many, so that each half splits evenly between 2 threads (50k tank, Zen 1:
-    the seed model's forces 6.6 ms with 4 or 8 ranges, 8.8 with 6, 11.7 with 2). It depends on the
-    list only, so the sums' order does not depend on the thread count."""
+    where there are that many, so that each half splits evenly between 2 threads (figures:
+    docs/speed_notes.md, "The seed model reads the forward list"). It depends on the list only, so
+    the sums' order does not depend on the thread count."""
     chunks = max(1, min(particle_count // (reach + 1), MAX_PAIR_CHUNKS))
     return chunks - chunks % 4 if chunks >= 4 else chunks
 
@@ -423,8 +428,9 @@ class NeighbourList:
 
     def find_mutual(self, position, cell, dims, cell_start, radius):
         """Fill the list of the particles' neighbours among themselves (j != i, slot order), finding
-        each pair once (`find_forward`) and writing it into both rows: measured at 50k, 25% faster on
-        2 threads than searching all 9 rows per particle. Returns self."""
+        each pair once (`find_forward`) and writing it into both rows, which halves the distance
+        tests of searching all 9 rows per particle (figures: docs/core_design.md,
+        "grid.NeighbourList.find_mutual"). Returns self."""
         n = position.shape[1]
         if self._forward is None or self._forward.count.shape[0] != n:
             self._forward = NeighbourList(max(self.width // 2 + 8, 16))

@@ -15,9 +15,10 @@ import numpy as np
 
 PI = math.pi
 # The kernels used per pair are written without branches (max and selects; both pieces of the cubic
-# spline are computed): a particle's neighbours fall on either side of q = 1/2 at random, and the
-# mispredicted branch had made dfsph's density-and-factor pass 1.9x slower (measured, 12k tank).
-# Divisions by r use max(r, _TINY), so that the unselected piece stays finite at r = 0.
+# spline are computed): a particle's neighbours fall on either side of q = 1/2 at random, so a branch
+# mispredicts and keeps the pair loops from vectorising (figures: docs/speed_notes.md, "The pair
+# loops are branch-free"). Divisions by r use max(r, _TINY), so that the unselected piece stays
+# finite at r = 0.
 _TINY = np.float32(1e-15)  # m: far below any real pair distance; 1/_TINY is finite in float32 too
 _TINY_SQUARED = np.float32(1e-30)
 # The kernels' constants are float32 and exact in both precisions: a kernel evaluated on float32
@@ -48,7 +49,7 @@ def spiky_coefficient(h):
 
 @nb.njit(cache=True)
 def spiky_gradient_coefficient(h):
-    """-45 / (pi h^6): the radial derivative factor of the spiky kernel."""
+    """-45 / (pi h^6): the factor of dW/dr of the spiky kernel, Müller 2003 eq. (21) differentiated."""
     return -45.0 / (PI * h**6)
 
 
@@ -66,14 +67,15 @@ def viscosity_laplacian_coefficient(h):
 
 @nb.njit(inline="always", cache=True)
 def poly6(r2, h2, coefficient):
-    """W_poly6 from the squared distance r2 (m^2) and h2 = h^2; zero outside the support."""
+    """W_poly6 = 315/(64 pi h^9) (h^2 - r^2)^3 (Müller 2003, eq. 20) from the squared distance r2
+    (m^2) and h2 = h^2; zero outside the support."""
     d = max(h2 - r2, _ZERO)
     return coefficient * d * d * d
 
 
 @nb.njit(inline="always", cache=True)
 def spiky(r, h, coefficient):
-    """W_spiky(r) = 15/(pi h^6) (h - r)^3."""
+    """W_spiky(r) = 15/(pi h^6) (h - r)^3 (Müller 2003, eq. 21)."""
     d = max(h - r, _ZERO)
     return coefficient * d * d * d
 
@@ -91,7 +93,8 @@ def spiky_gradient_over_r(r, inverse_r, h, gradient_coefficient):
 
 @nb.njit(inline="always", cache=True)
 def viscosity_kernel(r, h, coefficient):
-    """W_viscosity(r) = 15/(2 pi h^3) (-r^3/(2h^3) + r^2/h^2 + h/(2r) - 1); singular at r = 0."""
+    """W_viscosity(r) = 15/(2 pi h^3) (-r^3/(2h^3) + r^2/h^2 + h/(2r) - 1) (Müller 2003, eq. 22);
+    singular at r = 0."""
     if r >= h or r <= 0.0:
         return 0.0
     q = r / h
@@ -100,7 +103,7 @@ def viscosity_kernel(r, h, coefficient):
 
 @nb.njit(inline="always", cache=True)
 def viscosity_laplacian(r, h, laplacian_coefficient):
-    """lap W_viscosity(r) = 45/(pi h^6) (h - r); valid in 3D only."""
+    """lap W_viscosity(r) = 45/(pi h^6) (h - r) (Müller 2003, eq. 22's Laplacian); valid in 3D only."""
     return laplacian_coefficient * max(h - r, 0.0)
 
 
@@ -119,9 +122,9 @@ class per_kernel:  # noqa: N801 (used as a decorator)
     """A pass compiled once per kernel: decorates `make(kind)`, which returns the pass for the kernel
     id `kind` as a Numba function that closes over kind, a compile-time constant there. Called as
     pass(kind, *arguments), it runs that kernel's pass (compiling it, or loading it from Numba's
-    cache, on first use). With kind a runtime argument, a vectorised pair loop evaluated all three
-    kernels and selected one: dfsph's density-and-factor pass took 1.72 ms on `splash_dam_break`
-    (t = 0.5 s, 2 cores, Zen 1), 1.01 ms compiled for the cubic spline alone."""
+    cache, on first use). With kind a runtime argument, a vectorised pair loop evaluates all three
+    kernels and selects one (figures: docs/speed_notes.md, "Passes that evaluate a kernel in their
+    pair loop are compiled once per kernel")."""
 
     def __init__(self, make):
         self._make = make
@@ -213,8 +216,8 @@ def kernel_gradient_over_r(kind, r, h, coefficient):
     """F(r) with grad W = F(r) r_vec (spiky for the Müller set); 0 at r = 0 and outside the support.
 
     The kernels share one `reciprocal(r)`: where a pass's pair loop is vectorised, the compiler
-    evaluates every kernel and selects (measured: wcsph's force pass with a division by r in each
-    kernel took 11.4 ms, with the shared one 9.0; 50k tank, 2 cores, Zen 1)."""
+    evaluates every kernel and selects, so one division serves all three (figures:
+    docs/core_design.md, "kernels.kernel_gradient_over_r")."""
     inverse_r = reciprocal(r)
     if kind == MULLER2003:
         value = spiky_gradient_over_r(r, inverse_r, h, coefficient)

@@ -1,19 +1,24 @@
 """Neighbour passes of the accurate solvers (wcsph, dfsph): each loops over the particles in
-parallel, visits particle i's fluid neighbours index[i, :count[i]] (and, where `use_boundary`, its
-boundary neighbours b_index[i, :b_count[i]]) from the step's neighbour lists (grid.NeighbourSearch:
-every pair closer than h, perhaps a few beyond) and sums one or more terms of `terms.py`. The
-kernels vanish beyond h, so the loops need no r < h test: without that branch, and with
-branch-free kernels, the compiler vectorises them (gathering the neighbours' fields), measured 1.9x
-faster on dfsph's density-and-factor pass (12k tank); the wall loops lost theirs too (that pass on
-`splash_dam_break`: 1.05 -> 0.91-0.94 ms per step). A pass that evaluates a kernel is compiled once
-per kernel (`kernels.per_kernel`) and called with the kernel id first.
+parallel, visits particle i's fluid neighbours (`FluidLists`: index[i, :count[i]]) and, where the
+walls are `enabled`, its wall neighbours (`Walls`) from the step's neighbour lists
+(grid.NeighbourSearch: every pair closer than h, perhaps a few beyond), and sums one or more terms
+of `terms.py`. The kernels vanish beyond h, so the loops need no r < h test: without that branch,
+and with branch-free kernels, the compiler vectorises them (gathering the neighbours' fields;
+figures: docs/solver_design.md, "Branch-free pair loops"). A pass that evaluates a kernel is
+compiled once per kernel (`kernels.per_kernel`) and called with the kernel id first.
 
-Arrays: fluid position/velocity/acceleration (3, N), scalars (N,); boundary position (3, M), volume
+Arguments travel in named tuples, which Numba compiles as tuples: `FluidLists`, `Walls`,
+`FluidConstants`, `ViscousCoefficients`, dfsph's `PairData`, and its solve's `JacobiArrays`,
+`JacobiSystem` and `JacobiSettings`. The passes unpack them into locals before their parallel
+loops, so that the loops compile as they would on plain arguments.
+
+Arrays: fluid position/velocity/acceleration (3, N), scalars (N,); wall position (3, M), volume
 V_b (M,); lists index (N, width) int32 with count (N,). All fluid particles have the same mass m, so
 the fluid volume is V = m / rho_0. Each particle's sums run in a fixed order, so results do not depend
 on thread counts.
 """
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -26,13 +31,121 @@ _ZERO_32, _ONE_32, _TWO_32, _FIVE_32 = (np.float32(value) for value in (0.0, 1.0
 _TINY_32 = np.float32(1e-30)
 
 
+class FluidLists(NamedTuple):
+    """Each fluid particle's fluid neighbours: index[i, :count[i]] (grid.NeighbourList)."""
+
+    index: np.ndarray  # (N, width) int32
+    count: np.ndarray  # (N,) int32
+
+
+class Walls(NamedTuple):
+    """The wall particles (Akinci et al. 2012) and each fluid particle's wall neighbours
+    index[i, :count[i]]; `enabled` False: the passes add no wall terms (`boundary.contributes`)."""
+
+    position: np.ndarray  # (3, M), m
+    volume: np.ndarray  # (M,) V_b, m^3
+    index: np.ndarray  # (N, width) int32
+    count: np.ndarray  # (N,) int32
+    enabled: bool
+
+
+class FluidConstants(NamedTuple):
+    """What every pass knows of the fluid: particle mass m (kg), rest density rho_0 (kg/m^3) and
+    kernel support h (m)."""
+
+    mass: float
+    rest_density: float
+    support: float
+
+
+def neighbour_arguments(neighbours, boundary):
+    """The passes' neighbour bundles of a solver's step: (`FluidLists`, `Walls`) from its
+    `grid.NeighbourSearch` and its boundary (core/boundary.py)."""
+    return (FluidLists(neighbours.fluid.index, neighbours.fluid.count),
+            Walls(boundary.position, boundary.volume, neighbours.wall.index, neighbours.wall.count,
+                  boundary.contributes))
+
+
+def fluid_constants(parameters):
+    """`FluidConstants` of a solver's parameters (core/solvers: `SolverParameters`)."""
+    return FluidConstants(parameters.particle_mass, parameters.rest_density, parameters.support)
+
+
+class ViscousCoefficients(NamedTuple):
+    """The constants of `viscous_pair` (float32 for dfsph's passes, `viscous_coefficients`): the pair
+    terms' mass (m, or m / V = rho_0 where the pair gradients carry V), h_s = h / 2 (m), the laminar
+    viscosity nu (m^2/s), Monaghan's alpha and c0 (m/s)."""
+
+    mass: float
+    smoothing_length: float
+    kinematic_viscosity: float
+    alpha: float
+    speed_of_sound: float
+
+
+class PairData(NamedTuple):
+    """What dfsph's density pass stores for the pressure solve, whose positions do not change
+    (`dfsph_density_and_factor`): g_ij = V grad W_ij per pair (3, N, width) and the pair scale
+    w_ij (N, width), both `dfsph.PAIR_GRADIENT_DTYPE`, and G_b = sum_b V_b grad W_ib (3, N), 1/m."""
+
+    gradient: np.ndarray
+    scale: np.ndarray
+    wall_gradient: np.ndarray
+
+
+class JacobiArrays(NamedTuple):
+    """One DFSPH solve's per-particle arrays (N,): the factor alpha_i and neighbour count of the
+    density pass, the iteration's stiffness kappa (m^2/s^2), rate, error and the Chebyshev term's
+    last applied stiffness (scratch), and `total`, the stiffness applied (the warm start's, kept
+    between steps)."""
+
+    factor: np.ndarray
+    neighbours: np.ndarray
+    stiffness: np.ndarray
+    rate: np.ndarray
+    error: np.ndarray
+    last_applied: np.ndarray
+    total: np.ndarray
+
+
+class JacobiSystem(NamedTuple):
+    """What one DFSPH solve works on: the divergence-free (`divergence`) or the constant-density
+    constraint, the step dt (s), rho_0 (kg/m^3), whether the walls count (`walls`) and their factor c
+    (2 mirrored, 1 Akinci's), and the neighbour count below which a particle is free surface."""
+
+    divergence: bool
+    dt: float
+    rest_density: float
+    walls: bool
+    wall_factor: float
+    min_neighbours: int
+
+
+class JacobiSettings(NamedTuple):
+    """When a DFSPH solve stops and how it starts (`dfsph_jacobi`): the error tolerance, the least
+    and most iterations, the warm start's share of the last stiffness and the speed (m/s) above
+    which a particle starts from zero, the divergence tests (ratio to the first error, iterations
+    growing in a row) and the Chebyshev spectral-radius estimate (0: plain Jacobi)."""
+
+    tolerance: float
+    min_iterations: int
+    max_iterations: int
+    warm_share: float
+    warm_speed_limit: float
+    diverged_ratio: float
+    growing_limit: int
+    chebyshev: float
+
+
 @kernels.per_kernel
 def density_summation(kind):
     """rho_i = sum_j m W_ij + sum_b rho_0 V_b W_ib: the SPH density summation with the boundary
     particles' contribution Psi_b = rho_0 V_b (Akinci et al. 2012, eqs. 5-6); self included."""
     @nb.njit(**_PARALLEL)
-    def density_summation(position, index, count, b_position, b_volume, b_index, b_count,
-                          use_boundary, mass, rest_density, h, density):
+    def density_summation(position, lists, walls, fluid_constants, density):
+        index, count = lists
+        b_position, b_volume, b_index, b_count, use_boundary = walls
+        mass, rest_density, h = fluid_constants
         cw, _ = kernels.kernel_coefficients(kind, h)
         own = kernels.kernel_value(kind, 0.0, h, cw)
         for i in nb.prange(position.shape[1]):
@@ -86,10 +199,8 @@ def viscous_pair(v_dot_x, r2, rho_i, rho_j, mass, kinematic_viscosity, alpha, sp
     artificial viscosity (Monaghan 1992), -m `terms.monaghan_artificial_viscosity`:
         m 5 nu v.x (rho_i + rho_j) / (D rho_i rho_j) + m 2 alpha c0 h_s min(v.x, 0) / (D (rho_i + rho_j)),
     D = r^2 + 0.01 h_s^2, over one common denominator: one division per pair, and no branch (a term
-    that is off has a zero coefficient), so that the pair loops vectorise. With the two terms' tests
-    and their three divisions in the loop, wcsph's force pass had not: 50k tank, 2 cores, Zen 1,
-    16.9 ms then, 9.0 ms with this and the kernels' shared 1 / r (`kernels.kernel_gradient_over_r`;
-    interleaved runs on a busier host: 13.8-14.2 against 9.2-11.1)."""
+    that is off has a zero coefficient), so that the pair loops vectorise (figures:
+    docs/solver_design.md, "viscous_pair")."""
     return viscous_pair_numerator(v_dot_x, rho_i, rho_j, mass, kinematic_viscosity, alpha,
                                   speed_of_sound, hs) / (
         (r2 + terms.SOFTENING * hs * hs) * rho_i * rho_j * (rho_i + rho_j))
@@ -104,15 +215,16 @@ def viscous_pair_from_gradient(v_dot_g, rho_i, rho_j, pair_scale, mass, kinemati
 
 
 def viscous_coefficients(inverse_volume, mass, h, kinematic_viscosity, alpha, speed_of_sound):
-    """The float32 (m / V, h_s, nu, alpha, c0) of `viscous_accelerations_from_gradients` and
-    `dfsph_density_rate_and_viscous`, as a tuple (`inverse_volume` = 1 / V, 1/m^3; h the support)."""
-    return tuple(np.float32(value) for value in (inverse_volume * mass, 0.5 * h,
-                                                 kinematic_viscosity, alpha, speed_of_sound))
+    """The float32 `ViscousCoefficients` (m / V, h_s, nu, alpha, c0) of
+    `viscous_accelerations_from_gradients` and `dfsph_density_rate_and_viscous`
+    (`inverse_volume` = 1 / V, 1/m^3; h the support, m)."""
+    return ViscousCoefficients(*(np.float32(value) for value in (
+        inverse_volume * mass, 0.5 * h, kinematic_viscosity, alpha, speed_of_sound)))
 
 
 @nb.njit(**_PARALLEL)
-def viscous_accelerations_from_gradients(velocity, density, index, count, gradient, pair_scale,
-                                         coefficients, acceleration):
+def viscous_accelerations_from_gradients(velocity, density, lists, pairs, coefficients,
+                                         acceleration):
     """acceleration_i = sum_j viscous_pair_ij grad W_ij, the viscous accelerations from the fluid
     neighbours (walls are free slip), from the step's pair gradients g_ij = V grad W_ij = F_ij x_ij
     and pair_scale w_ij = -F_ij D_ij > 0 (both dfsph's, from `dfsph_density_and_factor`):
@@ -121,6 +233,8 @@ def viscous_accelerations_from_gradients(velocity, density, index, count, gradie
     linear in v.x / D but for the sign of min(v.x, 0)). In float32, as the gradients, with
     `coefficients` from `viscous_coefficients`. Overwrites `acceleration`. dfsph calls it only where
     its divergence-free solve does not compute the same (`dfsph_density_rate_and_viscous`)."""
+    index, count = lists
+    gradient, pair_scale = pairs.gradient, pairs.scale
     mass_32, hs, nu_32, alpha_32, c_32 = coefficients
     for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
@@ -153,19 +267,20 @@ def wcsph_accelerations(kind):
     acceleration -sum_j m (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij (Monaghan 1992, the symmetric
     form: grad p / rho, momentum-conserving; `reduced` = p / rho^2 from `tait_pressure`)
     - sum_b rho_0 V_b p_i / rho_i^2 grad W_ib (the wall pushes back with the fluid particle's own
-    pressure: Akinci et al. 2012, eq. 10), in one pass over the neighbours. Overwrites `acceleration`.
-
-    Measured on the hydrostatic tank (10 layers): a mirrored wall pressure p_b = p_i (factor 2), with
-    or without its hydrostatic part rho_i g.(x_b - x_i), made the resting fluid's kinetic energy grow
-    a hundredfold within 0.5 s; this form settles. `correction` = 1 / G0 (kernels.lattice_gradient_norm)."""
+    pressure: Akinci et al. 2012, eq. 10; a mirrored wall pressure did not settle, see
+    docs/solver_design.md, "wcsph_accelerations"), in one pass over the neighbours. `viscous`: the
+    float64 `ViscousCoefficients` (mass m); `pressure_scale` = 1 / G0 (kernels.lattice_gradient_norm),
+    or 0 with the pressure term off. Overwrites `acceleration`."""
     @nb.njit(**_PARALLEL)
-    def wcsph_accelerations(position, velocity, density, reduced, index, count, b_position,
-                            b_volume, b_index, b_count, use_boundary, mass, rest_density, h,
-                            kinematic_viscosity, alpha, speed_of_sound, pressure_enabled,
-                            correction, acceleration):
+    def wcsph_accelerations(position, velocity, density, reduced, lists, walls, fluid_constants,
+                            viscous, pressure_scale, acceleration):
+        index, count = lists
+        b_position, b_volume, b_index, b_count, use_boundary = walls
+        mass, rest_density, h = fluid_constants
+        _, hs, kinematic_viscosity, alpha, speed_of_sound = viscous
         _, cg = kernels.kernel_coefficients(kind, h)
-        hs = 0.5 * h
-        pressure_factor = correction if pressure_enabled else 0.0
+        pressure_enabled = pressure_scale != 0.0
+        pressure_factor = pressure_scale
         for i in nb.prange(position.shape[1]):
             xi = position[0, i]
             yi = position[1, i]
@@ -228,23 +343,25 @@ def dfsph_density_and_factor(kind):
     """rho_i (as `density_summation`), the DFSPH factor times the Jacobi relaxation omega,
     alpha_i = omega / ((G_f + G_b) . (G_f + c G_b) + sum_j |V grad W_ij|^2), G_f = sum_j V grad W_ij,
     G_b = sum_b V_b grad W_ib (m^2; Bender & Koschier 2017, Sec. 3, in volumes; c the wall factor),
-    the neighbour count (fluid and wall), each pair's V grad W_ij = F_ij x_ij into gradient[:, i, n]
-    (list entry n; 0 beyond h), w_ij = -F_ij (r^2 + 0.01 h_s^2) > 0 into pair_scale[i, n] (the
-    kernels decrease, so F_ij <= 0; at least _TINY_32, where F_ij = 0;
-    `viscous_accelerations_from_gradients`, float32 (N, width)) and G_b into wall_gradient[:, i]:
-    the pressure solve's iterations reuse them, since positions do not change within it (1/m; the
-    walls, at rest, enter the iterations only through G_b).
+    the neighbour count (fluid and wall), and the `PairData` `pairs`: each pair's
+    V grad W_ij = F_ij x_ij into pairs.gradient[:, i, n] (list entry n; 0 beyond h),
+    w_ij = -F_ij (r^2 + 0.01 h_s^2) > 0 into pairs.scale[i, n] (the kernels decrease, so F_ij <= 0;
+    at least _TINY_32, where F_ij = 0; `viscous_accelerations_from_gradients`) and G_b into
+    pairs.wall_gradient[:, i]: the pressure solve's iterations reuse them, since positions do not
+    change within it (1/m; the walls, at rest, enter the iterations only through G_b).
 
     The fluid pairs are evaluated in float32 (x_i - x_j, W, grad W and the row's sums; the walls and
     the density's sum of fluid, self and walls in float64): the gradients are stored in float32
     anyway (`dfsph.PAIR_GRADIENT_DTYPE`), and the float32 sums are good to about 1e-6 of rho_0,
-    far below the solves' tolerances (5e-4 to 2e-3). The pass, resting tank after 2.5 s (Zen 1, 2
-    cores): 0.83-0.85 ms against 1.02 in float64 (the pair loop, four lanes wide either way since
-    the positions are float64, no longer takes a float64 square root and division per pair)."""
+    far below the solves' tolerances (5e-4 to 2e-3), and the pair loop takes no float64 square root
+    and division per pair (figures: docs/solver_design.md, "dfsph_density_and_factor")."""
     @nb.njit(**_PARALLEL)
-    def dfsph_density_and_factor(position, index, count, b_position, b_volume, b_index, b_count,
-                                 use_boundary, wall_factor, relaxation, mass, rest_density, h,
-                                 density, factor, neighbours, gradient, pair_scale, wall_gradient):
+    def dfsph_density_and_factor(position, lists, walls, fluid_constants, wall_factor, relaxation,
+                                 density, factor, neighbours, pairs):
+        index, count = lists
+        b_position, b_volume, b_index, b_count, use_boundary = walls
+        mass, rest_density, h = fluid_constants
+        gradient, pair_scale, wall_gradient = pairs
         cw, cg = kernels.kernel_coefficients(kind, h)
         h2 = h * h
         volume = mass / rest_density
@@ -310,10 +427,12 @@ def dfsph_density_and_factor(kind):
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boundary, rate):
+def dfsph_density_rate(velocity, lists, pairs, use_boundary, rate):
     """D(rho_i / rho_0)/Dt = sum_j v_ij . V grad W_ij + v_i . G_b (1/s): the continuity equation in
     density ratios, walls at rest, with the step's pair gradients and G_b = sum_b V_b grad W_ib
     (`dfsph_density_and_factor`)."""
+    index, count = lists
+    gradient, wall_gradient = pairs.gradient, pairs.wall_gradient
     for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
         vyi = velocity[1, i]
@@ -329,12 +448,14 @@ def dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boun
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_density_rate_and_viscous(velocity, density, index, count, gradient, pair_scale,
-                                   wall_gradient, use_boundary, coefficients, rate, acceleration):
+def dfsph_density_rate_and_viscous(velocity, density, lists, pairs, use_boundary, coefficients,
+                                   rate, acceleration):
     """`dfsph_density_rate` and `viscous_accelerations_from_gradients` in one pass over the pairs,
     which both read v_j and g_ij: the divergence-free solve's rate passes that may be its last
-    (`dfsph_jacobi`), whose velocities the viscous terms need. Resting tank (Zen 1, 2 cores): 0.50
-    against 0.24 + 0.45 ms for the two passes."""
+    (`dfsph_jacobi`), whose velocities the viscous terms need (one pass costs less than the two:
+    docs/solver_design.md, "dfsph_density_rate_and_viscous")."""
+    index, count = lists
+    gradient, pair_scale, wall_gradient = pairs
     mass_32, hs, nu_32, alpha_32, c_32 = coefficients
     for i in nb.prange(velocity.shape[1]):
         vxi = velocity[0, i]
@@ -397,11 +518,12 @@ def dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, sti
 
 
 @nb.njit(**_PARALLEL)
-def dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
-                          use_boundary, wall_factor, dt):
+def dfsph_apply_stiffness(velocity, stiffness, total, lists, pairs, use_boundary, wall_factor, dt):
     """v_i -= dt (sum_j (kappa_i + kappa_j) V grad W_ij + c kappa_i G_b): the pressure acceleration
     of stiffness `stiffness` over one step, with the step's pair gradients and G_b;
     `total` += stiffness (kept for the warm start and the pressure)."""
+    index, count = lists
+    gradient, wall_gradient = pairs.gradient, pairs.wall_gradient
     for i in nb.prange(velocity.shape[1]):
         ki = stiffness[i]
         ax = 0.0
@@ -429,9 +551,11 @@ def continuity_density_rate(kind):
     equation, walls at rest) + the delta-SPH diffusion sum_j (m / rho_j) D_ij F (Molteni & Colagrossi
     2009, `terms.molteni_colagrossi_diffusion`; fluid pairs only)."""
     @nb.njit(**_PARALLEL)
-    def continuity_density_rate(position, velocity, density, index, count, b_position, b_volume,
-                                b_index, b_count, use_boundary, mass, rest_density, h, delta,
+    def continuity_density_rate(position, velocity, density, lists, walls, fluid_constants, delta,
                                 speed_of_sound, rate):
+        index, count = lists
+        b_position, b_volume, b_index, b_count, use_boundary = walls
+        mass, rest_density, h = fluid_constants
         _, cg = kernels.kernel_coefficients(kind, h)
         hs = 0.5 * h
         for i in nb.prange(position.shape[1]):
@@ -476,8 +600,9 @@ def dfsph_wall_hydrostatic(kind):
     solve carries the 2 kappa_i part of the mirrored term (wall factor 2); without this known rest a
     wall holds the fluid beside it up by only half its pressure gradient."""
     @nb.njit(**_PARALLEL)
-    def dfsph_wall_hydrostatic(position, density, stiffness, lagged, b_position, b_volume, b_index,
-                               b_count, body_acceleration, rest_density, h, acceleration):
+    def dfsph_wall_hydrostatic(position, density, stiffness, lagged, walls, body_acceleration,
+                               rest_density, h, acceleration):
+        b_position, b_volume, b_index, b_count = walls.position, walls.volume, walls.index, walls.count
         _, cg = kernels.kernel_coefficients(kind, h)
         gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
         for i in nb.prange(position.shape[1]):
@@ -516,64 +641,66 @@ def stiffness_pressure(stiffness, density, rest_density, pressure):
 
 
 @nb.njit(cache=True, nogil=True)
-def _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours, stiffness, rate,
-                   error, index, count, gradient, wall_gradient, use_boundary, rest_density, dt,
-                   viscous, with_viscous):
+def _jacobi_update(velocity, density, arrays, lists, pairs, system, viscous, with_viscous):
     """The rates of the current velocities (and, `with_viscous`, the viscous accelerations of
-    `viscous` = (pair_scale, coefficients, acceleration); `dfsph_density_rate_and_viscous`), the
-    next stiffness from them, and the solve's error."""
+    `viscous` = (coefficients, acceleration); `dfsph_density_rate_and_viscous`), the next stiffness
+    from them, and the solve's error."""
     if with_viscous:
-        dfsph_density_rate_and_viscous(velocity, density, index, count, gradient, viscous[0],
-                                       wall_gradient, use_boundary, viscous[1], rate, viscous[2])
+        dfsph_density_rate_and_viscous(velocity, density, lists, pairs, system.walls, viscous[0],
+                                       arrays.rate, viscous[1])
     else:
-        dfsph_density_rate(velocity, index, count, gradient, wall_gradient, use_boundary, rate)
-    if divergence:
-        dfsph_divergence_stiffness(rate, factor, neighbours, min_neighbours, dt, stiffness, error)
-        return dt * mean(error)
-    dfsph_density_stiffness(density, rate, factor, rest_density, dt, stiffness, error)
-    return mean(error)
+        dfsph_density_rate(velocity, lists, pairs, system.walls, arrays.rate)
+    if system.divergence:
+        dfsph_divergence_stiffness(arrays.rate, arrays.factor, arrays.neighbours,
+                                   system.min_neighbours, system.dt, arrays.stiffness, arrays.error)
+        return system.dt * mean(arrays.error)
+    dfsph_density_stiffness(density, arrays.rate, arrays.factor, system.rest_density, system.dt,
+                            arrays.stiffness, arrays.error)
+    return mean(arrays.error)
 
 
 @nb.njit(cache=True, nogil=True)
-def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbours, total, stiffness,
-                 rate, error, index, count, gradient, wall_gradient, use_boundary, wall_factor,
-                 rest_density, dt, tolerance, min_iterations, max_iterations, warm_share,
-                 warm_speed_limit, diverged_ratio, growing_limit, chebyshev, last_applied, viscous,
+def dfsph_jacobi(velocity, density, arrays, lists, pairs, system, settings, viscous,
                  viscous_enabled):
     """One DFSPH solve's Jacobi iterations, all in compiled code (a Python loop between the parallel
     passes let the OpenMP threads fall asleep between them): the divergence-free solve
-    (`divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or the
-    constant-density solve (the average predicted compression, `dfsph_density_stiffness`). Starts
-    from `warm_share` x the last step's `total` stiffness (0: from zero) at the particles slower than
-    `warm_speed_limit` (m/s; `dfsph.WARM_START_MAX_MOVE`), from zero at the others, iterates while
-    the error exceeds `tolerance` or fewer than `min_iterations` were made, at most
-    `max_iterations`, and stops early (diverged) when the error exceeds `diverged_ratio` x max(its
-    first value, tolerance) or has grown `growing_limit` iterations in a row. `total` ends as the stiffness applied.
-    `chebyshev` > 0: Chebyshev acceleration with that spectral-radius estimate rho (Golub & Varga
-    1961; Wang 2015, "A Chebyshev semi-iterative approach for accelerating projective and
-    position-based dynamics", SIGGRAPH Asia): iteration k applies omega_k kappa + (omega_k - 1) x the
-    stiffness applied in iteration k - 1, omega_1 = 1, omega_2 = 2 / (2 - rho^2),
+    (`system.divergence`, error dt x the average compression rate, `dfsph_divergence_stiffness`) or
+    the constant-density solve (the average predicted compression, `dfsph_density_stiffness`), on
+    the `JacobiArrays` `arrays` with the step's lists and `PairData`. Starts from
+    `settings.warm_share` x the last step's stiffness `arrays.total` (0: from zero) at the particles
+    slower than `settings.warm_speed_limit` (m/s; `dfsph.WARM_START_MAX_MOVE`), from zero at the
+    others, iterates while the error exceeds the tolerance or fewer than `min_iterations` were made,
+    at most `max_iterations`, and stops early (diverged) when the error exceeds `diverged_ratio` x
+    max(its first value, tolerance) or has grown `growing_limit` iterations in a row. `arrays.total`
+    ends as the stiffness applied.
+    `settings.chebyshev` > 0: Chebyshev acceleration with that spectral-radius estimate rho (Golub &
+    Varga 1961; Wang 2015, "A Chebyshev semi-iterative approach for accelerating projective and
+    position-based dynamics", SIGGRAPH Asia): iteration k applies omega_k kappa +
+    (omega_k - 1) x the stiffness applied in iteration k - 1, omega_1 = 1, omega_2 = 2 / (2 - rho^2),
     omega_k = 4 / (4 - rho^2 omega_(k-1)); both parts are >= 0, so the solve still only adds
-    stiffness. `last_applied` (N) is scratch. `viscous_enabled`: the viscous accelerations of the
-    final velocities into viscous[2] (`viscous` = (pair_scale, coefficients, acceleration), see
-    `_jacobi_update`), computed in every rate pass that may be the last (from min(min_iterations,
-    max_iterations) iterations on), or after the loop if it ended before. Returns (iterations,
-    error)."""
+    stiffness. `viscous_enabled`: the viscous accelerations of the final velocities into viscous[1]
+    (`viscous` = (`ViscousCoefficients`, acceleration (3, N))), computed in every rate pass that may
+    be the last (from min(min_iterations, max_iterations) iterations on), or after the loop if it
+    ended before. Returns (iterations, error)."""
+    tolerance, min_iterations, max_iterations = (settings.tolerance, settings.min_iterations,
+                                                 settings.max_iterations)
+    diverged_ratio, growing_limit, chebyshev = (settings.diverged_ratio, settings.growing_limit,
+                                                settings.chebyshev)
+    warm_share = settings.warm_share
+    total, stiffness, last_applied = arrays.total, arrays.stiffness, arrays.last_applied
+    use_boundary, wall_factor, dt = system.walls, system.wall_factor, system.dt
     may_end = min(min_iterations, max_iterations)
     if warm_share > 0.0:
-        limit2 = warm_speed_limit * warm_speed_limit
+        limit2 = settings.warm_speed_limit * settings.warm_speed_limit
         for i in range(total.shape[0]):
             speed2 = velocity[0, i] ** 2 + velocity[1, i] ** 2 + velocity[2, i] ** 2
             stiffness[i] = warm_share * total[i] if speed2 < limit2 else 0.0
             total[i] = 0.0
-        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
-                              use_boundary, wall_factor, dt)
+        dfsph_apply_stiffness(velocity, stiffness, total, lists, pairs, use_boundary, wall_factor, dt)
     else:
         total[:] = 0.0
     with_viscous = viscous_enabled and may_end == 0
-    current = first = _jacobi_update(divergence, velocity, density, factor, neighbours,
-                                     min_neighbours, stiffness, rate, error, index, count, gradient,
-                                     wall_gradient, use_boundary, rest_density, dt, viscous,
+    current = first = _jacobi_update(velocity, density, arrays, lists, pairs, system, viscous,
                                      with_viscous)
     iterations = 0
     growing = 0
@@ -588,18 +715,15 @@ def dfsph_jacobi(divergence, velocity, density, factor, neighbours, min_neighbou
                 accelerated = omega * stiffness[i] + (omega - 1.0) * last_applied[i]
                 stiffness[i] = accelerated
                 last_applied[i] = accelerated
-        dfsph_apply_stiffness(velocity, stiffness, total, index, count, gradient, wall_gradient,
-                              use_boundary, wall_factor, dt)
+        dfsph_apply_stiffness(velocity, stiffness, total, lists, pairs, use_boundary, wall_factor, dt)
         previous = current
         with_viscous = viscous_enabled and iterations + 1 >= may_end
-        current = _jacobi_update(divergence, velocity, density, factor, neighbours, min_neighbours,
-                                 stiffness, rate, error, index, count, gradient, wall_gradient,
-                                 use_boundary, rest_density, dt, viscous, with_viscous)
+        current = _jacobi_update(velocity, density, arrays, lists, pairs, system, viscous,
+                                 with_viscous)
         iterations += 1
         growing = growing + 1 if current > previous else 0
         if current > diverged_ratio * max(first, tolerance) or growing >= growing_limit:
             break
     if viscous_enabled and not with_viscous:
-        viscous_accelerations_from_gradients(velocity, density, index, count, gradient, viscous[0],
-                                             viscous[1], viscous[2])
+        viscous_accelerations_from_gradients(velocity, density, lists, pairs, viscous[0], viscous[1])
     return iterations, current

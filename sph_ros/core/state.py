@@ -82,8 +82,8 @@ class ParticleState:
 @nb.njit(cache=True, nogil=True)
 def _in_id_order(particle_id, position, velocity, density, pressure, position_out, velocity_out,
                  density_out, pressure_out):
-    """`in_id_order`'s copies, sorted by (unique) id through a slot per id, not a comparison sort:
-    0.11 against 0.75 ms (argsort and fancy indexing) for the 12000-particle tank."""
+    """`in_id_order`'s copies, sorted by (unique) id through a slot per id: O(N), where a
+    comparison sort costs O(N log N) (figures: docs/core_design.md, "state._in_id_order")."""
     n = particle_id.shape[0]
     if n == 0:
         return

@@ -28,22 +28,26 @@ def tait_equation_of_state(density, rest_density, stiffness):
 
 
 @nb.njit(inline="always", cache=True)
-def monaghan_artificial_viscosity(vx, vy, vz, rx, ry, rz, r2, mean_density, alpha, speed_of_sound,
+def monaghan_artificial_viscosity(v_ij, x_ij, r2, mean_density, alpha, speed_of_sound,
                                   smoothing_length):
     """Pi_ij = -alpha c0 h_s mu_ij / rho_ij, mu_ij = v_ij . x_ij / (r^2 + 0.01 h_s^2) for approaching
-    pairs (v_ij . x_ij < 0), else 0 (Monaghan 1992, eq. 4.1, beta = 0). Returns Pi_ij (m^5/(kg s^2));
-    the acceleration is -sum_j m_j Pi_ij grad W_ij."""
+    pairs (v_ij . x_ij < 0), else 0 (Monaghan 1992, eq. 4.1, beta = 0), with v_ij (m/s) and x_ij (m)
+    as (x, y, z). Returns Pi_ij (m^5/(kg s^2)); the acceleration is -sum_j m_j Pi_ij grad W_ij."""
+    vx, vy, vz = v_ij[0], v_ij[1], v_ij[2]
+    rx, ry, rz = x_ij[0], x_ij[1], x_ij[2]
     approach = min(vx * rx + vy * ry + vz * rz, 0.0)
     mu = approach / (r2 + SOFTENING * smoothing_length * smoothing_length)
     return -alpha * speed_of_sound * smoothing_length * mu / mean_density
 
 
 @nb.njit(inline="always", cache=True)
-def laminar_viscosity(vx, vy, vz, rx, ry, rz, r2, kinematic_viscosity, smoothing_length):
+def laminar_viscosity(v_ij, x_ij, r2, kinematic_viscosity, smoothing_length):
     """2 (d + 2) nu v_ij . x_ij / (r^2 + 0.01 h_s^2), d = 3: the laminar viscosity of Monaghan 2005
-    (Rep. Prog. Phys. 68, Sec. 6, after Morris et al. 1997), as SPlisHSPlasH's 'Standard'. The
-    acceleration is sum_j m_j (1/rho_i + 1/rho_j) / 2 times this times grad W_ij (symmetric in i, j,
-    so momentum is conserved pairwise)."""
+    (Rep. Prog. Phys. 68, Sec. 6, after Morris et al. 1997), as SPlisHSPlasH's 'Standard', with
+    v_ij (m/s) and x_ij (m) as (x, y, z). The acceleration is sum_j m_j (1/rho_i + 1/rho_j) / 2
+    times this times grad W_ij (symmetric in i, j, so momentum is conserved pairwise)."""
+    vx, vy, vz = v_ij[0], v_ij[1], v_ij[2]
+    rx, ry, rz = x_ij[0], x_ij[1], x_ij[2]
     return 10.0 * kinematic_viscosity * (vx * rx + vy * ry + vz * rz) / (
         r2 + SOFTENING * smoothing_length * smoothing_length)
 

@@ -12,74 +12,53 @@ import numpy as np
 
 from .. import kernels, passes
 from ..grid import NeighbourSearch
-from ..timestep import (TimeStepControl, drift, kick, max_norm, max_norm_shifted,
-                        max_predicted_speed)
+from ..timestep import drift, kick, max_norm, max_norm_shifted, max_predicted_speed
+from . import AccurateSolverParameters
 
-# The warm start applies this share of the last step's stiffness (as SPlisHSPlasH does): a full warm
-# start can over-push, and since the solves only ever add compression-relieving stiffness, nothing
-# would take the excess back.
+# The warm start applies this share of the last step's stiffness, as SPlisHSPlasH does: the solves only
+# ever add compression-relieving stiffness, so nothing would take back the excess of a full warm start.
 WARM_START_SHARE = 0.5
 # Both solves warm-start only the particles that move less than WARM_START_MAX_MOVE x h in the step
 # (|v_i| dt, at the velocities the solve starts from): the last step's stiffness is a guess of this
-# step's where a particle's neighbourhood has barely changed, and the others start from zero (the
-# velocity CFL lets the fastest particle move cfl_factor x h). Measured on `splash_dam_break` (first
-# simulated second, six starts perturbed by 1e-12 m): 272-283 steps (SPlisHSPlasH: 273) against
-# 292-329 with the rule before (divergence-free solve only, where its velocities did not expand a
-# particle by more than the tolerance: a side jet that the last step's stiffness kept kicking up the
-# back corner), and at 0.1 h 273-306; real-time factor 0.552 against 0.504 (3 interleaved runs), the
-# rule before having cost a pass of its own. Resting scenes are untouched: the tank's 14.8
-# iterations per step, and the 10-layer hydrostatic column's bottom pressure (10 starts: 1.0-1.9%,
-# mean 1.41%, against 0.9-2.0%, mean 1.27%). Without the divergence-free solve's warm start the
-# column was off by 1.9% on average (14 starts; 1.2% with it).
+# step's only where a particle's neighbourhood has barely changed; it trades the iterations a warm
+# start saves against the kicks it gives fast particles (figures: docs/solver_design.md,
+# "WARM_START_MAX_MOVE").
 WARM_START_MAX_MOVE = 0.05
-# When the constant-density solve fails (see `DFSPH.density_solve`), the next steps are cut to
-# STEP_CUT of the step and grow back by STEP_RECOVERY per good step. Measured: in the a/48 dam break
-# (48 layers) the mirrored-wall solve diverged in the third step, and its uncorrected compression shot
-# a jet along the floor (front 10% ahead of the experiment).
+# When the constant-density solve fails (`DFSPH.density_solve`), the next steps are cut to STEP_CUT of
+# the step and grow back by STEP_RECOVERY per good step, so that an uncorrected compression does not
+# shoot a jet (docs/solver_design.md, "STEP_CUT, STEP_RECOVERY").
 STEP_CUT = 0.5
 STEP_RECOVERY = 1.2
-# a solve whose average error exceeds this multiple of its starting error, or grows for GROWING
-# iterations in a row, has diverged; after a fallback the next FALLBACK_STEPS steps use factor 1.
-# Measured (20-layer sloshing tank, density_tolerance 5e-4): with GROWING = 8 the clamped Jacobi's
-# error, which can rise for a few iterations before it falls, was taken for a divergence 4 times
-# (each fallback softens the walls for FALLBACK_STEPS steps; then, before RAMP_STEPS, 40 particles
-# left the tank); with 40, never. No default run of `bench report` reaches 8 either way.
+# A solve whose average error exceeds DIVERGED x its starting error, or grows for GROWING iterations in
+# a row, has diverged; after a fallback the next FALLBACK_STEPS steps use wall factor 1. GROWING trades
+# catching a divergence early against taking the clamped Jacobi's early rise for one
+# (docs/solver_design.md, "DIVERGED, GROWING, FALLBACK_STEPS").
 DIVERGED = 4.0
 GROWING = 40
 FALLBACK_STEPS = 50
-# ... and the factor then returns from 1 to 2 over RAMP_STEPS steps. Measured on the sloshing tank
-# (10 layers, density_tolerance 2e-4): snapping back at once kicked the fluid that had settled
-# against the softer walls, and 36 of 800 particles left the tank; over 20 steps, none.
+# ... and the wall factor then returns from 1 to 2 over RAMP_STEPS steps: snapping back at once kicks
+# the fluid that settled against the softer walls (docs/solver_design.md, "RAMP_STEPS").
 RAMP_STEPS = 20
-# The constant-density solve's Jacobi iterations are Chebyshev-accelerated with this spectral-radius
-# estimate (`passes.dfsph_jacobi`) when it is > 0 (0: plain Jacobi). Measured on one step of the
-# resting tank (15 layers, after 100 steps): 25 iterations plain, 21 / 13 / 11 / 11 / 13 with rho
-# 0.5 / 0.8 / 0.9 / 0.95 / 0.98; the predicted expansion (mean max(1 - rho* / rho_0, 0), the free
-# surface's) 2.99e-3 plain, 2.90e-3 at 0.8, 3.20e-3 at 0.9, 6.5e-3 at 0.98 (an overshoot the solve
-# cannot take back).
+# The spectral-radius estimate rho of the constant-density solve's Chebyshev acceleration
+# (`passes.dfsph_jacobi`; 0: plain Jacobi): a larger rho saves iterations until its overshoot, which
+# the solve cannot take back, grows (docs/solver_design.md, "CHEBYSHEV_RHO").
 CHEBYSHEV_RHO = 0.8
 # SPlisHSPlasH skips the divergence solve for particles with fewer than 20 neighbours in 3D (the
 # free surface, where the velocity field is legitimately divergent); that count is for h = 2 spacings
 FREE_SURFACE_NEIGHBOURS = 20
 # Both solves' Jacobi updates are relaxed by omega (`default_relaxation`) so that omega lambda_max of
 # D^-1 A on the rest lattice (`kernels.lattice_jacobi_eigenvalue`) stays at most its value for the
-# cubic spline at h = 2 spacings, 2.82, where the plain update (omega = 1) is measured to work.
-# Measured (20-layer sloshing tank, support 2.5 spacings, lambda_max 4.38): with omega = 1 the fluid
-# kept expanding (0.9 s after gravity: rho / rho_0 0.73-0.92 over the top 3 cm, 7.2% average density
-# error; Wendland C2 at 3 spacings, 0.66-0.97), since an overshooting update leaves under-density that
-# the clamped solve never takes back; with omega = 0.8 it settled slowly, with 0.65 and 0.5 it held.
+# cubic spline at h = 2 spacings, where the plain update (omega = 1) works: an overshooting update
+# leaves under-density that the clamped solve never takes back (docs/solver_design.md,
+# "default_relaxation"; docs/sloshing_study.md).
 # The pair gradients V grad W_ij that the density pass stores and every iteration reads, float32
 # (and the pair scales w_ij of the viscosity): faster, and the solve's tolerance (0.05-0.1% of the
 # density) is far above float32's 6e-8; g_ji = -g_ij stays exact (rounding is symmetric), so the
-# pressure forces still conserve momentum. Measured on the Zen 1 machine, 2 interleaved rounds, M
-# particle-steps/s, float32 against float64: the tank 0.49 / 0.59 against 0.45 / 0.51, the 50k tank
-# 0.43 / 0.46 against 0.32 / 0.34, `splash_dam_break` rtf 0.452 / 0.453 against 0.352 / 0.378. Not
-# for bandwidth, as first thought: the iterations' time per pair is flat from 1.2 to 12 MB of
-# gradients (docs/speed_notes.md, fifth session); more likely the narrower loads.
+# pressure forces still conserve momentum (docs/solver_design.md, "PAIR_GRADIENT_DTYPE").
 PAIR_GRADIENT_DTYPE = np.float32
 # `DFSPH._jacobi`'s viscous coefficients for a solve that computes no viscosity (the types of
 # `passes.viscous_coefficients`)
-_NO_VISCOSITY = (np.float32(0.0),) * 5
+_NO_VISCOSITY = passes.ViscousCoefficients(*(np.float32(0.0),) * 5)
 JACOBI_REFERENCE_KERNEL = "cubic_spline"
 JACOBI_REFERENCE_SUPPORT = 2.0  # spacings
 
@@ -95,30 +74,17 @@ def default_relaxation(kernel, support_ratio):
     return min(1.0, reference / largest)
 
 
-@dataclass(frozen=True)
-class DFSPHParameters:
-    """Settings of the dfsph solver, SI units; tolerances relative to rho_0."""
+@dataclass(frozen=True, kw_only=True)
+class DFSPHParameters(AccurateSolverParameters):
+    """Settings of the dfsph solver, SI units: the common ones and the two solves'; tolerances
+    relative to rho_0 (the speed of sound only scales the artificial viscosity)."""
 
-    rest_density: float
-    particle_mass: float
-    support: float
-    kernel: int
-    kinematic_viscosity: float
-    artificial_viscosity: float
-    speed_of_sound: float  # only for the artificial viscosity's scale
     density_tolerance: float  # average (rho* - rho_0) / rho_0
     divergence_tolerance: float  # average dt D rho / Dt / rho_0
     min_iterations: int  # of the constant-density solve
     max_iterations: int
-    divergence_solver: bool
-    warm_start: bool
-    pressure_enabled: bool
-    time_step: TimeStepControl
-    # G0 of the kernel on the rest lattice (kernels.lattice_gradient_norm): the solves' stiffness
-    # is the pressure an SPH gradient G0 times too strong balances, so p = G0 kappa rho^2 / rho_0 (the
-    # motion does not change: the density constraint sets it)
-    gradient_norm: float = 1.0
-    neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
+    divergence_solver: bool = True
+    warm_start: bool = True
     min_divergence_iterations: int = 2
     relaxation: float = 1.0  # omega of both solves' Jacobi updates (`default_relaxation`)
 
@@ -205,11 +171,9 @@ class DFSPH:
         return dt
 
     # ---- the passes -------------------------------------------------------------------------------
-    def _lists(self):
-        """The fluid list, then the wall particles with their list: the passes' neighbour arguments."""
-        b, found = self.boundary, self.neighbours
-        return (found.fluid.index, found.fluid.count, b.position, b.volume, found.wall.index,
-                found.wall.count, b.contributes)
+    def _pairs(self):
+        """This step's `passes.PairData`: the pair gradients and scales, and G_b."""
+        return passes.PairData(self.pair_gradient, self.pair_scale, self.wall_gradient)
 
     def _reserve_gradients(self):
         """The pair gradients, (3, N, width) of `PAIR_GRADIENT_DTYPE` matching the fluid lists' rows,
@@ -227,8 +191,8 @@ class DFSPH:
         """The wall term's factor c: 2 for a mirroring boundary (kappa_b = kappa_i, in the solve; its
         hydrostatic part is added explicitly by `passes.dfsph_wall_hydrostatic`), 1 for Akinci's, and
         1 for FALLBACK_STEPS steps after a diverged solve, then back to 2 in RAMP_STEPS even steps.
-        Measured on the a/16 dam break: with c = 1 plus the mirror part lagged by a step the front ran
-        29% ahead of the experiment; with c = 2 in the solve, 1.6%."""
+        The mirrored factor 2 in the solve, rather than 1 with the mirror part lagged by a step, keeps
+        a dam break's front with the experiment (docs/solver_design.md, "DFSPH.wall_factor")."""
         if not getattr(self.boundary, "mirror", False):
             return 1.0
         if self._akinci_steps > RAMP_STEPS:
@@ -253,18 +217,17 @@ class DFSPH:
     def nonpressure_accelerations(self, state, body_acceleration, viscous_done=False):
         """Viscosities (if enabled; `viscous_done`: already in state.acceleration, from the
         divergence-free solve) and the walls' hydrostatic mirror pressure (boundary particles)."""
-        p, b, found = self.parameters, self.boundary, self.neighbours
+        p, b = self.parameters, self.boundary
+        lists, walls = passes.neighbour_arguments(self.neighbours, self.boundary)
         if self.viscous and not viscous_done:
             passes.viscous_accelerations_from_gradients(
-                state.velocity, state.density, found.fluid.index, found.fluid.count,
-                self.pair_gradient, self.pair_scale, self._viscous_coefficients(),
+                state.velocity, state.density, lists, self._pairs(), self._viscous_coefficients(),
                 state.acceleration)
         elif not self.viscous:
             state.acceleration[:] = 0.0
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
             passes.dfsph_wall_hydrostatic(p.kernel, state.position, state.density,
-                                          state.kappa_density, 0.0, b.position, b.volume,
-                                          found.wall.index, found.wall.count, body_acceleration,
+                                          state.kappa_density, 0.0, walls, body_acceleration,
                                           p.rest_density, p.support, state.acceleration)
 
     def choose_time_step(self, state, body_acceleration, dt):
@@ -280,13 +243,12 @@ class DFSPH:
         """Constant-density solve: iterate until the average predicted compression is at most the
         tolerance (and at least min_iterations times); state.pressure = G0 kappa rho^2 / rho_0.
 
-        With mirrored walls (factor 2) the Jacobi iteration can diverge in a deep column (measured:
-        the a/48 dam break's third step, 48 layers); a solve that diverges (its error grows past
-        DIVERGED x the starting error, or for GROWING iterations in a row) or ends unconverged is redone
-        from the step's velocities with Akinci's factor 1, which converges (`fallbacks` counts them);
-        the next FALLBACK_STEPS steps use factor 1 throughout, and an unconverged step cuts the next.
-        (Keeping an unconverged solve's result instead made the a/48 dam break blow up: its last
-        iterates were 4-6 x the tolerance.)"""
+        With mirrored walls (factor 2) the Jacobi iteration can diverge in a deep column; a solve that
+        diverges (its error grows past DIVERGED x the starting error, or for GROWING iterations in a
+        row) or ends unconverged is redone from the step's velocities with Akinci's factor 1, which
+        converges (`fallbacks` counts them), since an unconverged result can blow a run up; the next
+        FALLBACK_STEPS steps use factor 1 throughout, and an unconverged step cuts the next
+        (docs/solver_design.md, "DFSPH.density_solve")."""
         p = self.parameters
         mirrored = self.wall_factor != 1.0
         if mirrored:
@@ -303,51 +265,70 @@ class DFSPH:
             self.step_cap = STEP_CUT * dt
         elif self.step_cap < np.inf:
             self.step_cap *= STEP_RECOVERY
+        # the solves' stiffness is the pressure that an SPH gradient G0 times too strong balances,
+        # so p = G0 kappa rho^2 / rho_0 (the motion does not change: the density constraint sets it)
         passes.stiffness_pressure(state.kappa_density, state.density, p.rest_density / p.gradient_norm,
                                   state.pressure)
 
     def _factor(self, state, wall_factor):
         p = self.parameters
         self._reserve_gradients()
-        passes.dfsph_density_and_factor(p.kernel, state.position, *self._lists(), wall_factor,
-                                        p.relaxation, p.particle_mass, p.rest_density, p.support,
+        lists, walls = passes.neighbour_arguments(self.neighbours, self.boundary)
+        passes.dfsph_density_and_factor(p.kernel, state.position, lists, walls,
+                                        passes.fluid_constants(p), wall_factor, p.relaxation,
                                         state.density, self.factor, self.neighbour_count,
-                                        self.pair_gradient, self.pair_scale, self.wall_gradient)
+                                        self._pairs())
 
     def _density_iterations(self, state, dt, wall_factor, warm=True):
         """The Jacobi iterations of the constant-density solve; True if they met the tolerance."""
+        self.density_iterations, self.density_error = self._jacobi(
+            state, self.jacobi_system(dt, False, wall_factor), self.jacobi_settings(dt, False, warm))
+        return self.density_error <= self.parameters.density_tolerance
+
+    def jacobi_system(self, dt, divergence, wall_factor):
+        """The `passes.JacobiSystem` of this step's divergence-free (`divergence`) or
+        constant-density solve with the wall factor `wall_factor` and step `dt` (s)."""
+        return passes.JacobiSystem(divergence, dt, self.parameters.rest_density,
+                                   self.boundary.contributes, wall_factor, self.min_neighbours)
+
+    def jacobi_settings(self, dt, divergence, warm=True):
+        """The `passes.JacobiSettings` of this step's divergence-free (`divergence`) or
+        constant-density solve: the scene's tolerance and iterations, the warm start (unless
+        `warm` is False) of WARM_START_SHARE at the particles that move less than
+        WARM_START_MAX_MOVE h in the step `dt` (s); the constant-density solve stops when it
+        diverges (DIVERGED, GROWING) and is Chebyshev-accelerated (CHEBYSHEV_RHO)."""
         p = self.parameters
         share = WARM_START_SHARE if p.warm_start and warm else 0.0
-        self.density_iterations, self.density_error = self._jacobi(
-            state, dt, wall_factor, False, p.density_tolerance, p.min_iterations, share, DIVERGED,
-            GROWING, CHEBYSHEV_RHO)
-        return self.density_error <= p.density_tolerance
+        speed_limit = WARM_START_MAX_MOVE * p.support / dt
+        if divergence:
+            return passes.JacobiSettings(p.divergence_tolerance, p.min_divergence_iterations,
+                                         p.max_iterations, share, speed_limit, np.inf,
+                                         p.max_iterations + 1, 0.0)
+        return passes.JacobiSettings(p.density_tolerance, p.min_iterations, p.max_iterations, share,
+                                     speed_limit, DIVERGED, GROWING, CHEBYSHEV_RHO)
 
-    def _jacobi(self, state, dt, wall_factor, divergence, tolerance, min_iterations, share,
-                diverged_ratio, growing_limit, chebyshev=0.0, viscous=False):
+    def jacobi_arrays(self, total):
+        """The solves' `passes.JacobiArrays`, with `total` the applied stiffness (N,) it carries."""
+        return passes.JacobiArrays(self.factor, self.neighbour_count, self.stiffness, self.rate,
+                                   self.error, self._last_applied, total)
+
+    def _jacobi(self, state, system, settings, viscous=False):
         """One solve (`passes.dfsph_jacobi`) on this step's lists and gradients, with `viscous` the
         viscous accelerations of its final velocities into state.acceleration:
         (iterations, final error)."""
-        p, found = self.parameters, self.neighbours
-        total = state.kappa_divergence if divergence else state.kappa_density
+        total = state.kappa_divergence if system.divergence else state.kappa_density
         coefficients = self._viscous_coefficients() if viscous else _NO_VISCOSITY
-        return passes.dfsph_jacobi(
-            divergence, state.velocity, state.density, self.factor, self.neighbour_count,
-            self.min_neighbours, total, self.stiffness, self.rate, self.error, found.fluid.index,
-            found.fluid.count, self.pair_gradient, self.wall_gradient,
-            self.boundary.contributes, wall_factor, p.rest_density, dt, tolerance, min_iterations,
-            p.max_iterations, share, WARM_START_MAX_MOVE * p.support / dt, diverged_ratio,
-            growing_limit, chebyshev, self._last_applied,
-            (self.pair_scale, coefficients, state.acceleration), viscous)
+        lists, _ = passes.neighbour_arguments(self.neighbours, self.boundary)
+        return passes.dfsph_jacobi(state.velocity, state.density, self.jacobi_arrays(total), lists,
+                                   self._pairs(), system, settings,
+                                   (coefficients, state.acceleration), viscous)
 
     def divergence_solve(self, state, dt):
         """Divergence-free solve on the current velocities: iterate until dt x the average
         compression rate is at most the tolerance. The viscous accelerations of the velocities it
         leaves (the non-pressure forces') come from its last rate pass
         (`passes.dfsph_density_rate_and_viscous`); returns whether they did."""
-        p = self.parameters
-        share = WARM_START_SHARE if p.warm_start else 0.0
         self.divergence_iterations, self.divergence_error = self._jacobi(
-            state, dt, self.wall_factor, True, p.divergence_tolerance, p.min_divergence_iterations,
-            share, np.inf, p.max_iterations + 1, 0.0, self.viscous)
+            state, self.jacobi_system(dt, True, self.wall_factor), self.jacobi_settings(dt, True),
+            self.viscous)
         return self.viscous

@@ -6,32 +6,51 @@ walls. All arrays are (3, N) or (N,), SI units; kernels are nogil so ROS callbac
 """
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 from .. import kernels
 from ..grid import NeighbourSearch
+from ..passes import FluidConstants
 from ..timestep import max_norm, max_norm_shifted
+from . import SolverParameters
 
 
-@dataclass(frozen=True)
-class Muller2003Parameters:
-    """Physical settings of the seed's model, SI units."""
+@dataclass(frozen=True, kw_only=True)
+class Muller2003Parameters(SolverParameters):
+    """Settings of the seed's model, SI units: the common ones (h the seed's R_eff; the adaptive
+    step's c0 = sqrt(gas_constant)) and the equation of state's."""
 
-    rest_density: float  # rho_0, kg/m^3
     gas_constant: float  # C in p = C (rho - rho_0), m^2/s^2
-    viscosity: float  # kinematic viscosity nu, m^2/s
-    effective_radius: float  # kernel support h (the seed's R_eff), m
-    particle_mass: float  # m, kg
-    time_step: float  # dt, s
     clamp_negative_pressure: bool = False
     pressure_gradient: str = "muller2003"  # "muller2003" (eq. 10) or "monaghan"
-    pressure_enabled: bool = True
-    viscosity_enabled: bool = True
-    # an adaptive step (core/timestep.py, c0 = sqrt(gas_constant)) instead of `time_step`; None: fixed
-    time_step_control: object = None
-    neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
+
+
+class ForwardLists(NamedTuple):
+    """The forward neighbour list (grid.NeighbourList.find_forward): each pair once, in row i's
+    index[i, :count[i]], with `chunks` its `pair_chunks`."""
+
+    index: np.ndarray  # (N, width) int32
+    count: np.ndarray  # (N,) int32
+    chunks: int
+
+
+class GasEquationOfState(NamedTuple):
+    """p = C (rho - rho_0) (`gas_equation_of_state`): C in m^2/s^2, optionally clamped at p >= 0."""
+
+    gas_constant: float
+    clamp_negative: bool
+
+
+class ForceTerms(NamedTuple):
+    """The terms of `internal_accelerations`: the kinematic viscosity nu (m^2/s, 0: off), whether the
+    pressure term is on, and whether it takes Monaghan's form (else eq. 10)."""
+
+    viscosity: float
+    pressure_enabled: bool
+    monaghan_pressure: bool
 
 
 @nb.njit(inline="always", cache=True)
@@ -46,8 +65,7 @@ def gas_equation_of_state(density, rest_density, gas_constant, clamp_negative):
 # The passes read the forward list (grid.NeighbourList.find_forward: each pair once, in the row of its
 # lower slot) and add each pair's term into both particles, rows of even chunks in parallel and then
 # those of odd ones (grid.pair_chunks), which saves the transpose to full rows and half the pair
-# work. 50k tank, Zen 1, 2 cores: transpose 4.5 ms and the two passes 1.7 + 5.1 ms with full rows,
-# against 1.75 + 5.8 ms here (the stores to j do not vectorise; the pair loop of the forces does).
+# work (figures: docs/solver_design.md, "muller2003: forward lists").
 
 
 @nb.njit(inline="always", cache=True)
@@ -70,10 +88,12 @@ def _poly6_rows(position, index, count, first, stop, h2, coefficient, total):
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def density_and_pressure(position, index, count, chunks, mass, h, rest_density, gas_constant,
-                         clamp_negative, density, pressure):
-    """rho_i = sum_j m_j W_poly6(x_i - x_j, h) (Müller 2003 eq. 3) over the forward list (`chunks` its
-    `pair_chunks`), plus the particle itself; then the EOS."""
+def density_and_pressure(position, lists, fluid_constants, equation_of_state, density, pressure):
+    """rho_i = sum_j m_j W_poly6(x_i - x_j, h) (Müller 2003 eq. 3) over the `ForwardLists`, plus the
+    particle itself; then the `GasEquationOfState` (eq. 12)."""
+    index, count, chunks = lists
+    mass, rest_density, h = fluid_constants
+    gas_constant, clamp_negative = equation_of_state
     coefficient = kernels.poly6_coefficient(h)
     h2 = h * h
     n = position.shape[1]
@@ -92,12 +112,12 @@ def density_and_pressure(position, index, count, chunks, mass, h, rest_density, 
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def internal_accelerations(position, velocity, density, pressure, index, count, chunks, mass, h,
-                           viscosity, rest_density, pressure_enabled, viscosity_enabled,
-                           monaghan_pressure, acceleration, scratch):
-    """Pressure and viscous acceleration per particle (force per mass, m/s^2), over the forward list
-    (`chunks` its `pair_chunks`; `scratch` at least (chunks, 3, row width), `pair_scratch`): each
-    pair's a_ij is added to particle i and subtracted from j (equal masses).
+def internal_accelerations(position, velocity, density, pressure, lists, fluid_constants, terms,
+                           acceleration, scratch):
+    """Pressure and viscous acceleration per particle (force per mass, m/s^2), over the
+    `ForwardLists` (`scratch` at least (chunks, 3, row width), `pair_scratch`), with the
+    `ForceTerms` `terms`: each pair's a_ij is added to particle i and subtracted from j (equal
+    masses).
 
     Pressure, Müller 2003 eq. (10) divided by rho_i:  -sum_j m_j (p_i + p_j)/(2 rho_i rho_j) grad W_spiky.
     In the bulk sum_j m_j/rho_j grad W = 0, so this is grad p / (2 rho): a resting column holds
@@ -108,10 +128,13 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
         rho_0 nu sum_j m_j (v_j - v_i)/(rho_i rho_j) lap W_visc,
     which equals the seed's nu sum_j m_j (v_j - v_i)/rho_j lap W at rho_i = rho_0 and, being symmetric
     in i and j, conserves momentum exactly."""
+    index, count, chunks = lists
+    mass, rest_density, h = fluid_constants
+    viscosity, pressure_enabled, monaghan_pressure = terms
     gradient_coefficient = kernels.spiky_gradient_coefficient(h)
     laplacian_coefficient = kernels.viscosity_laplacian_coefficient(h)
     # the switches become factors and a select, so that the pair loop has no branch
-    mu = rest_density * viscosity if viscosity_enabled else 0.0
+    mu = rest_density * viscosity
     pressure_factor = -mass if pressure_enabled else 0.0
     n = position.shape[1]
     for i in nb.prange(n):
@@ -132,7 +155,7 @@ def internal_accelerations(position, velocity, density, pressure, index, count, 
                 pi = pressure[i]
                 reduced_i = pi * inverse_rho_i * inverse_rho_i
                 # the pairs' a_ij into scratch first, in a loop the compiler vectorises (it cannot
-                # with the stores to j in it), then added to i and j (50k tank: 6.7 -> 5.8 ms)
+                # with the stores to j in it), then added to i and j
                 for k in range(count[i]):
                     j = index[i, k]
                     rx = xi - position[0, j]
@@ -196,8 +219,8 @@ class Muller2003:
     def __init__(self, parameters, boundary):
         self.parameters = parameters
         self.boundary = boundary  # the seed's wall rule (`CollisionBoundary`)
-        self.neighbours = NeighbourSearch(parameters.effective_radius,
-                                          parameters.neighbour_skin * parameters.effective_radius,
+        self.neighbours = NeighbourSearch(parameters.support,
+                                          parameters.neighbour_skin * parameters.support,
                                           mutual=False)
 
     last_dt = None
@@ -212,10 +235,13 @@ class Muller2003:
         no per-particle arrays of its own."""
 
     def time_step(self, state):
-        """The fixed step of the seed (s), or the last adaptive step."""
-        if self.parameters.time_step_control is None or self.last_dt is None:
-            return self.parameters.time_step if self.parameters.time_step_control is None else \
-                self.parameters.time_step_control.step(max_norm(state.velocity), 0.0)
+        """The fixed step of the seed (s), or the last adaptive step (before the first, the step of
+        the state's speeds)."""
+        control = self.parameters.time_step
+        if not control.adaptive:
+            return control.fixed
+        if self.last_dt is None:
+            return control.step(max_norm(state.velocity), 0.0)
         return self.last_dt
 
     def statistics(self):
@@ -226,19 +252,22 @@ class Muller2003:
         p = self.parameters
         found = self.neighbours.update(state).fluid
         self._scratch = pair_scratch(found, self._scratch)
-        density_and_pressure(state.position, found.index, found.count, found.chunks, p.particle_mass,
-                             p.effective_radius, p.rest_density, p.gas_constant,
-                             p.clamp_negative_pressure, state.density, state.pressure)
-        internal_accelerations(state.position, state.velocity, state.density, state.pressure,
-                               found.index, found.count, found.chunks, p.particle_mass,
-                               p.effective_radius, p.viscosity, p.rest_density, p.pressure_enabled,
-                               p.viscosity_enabled, p.pressure_gradient == "monaghan",
+        lists = ForwardLists(found.index, found.count, found.chunks)
+        fluid_constants = FluidConstants(p.particle_mass, p.rest_density, p.support)
+        density_and_pressure(state.position, lists, fluid_constants,
+                             GasEquationOfState(p.gas_constant, p.clamp_negative_pressure),
+                             state.density, state.pressure)
+        internal_accelerations(state.position, state.velocity, state.density, state.pressure, lists,
+                               fluid_constants,
+                               ForceTerms(p.kinematic_viscosity, p.pressure_enabled,
+                                          p.pressure_gradient == "monaghan"),
                                state.acceleration, self._scratch)
-        if p.time_step_control is None:
-            dt = p.time_step
+        control = p.time_step
+        if not control.adaptive:
+            dt = control.fixed
         else:
-            dt = p.time_step_control.step(max_norm(state.velocity),
-                                          max_norm_shifted(state.acceleration, body_acceleration))
+            dt = control.step(max_norm(state.velocity),
+                              max_norm_shifted(state.acceleration, body_acceleration))
             self.last_dt = dt
         symplectic_euler(state.position, state.velocity, state.acceleration, body_acceleration, dt)
         self.boundary.guard(state)

@@ -12,25 +12,15 @@ import numpy as np
 
 from .. import kernels, passes, terms
 from ..grid import NeighbourSearch
-from ..timestep import TimeStepControl, drift, kick, max_norm, max_norm_shifted
+from ..timestep import drift, kick, max_norm, max_norm_shifted
+from . import AccurateSolverParameters
 
 
-@dataclass(frozen=True)
-class WCSPHParameters:
-    """Settings of the wcsph solver, SI units."""
+@dataclass(frozen=True, kw_only=True)
+class WCSPHParameters(AccurateSolverParameters):
+    """Settings of the wcsph solver, SI units: the common ones and the density diffusion."""
 
-    rest_density: float  # rho_0, kg/m^3
-    particle_mass: float  # m, kg
-    support: float  # kernel support h, m
-    speed_of_sound: float  # c0, m/s
-    kernel: int  # kernels.MULLER2003 / CUBIC_SPLINE / WENDLAND_C2
-    kinematic_viscosity: float  # nu of the laminar viscosity (0: off), m^2/s
-    artificial_viscosity: float  # Monaghan's alpha (0: off)
-    density_diffusion: float  # delta-SPH delta (0: summation density)
-    pressure_enabled: bool
-    time_step: TimeStepControl
-    gradient_correction: float = 1.0  # 1 / G0 of the kernel on the rest lattice (kernels.py)
-    neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h (scene key)
+    density_diffusion: float = 0.0  # delta-SPH delta (0: summation density)
 
 
 class WCSPH:
@@ -89,31 +79,29 @@ class WCSPH:
     # ---- the passes -------------------------------------------------------------------------------
     def density(self, state):
         """Summation density (Akinci walls included), or, with delta-SPH, the continuity rate."""
-        p, b, found = self.parameters, self.boundary, self.neighbours
-        fluid, wall = found.fluid, found.wall
+        p = self.parameters
+        lists, walls = passes.neighbour_arguments(self.neighbours, self.boundary)
         if p.density_diffusion > 0.0:
             if self._rate is None:
                 self._rate = np.zeros(state.count)
                 state.carry("continuity_density", p.rest_density)
             state.density[:] = state.continuity_density
             passes.continuity_density_rate(
-                p.kernel, state.position, state.velocity, state.density, fluid.index, fluid.count,
-                b.position, b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
-                p.rest_density, p.support, p.density_diffusion, p.speed_of_sound, self._rate)
+                p.kernel, state.position, state.velocity, state.density, lists, walls,
+                passes.fluid_constants(p), p.density_diffusion, p.speed_of_sound, self._rate)
             return
-        passes.density_summation(p.kernel, state.position, fluid.index, fluid.count, b.position,
-                                 b.volume, wall.index, wall.count, b.contributes, p.particle_mass,
-                                 p.rest_density, p.support, state.density)
+        passes.density_summation(p.kernel, state.position, lists, walls, passes.fluid_constants(p),
+                                 state.density)
 
     def accelerations(self, state):
         """Viscous (if enabled) and pressure accelerations into state.acceleration, in one pass."""
-        p, b, found = self.parameters, self.boundary, self.neighbours
-        fluid, wall = found.fluid, found.wall
+        p = self.parameters
+        viscous = passes.ViscousCoefficients(p.particle_mass, 0.5 * p.support, p.kinematic_viscosity,
+                                             p.artificial_viscosity, p.speed_of_sound)
+        lists, walls = passes.neighbour_arguments(self.neighbours, self.boundary)
         passes.wcsph_accelerations(
-            p.kernel, state.position, state.velocity, state.density, self._reduced, fluid.index,
-            fluid.count, b.position, b.volume, wall.index, wall.count, b.contributes,
-            p.particle_mass, p.rest_density, p.support, p.kinematic_viscosity,
-            p.artificial_viscosity, p.speed_of_sound, p.pressure_enabled, p.gradient_correction,
+            p.kernel, state.position, state.velocity, state.density, self._reduced, lists, walls,
+            passes.fluid_constants(p), viscous, 1.0 / p.gradient_norm if p.pressure_enabled else 0.0,
             state.acceleration)
 
     def choose_time_step(self, state, body_acceleration):

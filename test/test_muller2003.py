@@ -1,15 +1,19 @@
-"""Internal forces conserve momentum: with no gravity and no walls their sum is zero to round-off."""
+"""The seed's model (muller2003): its pair passes over the forward list conserve momentum and
+equal the sums over all pairs."""
 import numpy as np
 import pytest
 
 from conftest import jittered_cloud
 from sph_ros.core.grid import NeighbourList
-from sph_ros.core.solvers.muller2003 import (density_and_pressure, internal_accelerations,
+from sph_ros.core.passes import FluidConstants
+from sph_ros.core.solvers.muller2003 import (ForceTerms, ForwardLists, GasEquationOfState,
+                                             density_and_pressure, internal_accelerations,
                                              pair_scratch)
 
 
 @pytest.mark.parametrize("monaghan", [False, True])
 def test_pressure_and_viscosity_forces_sum_to_zero(monaghan):
+    """The seed model's pressure and viscous forces, without walls, sum to zero to round-off."""
     n, spacing = 3000, 0.01
     position, velocity, sorter, grid, h = jittered_cloud(n=n, spacing=spacing, cell_factor=1.2)
     mass, rest_density = 1000 * spacing**3, 1000.0
@@ -17,12 +21,12 @@ def test_pressure_and_viscosity_forces_sum_to_zero(monaghan):
     # lists reaching beyond h (a Verlet skin), which the passes must cut at h
     found = NeighbourList().find_forward(position, sorter.sorted_cell, grid.dims, sorter.cell_start,
                                          1.2 * h)
-    density_and_pressure(position, found.index, found.count, found.chunks, mass, h, rest_density,
-                         50.0, False, density, pressure)
+    lists = ForwardLists(found.index, found.count, found.chunks)
+    fluid = FluidConstants(mass, rest_density, h)
+    density_and_pressure(position, lists, fluid, GasEquationOfState(50.0, False), density, pressure)
     assert pressure.min() < 0 < pressure.max()  # both signs occur, so nothing cancels trivially
-    internal_accelerations(position, velocity, density, pressure, found.index, found.count,
-                           found.chunks, mass, h, 0.002, rest_density, True, True, monaghan,
-                           acceleration, pair_scratch(found))
+    internal_accelerations(position, velocity, density, pressure, lists, fluid,
+                           ForceTerms(0.002, True, monaghan), acceleration, pair_scratch(found))
     force = mass * acceleration
     total = force.sum(axis=1)
     scale = np.abs(force).sum(axis=1)
@@ -32,9 +36,8 @@ def test_pressure_and_viscosity_forces_sum_to_zero(monaghan):
 
 @pytest.mark.parametrize("monaghan", [False, True])
 def test_pair_passes_over_the_forward_list_equal_the_sums_over_all_pairs(monaghan):
-    """The seed model's passes add each pair of the forward list into both particles, chunk by chunk
-    (grid.pair_chunks): density and accelerations equal Müller 2003 eqs. (3), (10)/(Monaghan) and
-    (14) summed directly over every pair closer than h."""
+    """The seed model's chunked passes over the forward list (grid.pair_chunks) give the densities
+    and accelerations of Müller 2003 eqs. (3), (10) or Monaghan's form, and (14) summed directly."""
     spacing = 0.01
     position, velocity, sorter, grid, h = jittered_cloud(side=16, spacing=spacing, jitter=0.15, seed=11)
     n = position.shape[1]
@@ -42,11 +45,13 @@ def test_pair_passes_over_the_forward_list_equal_the_sums_over_all_pairs(monagha
     found = NeighbourList().find_forward(position, sorter.sorted_cell, grid.dims, sorter.cell_start, h)
     assert found.chunks >= 4  # several chunks, so that pairs cross from one chunk into the next
     density, pressure, acceleration = np.zeros(n), np.zeros(n), np.zeros((3, n))
-    density_and_pressure(position, found.index, found.count, found.chunks, mass, h, rest_density,
-                         gas_constant, False, density, pressure)
-    internal_accelerations(position, velocity, density, pressure, found.index, found.count,
-                           found.chunks, mass, h, viscosity, rest_density, True, True, monaghan,
-                           acceleration, pair_scratch(found))
+    lists = ForwardLists(found.index, found.count, found.chunks)
+    fluid = FluidConstants(mass, rest_density, h)
+    density_and_pressure(position, lists, fluid, GasEquationOfState(gas_constant, False), density,
+                         pressure)
+    internal_accelerations(position, velocity, density, pressure, lists, fluid,
+                           ForceTerms(viscosity, True, monaghan), acceleration,
+                           pair_scratch(found))
 
     x = position.T
     difference = x[:, None, :] - x[None, :, :]
