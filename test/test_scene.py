@@ -33,11 +33,14 @@ def _exact_signed(scene, points):
 
 
 def test_presets_listed():
+    """The shipped presets are listed by name."""
     assert set(PRESETS) <= set(list_presets())
 
 
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_builds_with_particles_inside(name, scenes):
+    """Each preset builds a watertight container, a field around it and distinct particles at least
+    half a spacing inside its walls."""
     scene = scenes[name]
     assert isinstance(scene, Scene) and scene.name == name and scene.path.endswith(f"{name}.yaml")
     s = scene.config["particle_spacing"]
@@ -63,10 +66,12 @@ def test_preset_builds_with_particles_inside(name, scenes):
 @pytest.mark.parametrize("name, count", [("tank", 8000), ("dam_break", 16 * 4 * 16),
                                          ("l_tank", 1500)])
 def test_preset_particle_counts(name, count, scenes):
+    """Each preset makes its documented number of particles."""
     assert scenes[name].positions.shape == (count, 3)
 
 
 def test_tank_fills_the_floor_a_third_full(scenes):
+    """The tank's fluid covers the whole floor to 0.1 m, with the kernel-matched particle mass."""
     p = scenes["tank"].positions
     np.testing.assert_allclose(p.min(axis=0), [-0.195, -0.095, 0.005], atol=1e-12)
     np.testing.assert_allclose(p.max(axis=0), [0.195, 0.095, 0.095], atol=1e-12)
@@ -76,6 +81,8 @@ def test_tank_fills_the_floor_a_third_full(scenes):
 
 
 def test_dam_break_column(scenes):
+    """The dam break's column is the a x a block of Martin & Moyce against its wall, at spacing
+    a/16."""
     scene = scenes["dam_break"]
     a = 0.05715
     s = a / 16
@@ -88,8 +95,8 @@ def test_dam_break_column(scenes):
 
 
 def test_glass_fill_is_every_lattice_point_in_the_cavity(scenes):
-    """The glass's particles are exactly the lattice points of the cylinder region that lie in the
-    cavity at least spacing/2 from the walls (exact distance to the mesh, brute force)."""
+    """The glass holds exactly the lattice points of its cylinder region that lie in the cavity at
+    least half a spacing from the walls."""
     scene = scenes["glass"]
     s = 0.004
     axis = s * (np.arange(17) - 8)  # the lattice is symmetric about the glass's axis
@@ -108,6 +115,7 @@ def test_glass_fill_is_every_lattice_point_in_the_cavity(scenes):
 
 
 def test_glass_inside_mask(scenes):
+    """The glass's field tells the cavity from the wall, the base, the outside and the air above."""
     field = scenes["glass"].distance_field
     points = np.array([
         [0.0, 0.0, 0.05],     # in the cavity
@@ -125,7 +133,7 @@ def test_glass_inside_mask(scenes):
 
 
 def test_l_tank_notch_is_outside(scenes):
-    """The L-shaped cavity: its missing quadrant (x > 0, y > 0) is outside the container."""
+    """The L-shaped cavity's missing quadrant (x > 0, y > 0) is outside the container."""
     field = scenes["l_tank"].distance_field
     assert sample_inside(field, [[0.07, 0.07, 0.03]]).tolist() == [False]
     assert sample_inside(field, [[-0.07, 0.07, 0.03], [0.07, -0.07, 0.03]]).tolist() == [True, True]
@@ -134,6 +142,7 @@ def test_l_tank_notch_is_outside(scenes):
 
 
 def test_resolved_config_has_every_key(scenes):
+    """A resolved scene holds every key of the schema with its default filled."""
     config = scenes["tank"].config
     assert set(config) == set(TOP_LEVEL)
     assert set(config["container"]) == set(container_keys("box"))
@@ -151,6 +160,7 @@ def test_resolved_config_has_every_key(scenes):
 
 
 def test_to_yaml_round_trip(scenes, tmp_path):
+    """A scene written with to_yaml builds again into the same scene."""
     scene = scenes["glass"]
     text = scene.to_yaml()
     assert text.startswith("# sph_ros scene 'glass'")
@@ -163,6 +173,7 @@ def test_to_yaml_round_trip(scenes, tmp_path):
 
 
 def test_overrides():
+    """Dotted-key overrides change the scene before it is checked and built."""
     scene = build_scene("tank", {"particle_spacing": 0.02, "terms.viscosity": False,
                                  "fluid[0].box.max": [0.2, 0.1, 0.1]})
     assert scene.positions.shape == (20 * 10 * 5, 3)
@@ -173,6 +184,7 @@ def test_overrides():
 
 
 def test_overlapping_regions_fill_once(tmp_path):
+    """Overlapping fluid regions fill their union once."""
     config = load_scene("tank")
     config["fluid"] = [{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.0, 0.1, 0.1]}},
                        {"box": {"min": [-0.1, -0.1, 0.0], "max": [0.2, 0.1, 0.05]}}]
@@ -184,6 +196,8 @@ def test_overlapping_regions_fill_once(tmp_path):
 
 
 def test_cylinder_and_mesh_regions(tmp_path):
+    """Cylinder and mesh fluid regions fill their volumes, the mesh path resolved against the
+    scene's folder."""
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.06)
     sphere.export(str(tmp_path / "blob.stl"))
     (tmp_path / "scene.yaml").write_text(yaml.safe_dump({
@@ -205,7 +219,7 @@ def test_cylinder_and_mesh_regions(tmp_path):
 
 
 def test_mesh_container_with_fluid_inside(tmp_path):
-    """The seed's case: a closed mesh that encloses the fluid domain."""
+    """A closed mesh that encloses the fluid domain (fluid_side inside) is filled within it."""
     box = trimesh.creation.box(extents=[0.2, 0.1, 0.2])
     box.apply_translation([0.0, 0.0, 0.1])
     box.export(str(tmp_path / "domain.obj"))
@@ -221,6 +235,7 @@ def test_mesh_container_with_fluid_inside(tmp_path):
 
 
 def test_schema_table():
+    """Every schema key has a description, a rule and a one-line description of itself."""
     for name, key in SCHEMA.items():
         assert key.name == name and key.description, name
         text = describe(name)
@@ -234,7 +249,7 @@ def test_schema_table():
 
 
 def test_build_times(scenes):
-    """The presets build quickly once compiled (timings printed with -s)."""
+    """The presets build in seconds once compiled."""
     for name in ("tank", "glass"):
         start = time.perf_counter()
         build_scene(name)
@@ -244,6 +259,7 @@ def test_build_times(scenes):
 
 
 def test_config_dir_source_tree_then_share(tmp_path, monkeypatch):
+    """Presets come from the source tree's config/ if it has one, else from the share folder."""
     from pathlib import Path
 
     import ament_index_python.packages as ament
@@ -269,6 +285,7 @@ def test_config_dir_source_tree_then_share(tmp_path, monkeypatch):
 
 
 def test_yaml_exponent_floats_and_parse_override(tmp_path):
+    """Exponent floats without a dot (5e-4) read as numbers, in files and in key=value overrides."""
     from sph_ros.scene import parse_override
 
     text = tmp_path / "s.yaml"
@@ -281,3 +298,19 @@ def test_yaml_exponent_floats_and_parse_override(tmp_path):
     assert parse_override("gravity=[0, 0, -5]") == ("gravity", [0, 0, -5])
     assert parse_override("time_step=1e-4") == ("time_step", 1e-4)
     assert load_scene("tank", dict([parse_override("particle_spacing=0.02")]))["particle_spacing"] == 0.02
+
+
+def test_set_dotted_sets_nested_keys_and_names_a_bad_path():
+    """set_dotted sets 'a.b' and 'fluid[0].x' keys in place and refuses paths that do not fit."""
+    from sph_ros.scene import SceneError
+    from sph_ros.scene.loader import set_dotted
+
+    config = {"fluid": [{"mesh": {"file": "a.stl"}}]}
+    assert set_dotted(config, "fluid[0].mesh.file", "/tmp/b.stl") == ("fluid", 0, "mesh", "file")
+    assert set_dotted(config, "container.headroom", np.float64(0.1)) == ("container", "headroom")
+    assert config == {"fluid": [{"mesh": {"file": "/tmp/b.stl"}}], "container": {"headroom": 0.1}}
+    assert type(config["container"]["headroom"]) is float
+    with pytest.raises(SceneError, match=r"bag.mcap: key 'fluid\[2\].box': 'fluid\[2\]' is not an item"):
+        set_dotted(config, "fluid[2].box", 1, "bag.mcap")
+    with pytest.raises(SceneError, match="lies inside a value that is not a mapping"):
+        set_dotted(config, "fluid.mesh", 1)

@@ -44,6 +44,8 @@ def _error(tmp_path, scene, *, build=True, name="bad.yaml", overrides=None):
 
 
 def test_example_message(tmp_path):
+    """A bad value's error starts with the file and the key, says what is allowed and ends
+    with its line."""
     error, message = _error(tmp_path, _tank(particle_spacing=-0.01), name="tank.yaml")
     assert message.startswith(f"{error.source}: key 'particle_spacing': must be > 0 (m), got -0.01")
     lines = (tmp_path / "tank.yaml").read_text().splitlines()
@@ -84,6 +86,7 @@ def test_example_message(tmp_path):
     ({"fluid__0__box__max": [0.2, 0.1, -0.1]}, "fluid[0].box.max", ["must exceed min"]),
 ])
 def test_bad_values(tmp_path, changes, key, words):
+    """Each kind of bad value names its key and what that key allows."""
     error, message = _error(tmp_path, _tank(**changes), build=False)
     assert f"key '{key}'" in message, message
     assert error.key == key
@@ -92,6 +95,8 @@ def test_bad_values(tmp_path, changes, key, words):
 
 
 def test_unknown_keys_suggest_the_closest(tmp_path):
+    """An unknown or misplaced key is named with the closest known one and the keys allowed
+    there."""
     scene = _tank()
     scene["particle_spacng"] = scene.pop("particle_spacing")
     _, message = _error(tmp_path, scene, build=False)
@@ -111,6 +116,7 @@ def test_unknown_keys_suggest_the_closest(tmp_path):
 
 
 def test_missing_required_key(tmp_path):
+    """A missing required key is named with what to give."""
     _, message = _error(tmp_path, _tank(gas_constant=_DELETE, solver="muller2003"), build=False)
     assert "key 'gas_constant': missing" in message and "a number > 0 (m^2/s^2)" in message
     _, message = _error(tmp_path, _tank(container__size=_DELETE), build=False)
@@ -118,6 +124,8 @@ def test_missing_required_key(tmp_path):
 
 
 def test_bad_yaml_syntax_names_the_line(tmp_path):
+    """Bad YAML, a key given twice, a non-mapping and an empty file are refused with the
+    line where known."""
     text = (presets_dir() / "tank.yaml").read_text().replace("gas_constant: 50.0", "gas_constant: [50.0")
     error, message = _error(tmp_path, text, build=False)
     assert "bad YAML syntax" in message and error.line is not None and "(line" in message
@@ -132,12 +140,14 @@ def test_bad_yaml_syntax_names_the_line(tmp_path):
 
 
 def test_line_numbers_of_nested_keys(tmp_path):
+    """An error in a nested key names the line of that key."""
     error, message = _error(tmp_path, _tank(container__wall_thickness=-1.0), build=False)
     text = (tmp_path / "bad.yaml").read_text().splitlines()
     assert text[error.line - 1].strip().startswith("wall_thickness:")
 
 
 def test_unknown_preset_lists_the_presets():
+    """An unknown preset name suggests the closest and lists them all."""
     with pytest.raises(SceneError) as info:
         build_scene("tnak")
     message = str(info.value)
@@ -147,6 +157,7 @@ def test_unknown_preset_lists_the_presets():
 
 
 def test_missing_scene_file(tmp_path):
+    """A scene path that does not exist is refused by name."""
     with pytest.raises(SceneError, match="nowhere.yaml: scene file not found"):
         build_scene(str(tmp_path / "nowhere.yaml"))
 
@@ -158,6 +169,7 @@ def _mesh_scene(file, **container):
 
 
 def test_mesh_file_missing(tmp_path):
+    """A mesh file that does not exist is refused under its key."""
     error, message = _error(tmp_path, _mesh_scene("no_such.stl"), build=False)
     assert "key 'container.file': file not found" in message and "no_such.stl" in message
     error, message = _error(tmp_path, _tank(fluid=[{"mesh": {"file": "blob.ply"}}]), build=False)
@@ -165,12 +177,14 @@ def test_mesh_file_missing(tmp_path):
 
 
 def test_mesh_file_unreadable(tmp_path):
+    """A mesh file that cannot be read is refused under its key."""
     (tmp_path / "garbage.stl").write_bytes(b"\x00\x01 this is not a mesh \xff" * 3)
     _, message = _error(tmp_path, _mesh_scene("garbage.stl"))
     assert "key 'container.file'" in message and "cannot read" in message
 
 
 def test_mesh_file_not_watertight(tmp_path):
+    """A mesh that is not watertight is refused, as container and as fluid region."""
     box = trimesh.creation.box(extents=[0.5, 0.3, 0.3])
     open_box = trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)
     open_box.export(str(tmp_path / "open.stl"))
@@ -181,6 +195,7 @@ def test_mesh_file_not_watertight(tmp_path):
 
 
 def test_mesh_only_keys(tmp_path):
+    """Mesh-only container keys are refused on a box and checked on a mesh."""
     _, message = _error(tmp_path, _tank(container__fluid_side="inside"), build=False)
     assert "key 'container.fluid_side': does not apply to shape 'box'" in message
     box = trimesh.creation.box(extents=[0.5, 0.3, 0.3])
@@ -190,6 +205,7 @@ def test_mesh_only_keys(tmp_path):
 
 
 def test_fluid_region_outside_the_container(tmp_path):
+    """A fluid region that keeps no particle is refused by its index, with the reason."""
     far = _tank(fluid=[{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.2, 0.1, 0.1]}},
                        {"box": {"min": [1.0, 1.0, 1.0], "max": [1.2, 1.2, 1.2]}}])
     _, message = _error(tmp_path, far)
@@ -206,6 +222,8 @@ def test_fluid_region_outside_the_container(tmp_path):
 
 
 def test_too_many_particles(tmp_path):
+    """A scene over max_particles is refused, far over it on an estimate before anything is
+    allocated."""
     _, message = _error(tmp_path, _tank(max_particles=5000))
     assert "key 'max_particles'" in message
     assert "makes 8,000 particles, more than max_particles = 5,000" in message
@@ -215,11 +233,13 @@ def test_too_many_particles(tmp_path):
 
 
 def test_distance_field_too_large(tmp_path):
+    """A distance field with too many nodes is refused under sdf_cell_size."""
     _, message = _error(tmp_path, _tank(container__sdf_cell_size=0.0002))
     assert "key 'container.sdf_cell_size'" in message and "nodes" in message
 
 
 def test_override_errors_name_the_overrides():
+    """An error in an override names the overrides rather than a line of the file."""
     with pytest.raises(SceneError) as info:
         build_scene("tank", {"particle_spacing": -1.0})
     message = str(info.value)
@@ -231,6 +251,7 @@ def test_override_errors_name_the_overrides():
 
 
 def test_nothing_is_built_from_a_bad_dict():
+    """A mapping scene with a missing key is refused before anything is built."""
     with pytest.raises(SceneError, match="<scene>: key 'container': missing"):
         build_scene({"particle_spacing": 0.01, "fluid": []})
 

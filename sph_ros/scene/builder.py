@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 
 from ..core.geometry import DistanceField, container_distance_field, container_grid
+from . import defaults
 from .containers import MeshProblem, container_mesh, load_mesh
 from .fill import Lattice, Region, estimate_count, fill
 from .loader import resolve
@@ -97,7 +98,7 @@ def build_scene(source, overrides=None):
     faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
     lower, upper = vertices.min(axis=0), vertices.max(axis=0)
     if container["headroom"] is None:
-        container["headroom"] = 0.5 * float(upper[2] - lower[2])
+        container["headroom"] = defaults.headroom(float(upper[2] - lower[2]))
     cell = container["sdf_cell_size"]
     spacing = config["particle_spacing"]
     fluid_side = container.get("fluid_side", "outside")
@@ -161,11 +162,9 @@ def build_scene(source, overrides=None):
 
 
 def _fluid_speed_defaults(config, positions):
-    """expected_max_speed = sqrt(2 |g| H) (H: height of the initial fluid) and speed_of_sound =
-    10 x that, where the scene leaves them out."""
+    """expected_max_speed and speed_of_sound where the scene leaves them out (they need the
+    initial fluid's height)."""
     if config["expected_max_speed"] is None:
-        height = float(positions[:, 2].max() - positions[:, 2].min()) + config["particle_spacing"]
-        g = float(np.linalg.norm(config["gravity"]))
-        config["expected_max_speed"] = max(float(np.sqrt(2.0 * g * height)), 1e-3)
+        config["expected_max_speed"] = defaults.expected_max_speed(config, positions)
     if config["speed_of_sound"] is None:
-        config["speed_of_sound"] = 10.0 * config["expected_max_speed"]
+        config["speed_of_sound"] = defaults.speed_of_sound(config)

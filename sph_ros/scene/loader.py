@@ -15,11 +15,10 @@ from pathlib import Path
 
 import yaml
 
-from ..core.kernels import KERNELS, lattice_sum
-from ..core.solvers.dfsph import default_relaxation
+from . import defaults
 from .errors import SceneError
-from .schema import (COMPUTED, FLUID_KINDS, GROUPS, REQUIRED, SCHEMA, TOP_LEVEL,
-                     Invalid, children, container_keys)
+from .schema import (COMPUTED, FLUID_KINDS, GROUPS, REQUIRED, SCHEMA, SOLVERS, TOP_LEVEL,
+                     Invalid, children, container_keys, value_text)
 
 PRESET_FOLDER = "scenes"
 
@@ -259,15 +258,16 @@ def _container(ctx, raw):
     if shape == "mesh":
         out["file"] = ctx.file(path + ("file",), out["file"])
         if out["fluid_side"] == "inside" and out["headroom"] is None:
-            out["headroom"] = 0.0
+            out["headroom"] = defaults.headroom(None, "inside")
+        # otherwise build_scene sets it once it has read the mesh's height
     if shape == "box":
         if out["headroom"] is None:
-            out["headroom"] = 0.5 * (out["size"][2] + out["wall_thickness"])
+            out["headroom"] = defaults.headroom(out["size"][2] + out["wall_thickness"])
     if shape == "glass":
         if out["base_thickness"] is None:
-            out["base_thickness"] = out["wall_thickness"]
+            out["base_thickness"] = defaults.base_thickness(out)
         if out["headroom"] is None:
-            out["headroom"] = 0.5 * (out["inner_height"] + out["base_thickness"])
+            out["headroom"] = defaults.headroom(out["inner_height"] + out["base_thickness"])
     return out
 
 
@@ -324,60 +324,46 @@ def validate(raw, ctx, stem="scene"):
             config[name] = _value(ctx, raw, (name,))
     spacing = config["particle_spacing"]
     if config["name"] is None:
-        config["name"] = stem
+        config["name"] = defaults.scene_name(stem)
     if config["effective_radius"] is None:
-        config["effective_radius"] = 2.0 * spacing
+        config["effective_radius"] = defaults.effective_radius(spacing)
     elif config["effective_radius"] <= spacing:
         ctx.fail(("effective_radius",), f"must exceed particle_spacing ({spacing:g} m), "
                                         f"got {config['effective_radius']:g}")
     _solver_defaults(ctx, config)
     if config["solver"] == "dfsph" and config["dfsph"]["relaxation"] is None:
-        config["dfsph"]["relaxation"] = default_relaxation(KERNELS[config["kernel"]],
-                                                           config["effective_radius"] / spacing)
+        config["dfsph"]["relaxation"] = defaults.relaxation(config)
     if config["particle_mass"] is None:
-        if config["solver"] == "muller2003":
-            config["particle_mass"] = config["rest_density"] * spacing ** 3
-        else:  # the mass that gives the initial lattice exactly rest_density with this kernel
-            kind = KERNELS[config["kernel"]]
-            config["particle_mass"] = config["rest_density"] / lattice_sum(
-                kind, config["effective_radius"], spacing)
+        config["particle_mass"] = defaults.particle_mass(config)
     _cell_size(ctx, config)
     return config
 
 
-# Per-solver defaults of the COMPUTED keys that depend only on the solver.
-SOLVER_DEFAULTS = {
-    "muller2003": {"kernel": "muller2003", "boundary": "collision", "adaptive_time_step": False,
-                   "artificial_viscosity": 0.0, "force_factor": 0.25, "neighbour_skin": 0.0},
-    "wcsph": {"kernel": "cubic_spline", "boundary": "particles", "adaptive_time_step": True,
-              "artificial_viscosity": 0.1, "force_factor": 0.25, "neighbour_skin": 0.1},
-    "dfsph": {"kernel": "cubic_spline", "boundary": "particles", "adaptive_time_step": True,
-              "artificial_viscosity": 0.1, "force_factor": 0.1, "neighbour_skin": 0.0},
-}
-
-
 def _solver_defaults(ctx, config):
-    """Defaults that depend on the solver, and the keys a solver requires."""
+    """The schema's per-solver defaults, the values a solver takes no other of, the keys a setting
+    requires, and the rules between keys."""
     solver = config["solver"]
-    for name, value in SOLVER_DEFAULTS[solver].items():
-        if config[name] is None:
-            config[name] = value
-    if solver == "muller2003" and config["gas_constant"] is None:
-        ctx.missing(("gas_constant",))
-    if solver == "muller2003":
-        for name in ("kernel", "boundary", "artificial_viscosity"):  # force_factor applies
-            if config[name] != SOLVER_DEFAULTS[solver][name]:
-                ctx.fail((name,), f"solver muller2003 is the seed's model as it is: it needs "
-                                  f"{SOLVER_DEFAULTS[solver][name]!r} here (wcsph and dfsph take "
-                                  f"the others), got {config[name]!r}")
+    per_solver = [key for key in SCHEMA.values() if key.per_solver is not None]
+    for key in per_solver:
+        if config[key.name] is None:
+            config[key.name] = key.per_solver[solver]
+    for key in SCHEMA.values():
+        if key.required_when and config.get(key.name) is None:
+            other, value = key.required_when
+            if config[other] == value:
+                ctx.fail((key.name,), f"missing; {other} {value_text(value)} needs it: give "
+                                      f"{key.rule_text()}: {key.description}")
+    for key in per_solver:
+        if solver in key.fixed_for and config[key.name] != key.per_solver[solver]:
+            others = " and ".join(s for s in SOLVERS if s not in key.fixed_for)
+            ctx.fail((key.name,), f"solver {solver} takes only {key.per_solver[solver]!r} here "
+                                  f"({others} take the others), got {config[key.name]!r}")
+    # figures: docs/scene_design.md, "boundary: dfsph refuses collision"
     if solver == "dfsph" and config["boundary"] == "collision":
         ctx.fail(("boundary",), "solver dfsph needs wall particles: 'particles' (its default) or "
                                 "'akinci'; with the seed's collision rule alone its pressure solve "
-                                "does not see the walls (measured: a resting 12000-particle tank lost "
-                                "750 particles through the floor in 3 s), got 'collision'")
-    if not config["adaptive_time_step"] and config["time_step"] is None:
-        ctx.fail(("time_step",), "missing; a fixed step (adaptive_time_step false) needs "
-                                 f"{SCHEMA['time_step'].rule_text()}")
+                                "does not see the walls and the fluid leaks through the floor, got "
+                                "'collision'")
     if config["time_step_min"] > config["time_step_max"]:
         ctx.fail(("time_step_min",), f"must not exceed time_step_max ({config['time_step_max']:g} "
                                      f"s), got {config['time_step_min']:g}")
@@ -393,8 +379,8 @@ def _cell_size(ctx, config):
              if container.get(name) is not None]
     cell = container["sdf_cell_size"]
     if cell is None:
-        container["sdf_cell_size"] = min([0.5 * config["particle_spacing"]]
-                                         + [0.5 * thickness for _, thickness in walls])
+        container["sdf_cell_size"] = defaults.sdf_cell_size(
+            config["particle_spacing"], [thickness for _, thickness in walls])
         return
     for name, thickness in walls:
         if cell >= thickness:
@@ -405,38 +391,43 @@ def _cell_size(ctx, config):
 
 # ---- overrides and sources ------------------------------------------------------------------------
 
+def set_dotted(mapping, dotted, value, source="<overrides>"):
+    """Set the dotted key `dotted` ('container.headroom', 'fluid[0].mesh.file', 'fluid.0.box.max')
+    in `mapping` (changed in place) to `value` made plain Python; its path as a tuple. Missing
+    mappings on the way are created; a list item must exist. SceneError (`source`, the key) when
+    the path does not fit the mapping."""
+    path = _parse_dotted(dotted)
+    if not path:
+        raise SceneError(source, str(dotted), "empty key")
+    node = mapping
+    for depth, part in enumerate(path[:-1]):
+        shown = _shown_key(path[:depth + 1])
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                raise SceneError(source, _shown_key(path),
+                                 f"'{shown}' is not an item of a list in this scene")
+            node = node[part]
+        else:
+            if not isinstance(node, dict):
+                raise SceneError(source, _shown_key(path),
+                                 f"'{shown}' lies inside a value that is not a mapping")
+            if not isinstance(node.get(part), (dict, list)):
+                node[part] = {}
+            node = node[part]
+    last = path[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise SceneError(source, _shown_key(path), "no such list item")
+    elif not isinstance(node, dict):
+        raise SceneError(source, _shown_key(path), "lies inside a value that is not a mapping")
+    node[last] = _plain(value)
+    return path
+
+
 def apply_overrides(raw, overrides, label):
     """Set dotted keys (`{'container.headroom': 0.1}`) in `raw` (changed in place); their paths."""
-    paths = set()
-    for dotted, value in (overrides or {}).items():
-        path = _parse_dotted(dotted)
-        if not path:
-            raise SceneError(f"{label} (overrides)", str(dotted), "empty key")
-        node = raw
-        for depth, part in enumerate(path[:-1]):
-            shown = _shown_key(path[:depth + 1])
-            if isinstance(part, int):
-                if not isinstance(node, list) or part >= len(node):
-                    raise SceneError(f"{label} (overrides)", _shown_key(path),
-                                     f"'{shown}' is not an item of a list in this scene")
-                node = node[part]
-            else:
-                if not isinstance(node, dict):
-                    raise SceneError(f"{label} (overrides)", _shown_key(path),
-                                     f"'{shown}' lies inside a value that is not a mapping")
-                if not isinstance(node.get(part), (dict, list)):
-                    node[part] = {}
-                node = node[part]
-        last = path[-1]
-        if isinstance(last, int):
-            if not isinstance(node, list) or last >= len(node):
-                raise SceneError(f"{label} (overrides)", _shown_key(path), "no such list item")
-        elif not isinstance(node, dict):
-            raise SceneError(f"{label} (overrides)", _shown_key(path),
-                             "lies inside a value that is not a mapping")
-        node[last] = _plain(value)
-        paths.add(path)
-    return paths
+    return {set_dotted(raw, dotted, value, f"{label} (overrides)")
+            for dotted, value in (overrides or {}).items()}
 
 
 class Loaded:

@@ -1,15 +1,20 @@
 """Every scene key in one table: name, type, default, allowed range or choices, unit, description.
 
-Validation errors (`sph_ros.scene.loader`) and ROS parameter descriptors are both made from `SCHEMA`.
-Nested keys are dotted (`container.wall_thickness`); the keys of one fluid region are dotted under
-its kind (`fluid.box.min`), and an error names the region by its index (`fluid[0].box.min`).
+Validation errors (`sph_ros.scene.loader`), ROS parameter descriptors (`sph_ros.nodes.parameters`,
+whose own node parameters are Keys too) and the key reference `docs/scene_keys.md` (`markdown()`) are
+all made from `SCHEMA`. Nested keys are dotted (`container.wall_thickness`); the keys of one fluid
+region are dotted under its kind (`fluid.box.min`), and an error names the region by its index
+(`fluid[0].box.min`).
 
-A key's `default` is `REQUIRED` (the scene must give it), a value, or `COMPUTED` (derived from other
-keys when absent; `default_text` says how).
+A key's `default` is `REQUIRED` (the scene must give it), a value, or `COMPUTED`: then either one
+value per solver (`per_solver`) or a formula of other keys (`formula`, a function of
+`scene/defaults.py`). The words for a default are generated from these, never written twice.
 """
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Callable
+
+from . import defaults
 
 # The solvers a scene may ask for; adding one is adding its name here (and its module in core/solvers).
 SOLVERS = ("muller2003", "wcsph", "dfsph")
@@ -20,7 +25,6 @@ BOUNDARY_METHODS = ("collision", "particles", "akinci")
 
 CONTAINER_SHAPES = ("box", "glass", "mesh")
 FLUID_KINDS = ("box", "cylinder", "mesh")
-TERMS = ("pressure", "viscosity", "gravity")
 # Mappings of plain keys (dotted under their name), every child with its own default.
 GROUPS = ("terms", "dfsph")
 
@@ -50,9 +54,19 @@ TYPES = {
     "list": "a list",
 }
 
+FRAME_RULE = "a frame id: non-empty, no spaces, no leading '/'"
+
 
 class Invalid(ValueError):
-    """A value that breaks its key's rule; the text says what is allowed and what was given."""
+    """A value that breaks its key's rule. `expected`: what is allowed ('> 0 (m)'), `got`: the
+    value as quoted back, `why`: the fault in a few words ('is below the minimum', 'is a string');
+    the text is 'must be <expected>, got <got>'."""
+
+    def __init__(self, expected, got, why):
+        self.expected = expected
+        self.got = got
+        self.why = why
+        super().__init__(f"must be {expected}, got {got}")
 
 
 def _shown(value):
@@ -70,15 +84,32 @@ def _shown(value):
     return repr(value)
 
 
+def _is_a(value):
+    """The type of a wrong value in ROS's words: 'is a string', 'is an integer', 'is a double'."""
+    if isinstance(value, (list, tuple)):
+        return "is a list"
+    name = {bool: "bool", int: "integer", float: "double", str: "string", dict: "mapping",
+            type(None): "null"}.get(type(value), type(value).__name__)
+    return f"is {'an' if name[0] in 'aeiou' else 'a'} {name}"
+
+
 def _number(value):
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _is_frame_id(value):
+    return bool(value) and not value.startswith("/") and not any(c.isspace() for c in value)
+
+
 @dataclasses.dataclass(frozen=True)
 class Key:
-    """One scene key. `minimum`/`maximum` bound numbers (each element for vectors); `exclusive_*` make
-    the bound strict. `shapes`: the container shapes the key belongs to (container keys only), and
-    `required_for`: the shapes for which it has no default."""
+    """One scene key (or node parameter). `minimum`/`maximum` bound numbers (each element for
+    vectors); `exclusive_*` make the bound strict. A `COMPUTED` default is `per_solver` ({solver:
+    value}; `fixed_for`: the solvers that take only that value) or a `formula` (scene/defaults.py).
+    `required_when`: (top-level key, value) for which a key without default must be given.
+    `shapes`: the container shapes the key belongs to (container keys only), and `required_for`: the
+    shapes for which it has no default. `frame_name`: the string must be a ROS frame id;
+    `empty_ok`: a string may be empty."""
 
     name: str
     type: str
@@ -90,13 +121,14 @@ class Key:
     choices: tuple = ()
     unit: str = ""
     description: str = ""
-    default_text: str = ""
+    per_solver: dict = None
+    fixed_for: tuple = ()
+    formula: Callable = None
+    required_when: tuple = ()
     shapes: tuple = ()
     required_for: tuple = ()
-
-    @property
-    def required(self):
-        return self.default is REQUIRED
+    frame_name: bool = False
+    empty_ok: bool = False
 
     def range_text(self):
         """The allowed values in words, e.g. '> 0', 'in [0, 1]', "one of 'box', 'glass'"."""
@@ -119,17 +151,39 @@ class Key:
             text = self.range_text()
         elif self.range_text():
             text += " " + self.range_text()
+        if self.frame_name:
+            text += f" ({FRAME_RULE})"
+        elif self.empty_ok:
+            text += " (may be empty)"
         return text + (f" ({self.unit})" if self.unit else "")
 
     def default_words(self):
+        """The default in words, generated from the default itself ('default 0.2', 'default 0 for
+        muller2003, 0.1 for wcsph and dfsph', 'required for shape box/glass, ...')."""
         shapes = f" for shape {'/'.join(self.required_for)}" if self.required_for else ""
         if self.default is REQUIRED:
             return "required" + shapes
-        if self.default is COMPUTED or self.default_text:
-            text = "default " + (self.default_text or "computed")
+        if self.required_when:
+            other, value = self.required_when
+            text = f"required when {other} is {value_text(value)}"
+        elif self.per_solver is not None:
+            text = "default " + self._per_solver_words()
+        elif self.formula is not None:
+            text = "default " + self.formula.words
+        elif self.default is COMPUTED and self.type == "mapping":
+            text = "default: every key below at its default"
         else:
-            text = f"default {_yaml_text(self.default)}"
+            text = f"default {value_text(self.default)}"
         return f"required{shapes}, {text}" if shapes else text
+
+    def _per_solver_words(self):
+        solvers_of = {}  # value's words -> the solvers with that value, in SOLVERS order
+        for solver in SOLVERS:
+            solvers_of.setdefault(value_text(self.per_solver[solver]), []).append(solver)
+        text = ", ".join(f"{value} for {' and '.join(solvers)}" for value, solvers in solvers_of.items())
+        if self.fixed_for:
+            text += f" ({' and '.join(self.fixed_for)} takes no other value)"
+        return text
 
     def _check_range(self, x, got):
         unit = f" ({self.unit})" if self.unit else ""
@@ -137,15 +191,16 @@ class Key:
         below = lo is not None and (x <= lo if self.exclusive_minimum else x < lo)
         above = hi is not None and (x >= hi if self.exclusive_maximum else x > hi)
         if below or above:
-            raise Invalid(f"must be {self.range_text()}{unit}, got {got}")
+            raise Invalid(f"{self.range_text()}{unit}", got,
+                          "is below the minimum" if below else "is above the maximum")
 
     def _scalar(self, value):
         unit = f" ({self.unit})" if self.unit else ""
         if not _number(value):
-            raise Invalid(f"must be a number{unit}, got {_shown(value)}")
+            raise Invalid(f"a number{unit}", _shown(value), _is_a(value))
         x = float(value)
         if not math.isfinite(x):
-            raise Invalid(f"must be a finite number{unit}, got {value!r}")
+            raise Invalid(f"a finite number{unit}", f"{value!r}", "is not finite")
         self._check_range(x, f"{value!r}")
         return x
 
@@ -154,18 +209,23 @@ class Key:
         unit = f" ({self.unit})" if self.unit else ""
         kind = self.type
         if kind in ("str", "path"):
-            if not isinstance(value, str) or not value:
-                raise Invalid(f"must be {self.rule_text()}, got {_shown(value)}")
+            if not isinstance(value, str):
+                raise Invalid(self.rule_text(), _shown(value), _is_a(value))
+            if self.frame_name and not _is_frame_id(value):
+                raise Invalid(FRAME_RULE, f"{value!r}", "is not a valid frame id")
+            if not value and not self.empty_ok:
+                raise Invalid(self.rule_text(), _shown(value), "is empty")
             if self.choices and value not in self.choices:
-                raise Invalid(f"must be {self.range_text()}, got {value!r}")
+                raise Invalid(self.range_text(), f"{value!r}", "is not a choice")
             return value
         if kind == "bool":
             if not isinstance(value, bool):
-                raise Invalid(f"must be true or false, got {_shown(value)}")
+                raise Invalid("true or false", _shown(value), _is_a(value))
             return value
         if kind == "int":
             if not _number(value) or not float(value).is_integer():
-                raise Invalid(f"must be an integer{unit}, got {_shown(value)}")
+                raise Invalid(f"an integer{unit}", _shown(value),
+                              "is not a whole number" if _number(value) else _is_a(value))
             self._check_range(float(value), f"{value!r}")
             return int(value)
         if kind == "float":
@@ -175,37 +235,41 @@ class Key:
             if kind == "scale" and _number(value):
                 return self._scalar(value)
             if not isinstance(value, (list, tuple)) or len(value) != n:
-                raise Invalid(f"must be {self.rule_text()}, got {_shown(value)}")
+                raise Invalid(self.rule_text(), _shown(value), f"is not a list of {n} numbers")
             out = []
             for item in value:
                 if not _number(item) or not math.isfinite(float(item)):
-                    raise Invalid(f"must be {self.rule_text()}, got {list(value)!r}")
+                    raise Invalid(self.rule_text(), f"{list(value)!r}",
+                                  f"is not a list of {n} finite numbers")
                 self._check_range(float(item), f"{list(value)!r}")
                 out.append(float(item))
             return out
         if kind == "mapping":
             if not isinstance(value, dict):
-                raise Invalid(f"must be a mapping of keys, got {_shown(value)}")
+                raise Invalid("a mapping of keys", _shown(value), _is_a(value))
             return value
         if kind == "list":
             if not isinstance(value, list):
-                raise Invalid(f"must be a list, got {_shown(value)}")
+                raise Invalid("a list", _shown(value), _is_a(value))
             return value
         raise AssertionError(f"unknown type {kind!r} in the schema")
 
 
-def _yaml_text(value):
+def value_text(value):
+    """A value as a scene file writes it (false, 0.1, muller2003; 'not set' for none)."""
     if isinstance(value, bool):
         return str(value).lower()
     if value is None:
-        return "null"
+        return "not set"
+    if value == "":
+        return '""'
     if isinstance(value, float):
         return f"{value:g}"
     return str(value)
 
 
 _ALL = (
-    Key("name", "str", COMPUTED, default_text="the scene file's name",
+    Key("name", "str", COMPUTED, formula=defaults.scene_name,
         description="Name of the scene, shown in logs and stored with recordings."),
     # --- the container ---------------------------------------------------------------------------
     Key("container", "mapping",
@@ -219,7 +283,6 @@ _ALL = (
                     "y in [-ly/2, ly/2], z in [0, lz] (inner floor at z = 0)."),
     Key("container.wall_thickness", "float", None, minimum=0.0, exclusive_minimum=True, unit="m",
         shapes=("box", "glass", "mesh"), required_for=("box", "glass"),
-        default_text="none (mesh: the thinnest wall, if known, to size the default sdf_cell_size)",
         description="Thickness of the side walls (and of the box's floor). For a mesh it is only a "
                     "hint for the default sdf_cell_size."),
     Key("container.inner_radius", "float", minimum=0.0, exclusive_minimum=True, unit="m",
@@ -229,7 +292,7 @@ _ALL = (
         shapes=("glass",), required_for=("glass",),
         description="Inner height of the glass: the cavity spans z in [0, inner_height]."),
     Key("container.base_thickness", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
-        shapes=("glass",), default_text="container.wall_thickness",
+        shapes=("glass",), formula=defaults.base_thickness,
         description="Thickness of the glass's base, which occupies z in [-base_thickness, 0]."),
     Key("container.sections", "int", 48, minimum=8, shapes=("glass",),
         description="Number of facets around the glass."),
@@ -245,13 +308,11 @@ _ALL = (
         description="outside: the mesh is the vessel's material and the fluid lives outside it, in "
                     "its cavity (an open vessel); inside: the mesh encloses the fluid domain."),
     Key("container.headroom", "float", COMPUTED, minimum=0.0, unit="m",
-        shapes=CONTAINER_SHAPES,
-        default_text="0.5 x the container's height (0 for fluid_side inside)",
+        shapes=CONTAINER_SHAPES, formula=defaults.headroom,
         description="Height of the space above the container kept in the distance field; fluid "
                     "above it meets the field's top, which acts as a wall."),
     Key("container.sdf_cell_size", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
-        shapes=CONTAINER_SHAPES,
-        default_text="min(particle_spacing / 2, wall_thickness / 2)",
+        shapes=CONTAINER_SHAPES, formula=defaults.sdf_cell_size,
         description="Cell size of the container's signed distance field. Must resolve the thinnest "
                     "wall (be smaller than the wall thickness), or fluid leaks through the walls."),
     # --- the fluid ---------------------------------------------------------------------------------
@@ -280,21 +341,19 @@ _ALL = (
         description="Pitch of the initial particle lattice."),
     Key("rest_density", "float", 1000.0, minimum=0.0, exclusive_minimum=True, unit="kg/m^3",
         description="Rest density rho_0 of the fluid."),
-    Key("gas_constant", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m^2/s^2",
-        default_text="none: required for solver muller2003, unused by wcsph and dfsph",
+    Key("gas_constant", "float", None, minimum=0.0, exclusive_minimum=True, unit="m^2/s^2",
+        required_when=("solver", "muller2003"),
         description="The seed's C in p = C (rho - rho_0) (solver muller2003)."),
     Key("viscosity", "float", minimum=0.0, unit="m^2/s",
         description="Kinematic viscosity nu of the viscosity term."),
     Key("effective_radius", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
-        default_text="2 x particle_spacing",
+        formula=defaults.effective_radius,
         description="Kernel support radius h (the seed's R_eff); must exceed particle_spacing."),
     Key("particle_mass", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="kg",
-        default_text="rest_density x particle_spacing^3 for muller2003; for wcsph and dfsph "
-                     "rest_density / (sum of W over the particle lattice), which gives the initial "
-                     "lattice exactly rest_density with the chosen kernel",
+        formula=defaults.particle_mass,
         description="Mass of one particle."),
-    Key("time_step", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="s",
-        default_text="none: required when adaptive_time_step is false",
+    Key("time_step", "float", None, minimum=0.0, exclusive_minimum=True, unit="s",
+        required_when=("adaptive_time_step", False),
         description="Fixed time step dt of the symplectic Euler integration (when "
                     "adaptive_time_step is false)."),
     Key("gravity", "vec3", [0.0, 0.0, -9.81], unit="m/s^2",
@@ -310,7 +369,7 @@ _ALL = (
                     "(Müller 2003 eq. 10), which is grad p/(2 rho) in the bulk, so a resting column "
                     "holds twice rho g H; 'monaghan' is (p_i/rho_i^2 + p_j/rho_j^2) grad W "
                     "(Monaghan 1992), which is grad p/rho."),
-    Key("terms", "mapping", COMPUTED, default_text="all true",
+    Key("terms", "mapping", COMPUTED,
         description="Which terms of the model are computed."),
     Key("terms.pressure", "bool", True, description="Compute the pressure term."),
     Key("terms.viscosity", "bool", True, description="Compute the viscosity term."),
@@ -324,13 +383,15 @@ _ALL = (
                     "Koschier 2017: iterates to a density tolerance, large time steps)."),
     # --- accurate solvers (issue 5) ------------------------------------------------------------------
     Key("kernel", "str", COMPUTED, choices=KERNELS,
-        default_text="muller2003 for solver muller2003, cubic_spline for wcsph and dfsph",
+        per_solver={"muller2003": "muller2003", "wcsph": "cubic_spline", "dfsph": "cubic_spline"},
+        fixed_for=("muller2003",),
         description="Smoothing kernels, support radius effective_radius: muller2003 (poly6 for "
                     "density, spiky for gradients; the seed's), cubic_spline (Monaghan's M4), "
                     "wendland_c2 (Wendland 1995). muller2003's viscosity always uses the viscosity "
                     "kernel's Laplacian."),
     Key("boundary", "str", COMPUTED, choices=BOUNDARY_METHODS,
-        default_text="collision for solver muller2003, particles for wcsph and dfsph",
+        per_solver={"muller2003": "collision", "wcsph": "particles", "dfsph": "particles"},
+        fixed_for=("muller2003",),
         description="Wall model (wcsph, dfsph): collision (the seed's wall rule only: no wall "
                     "contribution to density, so the fluid near walls is under-dense; wcsph only, "
                     "since dfsph's pressure solve must see the walls); particles "
@@ -339,22 +400,21 @@ _ALL = (
                     "density; wcsph pushes back with p_i as Akinci's, dfsph with the mirrored "
                     "pressure and its hydrostatic part, Adami et al. 2012); "
                     "akinci (Akinci et al. 2012: one layer along the wall surface, half a spacing "
-                    "behind it, with volumes 1 / sum W, pushing back with p_i; 6% over-dense at the "
-                    "wall at rest, kept for comparison: measured, bottom pressures 5-11% off and "
-                    "dam-break fronts 10-27% (time-shifted), and dfsph's 10-layer hydrostatic tank "
-                    "blows up). Walls are free slip; "
-                    "the seed's rule stays as the last guard against penetration."),
+                    "behind it, with volumes 1 / sum W, pushing back with p_i; over-dense at the "
+                    "wall at rest and less accurate than particles, kept for comparison; figures: "
+                    "docs/scene_design.md). Walls "
+                    "are free slip; the seed's rule stays as the last guard against penetration."),
     Key("expected_max_speed", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m/s",
-        default_text="sqrt(2 |gravity| H), H the height of the initial fluid",
+        formula=defaults.expected_max_speed,
         description="The largest flow speed the scene expects; sets the default speed_of_sound."),
     Key("speed_of_sound", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m/s",
-        default_text="10 x expected_max_speed",
+        formula=defaults.speed_of_sound,
         description="Numerical sound speed c0 of wcsph: Tait stiffness B = rho_0 c0^2 / 7 and the CFL "
                     "step h / (c0 + v_max); the density varies by about (v_max / c0)^2. Also the "
                     "speed bound of every solver: a particle faster than c0 stops the run "
                     "(SimulationUnstable)."),
     Key("artificial_viscosity", "float", COMPUTED, minimum=0.0, maximum=10.0,
-        default_text="0.1 for wcsph and dfsph, 0 (off) for muller2003",
+        per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.1}, fixed_for=("muller2003",),
         description="alpha of Monaghan's artificial viscosity (Monaghan 1992; c = speed_of_sound, "
                     "smoothing length effective_radius / 2), wcsph and dfsph; 0 switches the term "
                     "off (not computed)."),
@@ -363,36 +423,34 @@ _ALL = (
                     "only: the density is then integrated by the continuity equation with this "
                     "diffusive term (typical 0.1); 0: density by summation, term off."),
     Key("adaptive_time_step", "bool", COMPUTED,
-        default_text="false for solver muller2003, true for wcsph and dfsph",
+        per_solver={"muller2003": False, "wcsph": True, "dfsph": True},
         description="Choose each step's dt as the largest that the CFL condition "
                     "cfl_factor h / (c0 + v_max) (dfsph: velocity only, cfl_factor h / v_max), the "
-                    "force condition 0.25 sqrt(h / a_max) and the viscous condition 0.125 h^2 / nu "
+                    "force condition force_factor sqrt(h / a_max) and the viscous condition 0.125 h^2 / nu "
                     "allow (h = effective_radius; muller2003's c0 = sqrt(gas_constant)), within "
                     "[time_step_min, time_step_max]."),
     Key("cfl_factor", "float", 0.2, minimum=0.0, maximum=1.0, exclusive_minimum=True,
         description="lambda of the CFL condition of the adaptive time step (with h the support "
                     "radius; 0.2 h is 0.4 particle spacings, SPlisHSPlasH's default)."),
     Key("force_factor", "float", COMPUTED, minimum=0.0, maximum=1.0, exclusive_minimum=True,
-        default_text="0.25; 0.1 for dfsph",
+        per_solver={"muller2003": 0.25, "wcsph": 0.25, "dfsph": 0.1},
         description="lambda_F of the force condition dt <= lambda_F sqrt(h / a_max) of the adaptive "
-                    "time step (a_max: the largest acceleration, gravity included). dfsph's default "
-                    "is smaller because its Jacobi pressure solve stalled at 0.25 (a/16 dam break, "
-                    "5 ms steps)."),
+                    "time step (a_max: the largest acceleration, gravity included). Lower it when "
+                    "the pressure solve stalls or the flow rattles at large steps; dfsph's default "
+                    "is lower for that reason (figures: docs/scene_design.md, force_factor)."),
     Key("neighbour_skin", "float", COMPUTED, minimum=0.0, maximum=1.0,
-        default_text="0.1 for wcsph, 0 for dfsph and muller2003",
+        per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.0},
         description="Verlet skin of the neighbour lists, as a fraction of the support radius: lists "
                     "reach (1 + skin) h and are rebuilt only when a particle has moved skin h / 2; "
-                    "0 searches every step. It pays where particles move little per step: wcsph's "
-                    "acoustic steps (measured, 2 cores: skin 0.1 made the 12k tank 1.6x, the 50k "
-                    "tank 2.1x and the dam break 1.5x faster, lists rebuilt every 16, 34 and 3.4 "
-                    "steps; 0.15 and 0.2 gained less). dfsph's and the seed model's steps move the "
-                    "fastest particle past skin / 2 within a step or two, and the longer lists made "
-                    "them slower (50k muller2003: 1.0 against 1.3 M particle-steps/s)."),
+                    "0 searches every step. It trades longer lists for fewer searches, so it pays "
+                    "where particles move little per step (wcsph's short acoustic steps), not where "
+                    "the fastest particle crosses skin h / 2 within a step or two (dfsph, "
+                    "muller2003) (figures: docs/scene_design.md, neighbour_skin)."),
     Key("time_step_min", "float", 1e-6, minimum=0.0, exclusive_minimum=True, unit="s",
         description="Smallest adaptive time step."),
     Key("time_step_max", "float", 0.005, minimum=0.0, exclusive_minimum=True, unit="s",
         description="Largest adaptive time step."),
-    Key("dfsph", "mapping", COMPUTED, default_text="all defaults",
+    Key("dfsph", "mapping", COMPUTED,
         description="Settings of the dfsph solver's two pressure solves (Bender & Koschier 2017)."),
     Key("dfsph.density_tolerance", "float", 0.001, minimum=0.0, exclusive_minimum=True,
         description="Constant-density solve: iterate until the average predicted compression "
@@ -411,13 +469,11 @@ _ALL = (
         description="Start each solve from half the previous step's pressure (fewer iterations), "
                     "at the particles that move less than 0.05 h in the step."),
     Key("dfsph.relaxation", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, maximum=1.0,
-        default_text="1 at the default support; less for wider ones",
-        description="Relaxation omega of both solves' Jacobi updates. By default the largest that "
-                    "keeps the update as stable on the rest lattice as the plain one (omega = 1) is "
-                    "for the cubic spline at effective_radius = 2 spacings: 1 there, 0.64 for the "
-                    "cubic spline at 2.5 spacings, 0.45 for Wendland C2 at 3 (measured: at 2.5 "
-                    "spacings omega = 1 let the fluid expand, 7% average density error). Smaller "
-                    "values take more iterations."),
+        formula=defaults.relaxation,
+        description="Relaxation omega of both solves' Jacobi updates. The default is the largest "
+                    "that keeps the update as stable on the rest lattice as the plain one (omega = "
+                    "1) is for the cubic spline at effective_radius = 2 spacings; a wider support "
+                    "with omega = 1 lets the fluid expand. Smaller values take more iterations."),
 )
 
 SCHEMA = {key.name: key for key in _ALL}
@@ -442,3 +498,29 @@ def describe(name):
     """One line for the key `name`: description, then type, range, unit and default."""
     key = SCHEMA[name]
     return f"{key.name}: {key.description} [{key.rule_text()}; {key.default_words()}]"
+
+
+def markdown_cell(text):
+    """Text made safe for one cell of a Markdown table."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown():
+    """The scene-key reference (docs/scene_keys.md): one table row per key, in table order."""
+    lines = [
+        "# Scene keys",
+        "",
+        "Generated from `sph_ros/scene/schema.py` by `python -m sph_ros.scene --markdown`; do not "
+        "edit by hand (a test compares this file with the schema).",
+        "",
+        "Nested keys are dotted (`container.wall_thickness`); the keys of a fluid region are dotted "
+        "under its kind (`fluid.box.min`, given in a scene as `fluid: [{box: {min: ...}}]`).",
+        "",
+        "| key | value | default | description |",
+        "|---|---|---|---|",
+    ]
+    for name, key in SCHEMA.items():
+        shapes = f" Container shapes: {', '.join(key.shapes)}." if key.shapes else ""
+        cells = (key.rule_text(), key.default_words(), key.description + shapes)
+        lines.append(f"| `{name}` | " + " | ".join(markdown_cell(cell) for cell in cells) + " |")
+    return "\n".join(lines) + "\n"

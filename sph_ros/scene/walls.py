@@ -15,9 +15,8 @@ within one spacing of a wall is dropped perpendicularly onto each wall face with
 (exact mesh geometry, `core.geometry.surface_feet`) and on, half a spacing behind the face (where the
 first layer of `particles` lies), with the volumes 1 / sum W of Akinci's eq. 4 (computed by the
 solver, `core.boundary.AkinciBoundary`). One layer stands in for the wall's share of the kernel, so
-the fluid layer beside the wall is 6.4% over-dense at rest with the cubic spline and h = 2 spacings
-(`particles`: exact). On the face itself, half a spacing from the first fluid layer, it was 54%
-over-dense, and the default tank blew up in its second step with either solver.
+the fluid layer beside the wall is over-dense at rest (`particles`: exact); figures in
+docs/scene_design.md, "boundary: akinci".
 """
 import numpy as np
 
@@ -27,7 +26,8 @@ from .fill import _block_chunks, holds_fluid, sample_inside, sample_phi, wall_cl
 # feet closer than this fraction of the spacing are one particle (akinci)
 MERGE_FRACTION = 0.01
 # akinci: the layer lies this fraction of the spacing behind the wall face (a lattice point's own
-# distance from it), so that the first fluid layer sits one spacing from it
+# distance from it), so that the first fluid layer sits one spacing from it; on the face itself the
+# fluid beside it is far over-dense (docs/scene_design.md, "boundary: akinci")
 AKINCI_DEPTH = 0.5
 
 
@@ -55,8 +55,8 @@ def _lattice_walls(field, container, lattice, support):
     phi = sample_phi(field, points)
     # the fill's own test (exact distances where the trilinear field is unsure): with the trilinear
     # test alone, a lattice point the fill had given fluid could also become a wall particle where
-    # the field underestimates the distance (concave edges; measured: the tank at spacing 6.25 mm with
-    # 5 mm field cells had 280, on the fluid particles along its bottom edges, 50% over-dense there)
+    # the field underestimates the distance (concave edges), over-dense there (docs/scene_design.md,
+    # "Wall particles: the fill's own test")
     fluid = holds_fluid(field, container, points, spacing)
     # off the field's grid (phi = -inf) is no wall particle: the field's faces bound only the headroom
     wall = ~fluid & (phi < wall_clearance(spacing)) & np.isfinite(phi)
