@@ -1,5 +1,6 @@
 # Parameters of sim_node:  sim_node --ros-args --params-file config/sim_node.yaml
-# (also installed as share/sph_ros/config/sim_node.yaml). Every value below is the default;
+# (also installed as share/sph_ros/config/sim_node.yaml). Every value below is the default of
+# sph_ros/nodes/parameters.py, the one source (test/test_parameters.py checks this file against it);
 # `ros2 param describe /sim_node <name>` (or the descriptors) give each one's range.
 /**:
   ros__parameters:

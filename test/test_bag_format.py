@@ -33,6 +33,8 @@ def sections(text):
 
 
 def test_definition_text_is_the_root_msg_then_dependencies_depth_first_in_sorted_order():
+    """A schema's text is the root .msg, then each dependency once, depth first in sorted order,
+    as rosbag2 writes it."""
     text = msgdefs.full_text("sensor_msgs/msg/PointCloud2")
     root = Path(msgdefs._definition_file("sensor_msgs", "msg", "PointCloud2", ".msg")).read_text()
     assert text.startswith(root + "\n" + "=" * 80 + "\nMSG: ")
@@ -53,6 +55,7 @@ def test_definition_text_is_the_root_msg_then_dependencies_depth_first_in_sorted
 
 
 def test_rosbags_parses_the_definition_texts():
+    """rosbags parses every schema text into the root type and each of its dependencies."""
     from rosbags.typesys import get_types_from_msg
 
     for name in ("sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Imu",
@@ -62,6 +65,7 @@ def test_rosbags_parses_the_definition_texts():
 
 
 def test_qos_in_rosbag2_version_9_form_and_back():
+    """QoS profiles turn into rosbag2's version-9 mapping and back without loss."""
     profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=7,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -98,6 +102,8 @@ def vector(k):
 
 
 def test_writer_output_reads_back_with_rosbags_and_mcap(tmp_path):
+    """A BagWriter's bag reads back, messages, times and QoS, with rosbags and with the mcap
+    library."""
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
 
@@ -137,6 +143,7 @@ def test_writer_output_reads_back_with_rosbags_and_mcap(tmp_path):
 
 
 def test_an_existing_bag_is_never_overwritten(tmp_path):
+    """A bag path that exists gets a numbered sibling directory instead of being overwritten."""
     first = BagWriter(tmp_path / "run")
     first.close()
     before = (tmp_path / "run" / "run_0.mcap").read_bytes()
@@ -152,6 +159,7 @@ def test_an_existing_bag_is_never_overwritten(tmp_path):
 
 
 def test_bad_bags_are_refused_with_the_reason(tmp_path):
+    """A missing, empty or malformed bag is refused with a BagError that names the reason."""
     with pytest.raises(BagError, match="no such bag"):
         BagReader(tmp_path / "nothing")
     (tmp_path / "empty").mkdir()
@@ -169,6 +177,8 @@ def test_bad_bags_are_refused_with_the_reason(tmp_path):
 
 
 def test_frame_thinning_by_simulated_time():
+    """FrameThinner takes the first frame at or after each period of simulated time, none when
+    paused, and starts again after a reset."""
     thinner = FrameThinner(10.0)              # one frame per 0.1 s of simulated time
     ms = 1_000_000
     taken = [t for t in range(0, 350 * ms, 30 * ms) if thinner.take(t)]
@@ -179,8 +189,8 @@ def test_frame_thinning_by_simulated_time():
 
 
 def test_recorder_flushes_to_disk_while_it_runs(tmp_path):
-    """What was handed over is on the disk within flush_s, readable by a streaming reader while
-    the recorder still holds the file open."""
+    """What was handed over is on disk within flush_s, readable by a streaming reader while the
+    recorder holds the file open."""
     from mcap.records import Message
     from mcap.stream_reader import StreamReader
 
@@ -209,6 +219,7 @@ def test_recorder_flushes_to_disk_while_it_runs(tmp_path):
 
 
 def test_scene_files_are_found_in_a_resolved_config():
+    """scene_files lists every mesh file of a resolved scene config with its dotted key."""
     config = {"container": {"shape": "mesh", "file": "/a/tank.stl"},
               "fluid": [{"box": {"min": [0, 0, 0]}}, {"mesh": {"file": "/b/blob.obj"}}]}
     assert scene_files(config) == [("container.file", "/a/tank.stl"),
@@ -216,6 +227,7 @@ def test_scene_files_are_found_in_a_resolved_config():
 
 
 def test_load_particles_gives_frames_particles_fields(tmp_path):
+    """load_particles gives a (frames, particles, fields) array with each frame's simulated time."""
     from sph_ros.io.messages import PARTICLE_FIELDS
 
     rng = np.random.default_rng(1)

@@ -37,6 +37,8 @@ def probe(node):
 
 
 def test_outputs_are_best_effort_as_configured(probe):
+    """With reliability best_effort the clouds are best effort while /clock and the latched
+    marker stay reliable."""
     infos = probe.node.get_publishers_info_by_topic("/particles")
     assert infos and all(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
     [clock_info] = probe.node.get_publishers_info_by_topic("/clock")
@@ -47,6 +49,8 @@ def test_outputs_are_best_effort_as_configured(probe):
 
 
 def test_stamps_are_the_simulated_time_and_clock_carries_them(probe):
+    """With publish_clock, every cloud is stamped with its simulated time and /clock carries the
+    same values."""
     start = probe.clouds.count()
     probe.clouds.wait_count(start + 5, what="clouds")
     timed = probe.timed_clouds(start)
@@ -67,6 +71,7 @@ def test_stamps_are_the_simulated_time_and_clock_carries_them(probe):
 
 
 def test_sigterm_ends_the_node_within_two_seconds_with_status_0(node, probe):
+    """SIGTERM ends the node within two seconds with exit status 0."""
     wait_for(lambda: probe.clock.count() > 0, what="/clock")
     node.signal(signal.SIGTERM)
     assert node.wait(2.0) == 0, node.output()

@@ -31,6 +31,7 @@ def rz(a):
 
 
 def test_quaternions_match_rotation_matrices():
+    """Quaternions from roll, pitch and yaw and back agree with the rotation matrices."""
     for roll, pitch, yaw in [(0.3, 0, 0), (0, -0.4, 0), (0, 0, 1.2), (0.35, -0.2, 2.9)]:
         q = quaternion_from_rpy(roll, pitch, yaw)
         assert math.isclose(np.linalg.norm(q), 1.0, rel_tol=1e-12)
@@ -45,6 +46,8 @@ def gravity_msg(x, y, z, frame=""):
 
 
 def test_gravity_in_container_and_world_frames():
+    """A gravity message in the container frame is taken as is, one in the world frame is turned
+    by the container's orientation."""
     g = parse_gravity(gravity_msg(0.0, -3.355, -9.218, "container"), "container", "world", 100.0)
     np.testing.assert_array_equal(g.in_container(rx(0.5)), [0.0, -3.355, -9.218])
     g = parse_gravity(gravity_msg(0.0, 0.0, -9.81), "container", "world", 100.0)
@@ -64,6 +67,8 @@ def test_gravity_in_container_and_world_frames():
     ((0.0, 0.0, -9.81), "base_link", "unknown frame_id 'base_link'"),
 ])
 def test_bad_gravity_is_rejected_with_the_reason(vector, frame, reason):
+    """A non-finite, too large, zero or wrongly framed gravity is rejected with the reason and
+    the allowed values."""
     with pytest.raises(InputRejected, match=reason) as info:
         parse_gravity(gravity_msg(*vector, frame), "container", "world", 100.0)
     assert str(info.value).startswith("gravity:")
@@ -82,6 +87,7 @@ def imu_msg(roll, g=9.81, frame="", orientation=True):
 
 
 def test_imu_body_force_is_minus_the_specific_force():
+    """The body force from an IMU is minus its specific force, and its orientation comes with it."""
     force, rotation = parse_imu(imu_msg(0.0), "container", 100.0)
     np.testing.assert_allclose(force, [0.0, 0.0, -9.81])
     np.testing.assert_allclose(rotation, np.eye(3), atol=1e-15)
@@ -95,6 +101,8 @@ def test_imu_body_force_is_minus_the_specific_force():
 
 
 def test_bad_imu_is_rejected():
+    """An IMU message with non-finite values, a non-unit quaternion or a wrong frame is rejected
+    with the reason."""
     msg = imu_msg(0.1)
     msg.linear_acceleration.x = math.nan
     with pytest.raises(InputRejected, match="imu: linear_acceleration .* not finite"):
@@ -113,6 +121,7 @@ SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
 
 
 def test_parameter_values_are_checked_and_coerced():
+    """Node parameter values are coerced to their type or refused with the reason."""
     assert check_value(SPECS["publish_rate"], 30) == 30.0
     assert isinstance(check_value(SPECS["publish_rate"], 30), float)
     assert check_value(SPECS["output_frame"], "world") == "world"
@@ -134,6 +143,7 @@ def test_parameter_values_are_checked_and_coerced():
 
 
 def test_descriptors_carry_description_and_range():
+    """Parameter descriptors carry the description, the range and the allowed values."""
     d = descriptor(SPECS["publish_rate"])
     assert d.description and "Hz" in d.description
     assert d.floating_point_range[0].from_value == 0.1

@@ -98,17 +98,20 @@ def restart_from_initial_state(probe, input_publish):
 
 
 def test_colcon_reports_an_ament_python_package(colcon_workspace):
+    """colcon lists sph_ros as an ament_python package."""
     assert "sph_ros" in colcon_workspace.listing
     line = [row for row in colcon_workspace.listing.splitlines() if row.startswith("sph_ros")][0]
     assert "(ros.ament_python)" in line
 
 
 def test_the_executable_is_where_ros2_run_looks(colcon_workspace):
+    """colcon installs sim_node where `ros2 run sph_ros sim_node` looks for it."""
     exe = colcon_workspace.executable("sph_ros", "sim_node")
     assert exe == colcon_workspace.root / "install" / "sph_ros" / "lib" / "sph_ros" / "sim_node"
 
 
 def test_clouds_decode_with_the_declared_layout(probe):
+    """The live clouds decode with the declared particle layout in the container frame."""
     _, cloud = probe.wait_cloud()
     assert cloud.header.frame_id == "container"
     assert [f.name for f in cloud.fields] == list(PARTICLE_FIELDS)
@@ -123,6 +126,8 @@ def test_clouds_decode_with_the_declared_layout(probe):
 
 
 def test_every_cloud_carries_its_exact_simulated_time(probe):
+    """Every cloud comes with one particles/sim_time message of the same stamp that holds its
+    exact simulated time."""
     start = probe.clouds.count()
     clouds = probe.clouds.wait_count(start + 5, what="clouds")[-5:]
     stamps = [time_msg_to_ns(c.header.stamp) for c in clouds]
@@ -151,6 +156,8 @@ def test_every_cloud_carries_its_exact_simulated_time(probe):
 
 
 def test_pause_stops_time_and_reset_restores_the_initial_state(probe):
+    """Pausing stops simulated time, and a reset brings back the scene's initial particles at
+    time 0."""
     from sph_ros.simulation import Simulation
 
     pause(probe, True)
@@ -183,6 +190,7 @@ def centre_of_mass_shift(probe, publish_input, axis, seconds=0.6):
 
 
 def test_gravity_tilt_moves_the_fluid_to_the_low_side(probe):
+    """A tilted gravity message moves the fluid's centre of mass to the low side."""
     gravity = probe.publisher(Vector3Stamped, "gravity")
     # A 20-degree roll: gravity gains a -y component, the low side is -y.
     tilted = (0.0, -G * math.sin(TILT), -G * math.cos(TILT))
@@ -192,6 +200,7 @@ def test_gravity_tilt_moves_the_fluid_to_the_low_side(probe):
 
 
 def test_imu_tilt_moves_the_fluid_to_the_low_side(probe):
+    """A tilted resting IMU moves the fluid's centre of mass to the low side."""
     imu = probe.publisher(Imu, "imu", QoSProfile(depth=10,
                                                  reliability=ReliabilityPolicy.RELIABLE))
     # A 20-degree pitch: the body force -f gains a +x component, the low side is +x.
@@ -203,9 +212,9 @@ def test_imu_tilt_moves_the_fluid_to_the_low_side(probe):
 
 
 def test_spilled_fluid_leaves_the_clouds_and_is_counted(probe):
-    """Gravity tipped 70 degrees pours the tank over its rim: /diagnostics counts the spilled
-    particles, later clouds carry only those still in the container (within its walls, or in
-    the column above it), and a reset brings every particle back."""
+    """Fluid poured over the rim leaves the clouds and is counted in /diagnostics, and a reset
+    brings every particle back."""
+    # gravity tipped 70 degrees pours the tank over its rim
     gravity = probe.publisher(Vector3Stamped, "gravity")
     tipped = (G * math.sin(math.radians(70.0)), 0.0, -G * math.cos(math.radians(70.0)))
     _, cloud0 = restart_from_initial_state(probe, lambda: gravity.publish(gravity_msg(tipped)))
@@ -221,7 +230,7 @@ def test_spilled_fluid_leaves_the_clouds_and_is_counted(probe):
     # spilled ones would lie beyond the 1 cm wall's outer face; below the rim (0.3 m) a particle is
     # in the footprint or at most half the wall into it (the guard leaves one that deep at a
     # corner for the next step); only one pouring over the rim lies deeper, above the wall's top
-    # (measured: 4 and 13 steps of 613 with one at |x| 0.205-0.209 m, z 0.303-0.304 m)
+    # (docs/node_design.md, "Spilled particles above the wall")
     assert np.all(np.abs(p[:, 0]) <= 0.21) and np.all(np.abs(p[:, 1]) <= 0.11)
     over_the_wall = (np.abs(p[:, 0]) > 0.205) | (np.abs(p[:, 1]) > 0.105)
     assert np.all(p[over_the_wall, 2] >= 0.3), p[over_the_wall]
@@ -235,6 +244,8 @@ def test_spilled_fluid_leaves_the_clouds_and_is_counted(probe):
 
 
 def test_world_output_rotates_the_points_by_the_imu_orientation(probe):
+    """With output_frame world, clouds and marker are rotated by the IMU's orientation into the
+    world frame."""
     imu = probe.publisher(Imu, "imu", QoSProfile(depth=10,
                                                  reliability=ReliabilityPolicy.RELIABLE))
     msg, rotation = resting_imu(roll=TILT)
@@ -280,6 +291,7 @@ def test_world_output_rotates_the_points_by_the_imu_orientation(probe):
 
 
 def test_container_marker_is_latched_for_late_subscribers(probe):
+    """A subscriber that comes late still gets the container marker."""
     values = probe.wait_diagnostics()
     assert values["scene"] == "tank"
     markers = probe.subscribe(Marker, "container", QoSProfile(
@@ -291,6 +303,7 @@ def test_container_marker_is_latched_for_late_subscribers(probe):
 
 
 def test_bad_inputs_are_rejected_counted_and_the_node_keeps_publishing(probe):
+    """Bad gravity and IMU messages are rejected and counted, and the node keeps publishing."""
     gravity = probe.publisher(Vector3Stamped, "gravity")
     imu = probe.publisher(Imu, "imu", QoSProfile(depth=10,
                                                  reliability=ReliabilityPolicy.RELIABLE))
@@ -320,6 +333,7 @@ def test_bad_inputs_are_rejected_counted_and_the_node_keeps_publishing(probe):
 
 
 def test_run_time_parameters_are_validated_with_the_reason(probe):
+    """A bad run-time parameter value is refused with the reason and changes nothing."""
     for values, words in [({"publish_rate": -5.0}, "publish_rate"),
                           ({"publish_rate": "fast"}, "publish_rate"),
                           ({"real_time_factor": math.inf}, "real_time_factor"),
@@ -350,7 +364,7 @@ def cloud_spacing(probe, seconds):
 
 
 def test_clouds_follow_publish_rate_and_its_changes(probe):
-    """The solver thread paces the clouds by publish_rate (wall time), also after a change."""
+    """The clouds come at publish_rate (wall time), also after it is changed."""
     assert abs(cloud_spacing(probe, 2.0) - 1 / 20) < 0.02
     assert probe.set_parameters("sim_node", publish_rate=4.0) == [(True, "")]
     wait_for(lambda: probe.get_parameters("sim_node", "publish_rate") == [4.0], what="the rate")
@@ -362,6 +376,7 @@ def test_clouds_follow_publish_rate_and_its_changes(probe):
 
 
 def test_sigint_ends_the_node_within_two_seconds_with_status_0(node, probe):
+    """SIGINT ends the node within two seconds with exit status 0."""
     probe.wait_cloud()
     node.signal(signal.SIGINT)
     assert node.wait(2.0) == 0, node.output()

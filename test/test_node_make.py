@@ -9,6 +9,7 @@ DOMAIN = 65
 
 
 def test_make_run_starts_sim_node(tmp_path):
+    """`make run` starts a sim_node that publishes clouds."""
     env = ros_environment(DOMAIN, NUMBA_NUM_THREADS=1)
     process = NodeProcess(["make", "--no-print-directory", "-C", str(REPO), "run",
                            "ROS_ARGS=-p scene_overrides.particle_spacing:=0.02 "

@@ -51,6 +51,8 @@ def snapshot(runner, rec):
 
 
 def test_gravity_takes_effect_between_steps_and_is_reported(run):
+    """A new gravity takes effect between two steps and is reported with its simulated time and
+    step."""
     runner, rec, _ = run
     wait_for(lambda: runner.statistics()["steps"] > 5, what="steps")
     runner.set_gravity([0.0, -3.0, -9.0])
@@ -66,6 +68,8 @@ def test_gravity_takes_effect_between_steps_and_is_reported(run):
 
 
 def test_pause_stops_time_and_reset_restores_the_initial_state(run):
+    """Pausing stops simulated time, and a reset brings back the scene's initial particles at
+    time 0."""
     runner, rec, initial = run
     runner.set_gravity([0.0, -3.0, -9.0])
     wait_for(lambda: runner.statistics()["steps"] > 10, what="steps")
@@ -89,6 +93,7 @@ def test_pause_stops_time_and_reset_restores_the_initial_state(run):
 
 
 def test_snapshots_hold_time_and_arrays_of_the_same_step(run):
+    """A snapshot's time, step count and arrays belong to the same step."""
     runner, rec, _ = run
     shots = [snapshot(runner, rec) for _ in range(3)]
     for s in shots:
@@ -99,9 +104,10 @@ def test_snapshots_hold_time_and_arrays_of_the_same_step(run):
 
 
 def test_snapshots_are_paced_by_the_snapshot_period_and_follow_its_changes():
-    """With the simulated time as the runner's clock, a snapshot comes after the first step at or
-    past each due time: every 10.5 ms of 1 ms steps, steps 0, 11, 21, 32, 42, ...; then every 4 ms
-    once the period is changed, and none at period 0."""
+    """A snapshot comes after the first step at or past each due time of the snapshot period,
+    follows its changes, and none comes at period 0."""
+    # with the simulated time as the runner's clock, every 10.5 ms of 1 ms steps: steps 0, 11, 21,
+    # 32, 42, ...; then every 4 ms
     sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001,
                                          "adaptive_time_step": False})
     rec = Recorder()
@@ -134,6 +140,7 @@ def test_snapshots_are_paced_by_the_snapshot_period_and_follow_its_changes():
 
 
 def test_statistics_report_the_state():
+    """statistics() reports the simulated time, steps and the simulation's figures."""
     # the seed's model with its viscosity (without it this tank blows up at 0.18 s)
     sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
                                          "time_step": 0.001, "viscosity": 0.002})
@@ -150,8 +157,9 @@ def test_statistics_report_the_state():
 
 
 def test_a_blown_up_run_is_reported_and_the_thread_ends():
-    """The seed's model without its viscosity blows up on this tank (at 0.18 s): the solver thread
-    hands SimulationUnstable to on_error, puts it in its statistics and stops stepping."""
+    """A run that blows up hands SimulationUnstable to on_error and to the statistics, and the
+    thread stops stepping."""
+    # the seed's model without its viscosity blows up on this tank (at 0.18 s)
     sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
                                          "time_step": 0.001, "viscosity": 0.0})
     rec = Recorder()
@@ -167,9 +175,9 @@ def test_a_blown_up_run_is_reported_and_the_thread_ends():
 
 
 def test_a_building_runner_builds_warms_up_and_steps_in_its_own_thread():
-    """`SolverRunner.building`: the factory and the warm-up run in the solver thread, the one that
-    then steps (so the OpenMP pool of every parallel loop is that thread's); nothing steps before
-    start(); a failed build raises in the caller; stop() before start() ends the thread."""
+    """SolverRunner.building builds, warms up and steps in one thread of its own, steps only
+    after start(), and raises a failed build in the caller."""
+    # one thread: so the OpenMP pool of every parallel loop is that thread's
     threads = {"build": set(), "step": set()}
 
     def factory():

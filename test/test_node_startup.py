@@ -19,6 +19,7 @@ DOMAIN = 64
     (("-p", "scene:=no_such_scene"), ["scene", "unknown scene preset 'no_such_scene'", "tank"]),
 ])
 def test_bad_start_parameters_exit_with_the_reason(colcon_workspace, tmp_path, args, words):
+    """A bad parameter or scene at start makes sim_node exit with status 2 and the reason."""
     process = start_sim_node(colcon_workspace, tmp_path, DOMAIN, *args)
     try:
         code = process.wait(120)

@@ -7,7 +7,7 @@ from std_msgs.msg import Header
 
 from sph_ros.io.messages import PARTICLE_DTYPE, PARTICLE_FIELDS, POINT_STEP, ns_to_time_msg, \
     seconds_to_ns, time_msg_to_ns
-from sph_ros.io.pointcloud import build_time, pack_particles, unpack_particles
+from sph_ros.io.pointcloud import pack_particles, unpack_particles
 from sph_ros.nodes.inputs import quaternion_from_rpy, quaternion_to_matrix
 
 
@@ -18,6 +18,7 @@ def particles(count, seed=1):
 
 
 def test_layout_is_the_declared_one():
+    """A packed cloud declares exactly the layout of sph_ros.io.messages."""
     position, velocity, density, pressure = particles(57)
     cloud = pack_particles(position, velocity, density, pressure,
                            Header(frame_id="container", stamp=ns_to_time_msg(1_500_000_001)))
@@ -32,6 +33,8 @@ def test_layout_is_the_declared_one():
 
 
 def test_values_round_trip_through_serialisation():
+    """Packed values survive serialisation and decode the same through unpack_particles and from
+    the raw bytes."""
     from rclpy.serialization import deserialize_message, serialize_message
 
     position, velocity, density, pressure = particles(1000)
@@ -46,6 +49,7 @@ def test_values_round_trip_through_serialisation():
 
 
 def test_rotation_turns_positions_and_velocities_only():
+    """A rotation turns positions and velocities and leaves density and pressure as they are."""
     position, velocity, density, pressure = particles(200)
     rotation = quaternion_to_matrix(*quaternion_from_rpy(np.radians(20.0), np.radians(-5.0), 0.3))
     cloud = unpack_particles(pack_particles(position, velocity, density, pressure, Header(),
@@ -58,6 +62,7 @@ def test_rotation_turns_positions_and_velocities_only():
 
 
 def test_is_dense_false_with_a_non_finite_value():
+    """is_dense is false as soon as one value is not finite."""
     position, velocity, density, pressure = particles(10)
     pressure[3] = np.nan
     assert not pack_particles(position, velocity, density, pressure, Header()).is_dense
@@ -67,12 +72,14 @@ def test_is_dense_false_with_a_non_finite_value():
 
 
 def test_empty_cloud():
+    """Zero particles pack into an empty cloud that unpacks to an empty array."""
     cloud = pack_particles(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0), Header())
     assert (cloud.width, cloud.row_step, len(cloud.data)) == (0, 0, 0)
     assert len(unpack_particles(cloud)) == 0
 
 
 def test_bad_shapes_are_refused():
+    """Arrays of the wrong shape are refused with a ValueError naming them."""
     position, velocity, density, pressure = particles(10)
     with pytest.raises(ValueError, match="position and velocity"):
         pack_particles(position[:, :2], velocity, density, pressure, Header())
@@ -81,6 +88,7 @@ def test_bad_shapes_are_refused():
 
 
 def test_unpack_refuses_other_layouts():
+    """unpack_particles refuses a cloud whose fields or sizes differ from the particle layout."""
     position, velocity, density, pressure = particles(4)
     cloud = pack_particles(position, velocity, density, pressure, Header())
     cloud.fields[6].offset = 28
@@ -97,16 +105,11 @@ def test_unpack_refuses_other_layouts():
 
 
 def test_sim_time_ns_round_trip():
+    """Simulated seconds round to nanoseconds and survive a Time message exactly; negative times
+    are refused."""
     for seconds in (0.0, 1e-9, 0.123456789, 1.0, 3600.000000001, 12345.678901234):
         ns = seconds_to_ns(seconds)
         assert ns == round(seconds * 1e9)
         assert time_msg_to_ns(ns_to_time_msg(ns)) == ns
     with pytest.raises(ValueError):
         ns_to_time_msg(-1)
-
-
-def test_build_time_measures_a_real_build():
-    # A figure, not a timed assertion: it must be a positive, finite duration.
-    seconds = build_time(1000, repeats=3)
-    assert 0.0 < seconds < float("inf")
-    assert PARTICLE_DTYPE.itemsize == 32

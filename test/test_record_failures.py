@@ -72,7 +72,8 @@ def read_streaming(mcap_path):
 
 
 def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
-    """Also: a world-frame recording (IMU orientation) re-simulates exactly, up to the damage."""
+    """After SIGKILL the bag keeps everything up to the last flush, and a world-frame recording
+    re-simulates exactly up to the damage."""
     bag = tmp_path / "killed"
     node = NodeProcess(sim_node_argv("-p", f"record:={bag}", "-p", "record_flush_s:=0.3",
                                      "-p", "record_rate:=1000.0", "-p", "publish_rate:=20.0",
@@ -148,6 +149,8 @@ def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
 
 
 def test_unwritable_path_and_full_disk_are_reported_and_the_node_keeps_simulating(tmp_path):
+    """An unwritable path or a full disk is reported in the log and /diagnostics, and the node
+    keeps simulating."""
     read_only = tmp_path / "read_only"
     read_only.mkdir()
     read_only.chmod(0o555)

@@ -142,6 +142,7 @@ def anyreader_messages(bag):
 
 
 def test_sigint_closes_the_bag_and_ends_the_node(run):
+    """SIGINT closes the bag with its summary and ends the node within two seconds with status 0."""
     assert run["code"] == 0, run["node"].output()
     assert run["exit_s"] < 2.0, f"SIGINT took {run['exit_s']:.2f} s"
     for bag in (run["bag"], run["second"]):
@@ -153,6 +154,8 @@ def test_sigint_closes_the_bag_and_ends_the_node(run):
 
 
 def test_record_service_stops_and_starts_a_new_bag_without_overwriting(run):
+    """~/record false closes the bag and ~/record true starts a new one beside it, reported in
+    /diagnostics."""
     assert run["stopped"].success and f"bag {run['bag']} closed" in run["stopped"].message
     assert run["started"].success and run["started"].message == f"recording to {run['second']}"
     status = run["status"]
@@ -162,6 +165,8 @@ def test_record_service_stops_and_starts_a_new_bag_without_overwriting(run):
 
 
 def test_independent_reader_gets_the_published_messages(run):
+    """An independent reader (rosbags) gets every topic the node published, with its type and
+    QoS."""
     messages, connections = anyreader_messages(run["bag"])
     types = {topic: c.msgtype for topic, c in connections.items()}
     assert types == {
@@ -207,13 +212,17 @@ def test_independent_reader_gets_the_published_messages(run):
             probe.sim_times.all()}
     recorded_refs = {time_msg_to_ns(r.header.stamp): time_msg_to_ns(r.time_ref)
                      for _, r in messages["/particles/sim_time"]}
+    # DDS delivers to a subscriber only once it has matched the publisher: the probe, started beside
+    # the node, may miss the first clouds, and from its first one on it must have every one
+    first_received = min(refs)
     compared = 0
     for _, cloud in messages["/particles"]:
         stamp = time_msg_to_ns(cloud.header.stamp)
         assert [f.name for f in cloud.fields] == ["x", "y", "z", "vx", "vy", "vz", "density",
                                                   "pressure"]
         assert cloud.point_step == 32 and cloud.row_step == 32 * cloud.width
-        assert recorded_refs[stamp] == refs[stamp]
+        if stamp >= first_received:
+            assert recorded_refs[stamp] == refs[stamp]
         if stamp in received:
             live = received[stamp]
             assert cloud.width == live.width and cloud.header.frame_id == live.header.frame_id
@@ -241,6 +250,8 @@ def test_independent_reader_gets_the_published_messages(run):
 
 
 def test_mcap_layout_is_the_ros2_profile(run):
+    """The MCAP file follows the ros2 profile: header, schemas, channels, metadata, attachments
+    and summary."""
     from mcap.reader import make_reader
 
     bag = run["bag"]
@@ -299,6 +310,7 @@ def test_mcap_layout_is_the_ros2_profile(run):
 
 @pytest.mark.parametrize("which", ["bag", "second"])
 def test_resimulation_reproduces_the_recorded_particles(run, which):
+    """replay --resimulate reproduces the recorded particles exactly."""
     result = subprocess.run([sys.executable, "-m", "sph_ros.nodes.replay", str(run[which]),
                              "--resimulate", "--tolerance", "0"],
                             env=ros_environment(DOMAIN), capture_output=True, text=True,
@@ -310,6 +322,8 @@ def test_resimulation_reproduces_the_recorded_particles(run, which):
 
 
 def test_resimulation_with_another_time_step_writes_a_new_bag(run):
+    """replay --resimulate with another time step writes a new bag of frames at the recorded
+    simulated times."""
     from sph_ros.io.bag import BagReader, load_particles
 
     output = run["folder"] / "finer"
@@ -334,6 +348,7 @@ def test_resimulation_with_another_time_step_writes_a_new_bag(run):
 
 
 def test_the_python_api_loads_frames_with_their_simulated_times(run):
+    """load_particles gives the recorded clouds with their simulated times."""
     from sph_ros.io.bag import load_particles
 
     messages, _ = anyreader_messages(run["bag"])
@@ -346,12 +361,13 @@ def test_the_python_api_loads_frames_with_their_simulated_times(run):
     for index in (0, len(clouds) - 1):
         np.testing.assert_array_equal(frames.field("z")[index],
                                       np.frombuffer(bytes(clouds[index].data), "<f4")[2::8])
-    # the tilt moved the centre of mass to +y before the reset (dfsph tank: 4.9 mm in 0.2 s)
+    # the tilt moved the centre of mass to +y before the reset
     before_reset = np.argmax(np.diff(frames.sim_time_ns) < 0)
     assert frames.position[before_reset, :, 1].mean() > frames.position[0, :, 1].mean() + 0.003
 
 
 def test_a_bag_started_mid_run_begins_with_the_inputs_since_the_reset(run):
+    """A bag started mid-run begins with the inputs applied since the last reset."""
     messages, _ = anyreader_messages(run["second"])
     [(_, reset)] = messages["/sim_node/applied/reset"]
     applied = [m for _, m in messages["/sim_node/applied/gravity"]]

@@ -24,6 +24,7 @@ APPLIED = ("/sim_node/applied/gravity", "/sim_node/applied/reset")
 
 
 def test_a_mesh_scene_bag_resimulates_after_its_files_are_gone(tmp_path):
+    """A bag of a mesh scene re-simulates from its attachments after the scene's files are gone."""
     scene_dir = tmp_path / "scene" / "scenes"
     (tmp_path / "scene" / "meshes").mkdir(parents=True)
     scene_dir.mkdir()

@@ -153,11 +153,13 @@ def check_timing(times, rate):
 
 
 def test_replay_is_where_ros2_run_looks(colcon_workspace):
+    """colcon installs replay where `ros2 run sph_ros replay` looks for it."""
     exe = colcon_workspace.executable("sph_ros", "replay")
     assert exe == colcon_workspace.root / "install" / "sph_ros" / "lib" / "sph_ros" / "replay"
 
 
 def test_a_rosbags_reference_bag_replays_in_order_with_its_qos_and_timing(reference_bag, probe):
+    """A bag written by rosbags replays in order, with its recorded QoS and timing."""
     vectors, sub1 = subscribe(probe, Vector3Stamped, "/ref/vector")
     imus, sub2 = subscribe(probe, Imu, "/ref/imu", reliable=False)
     latched, sub3 = subscribe(probe, String, "/ref/latched", latched=True)
@@ -192,6 +194,7 @@ def test_a_rosbags_reference_bag_replays_in_order_with_its_qos_and_timing(refere
 
 
 def test_rate_two_halves_the_spacing(reference_bag, probe):
+    """--rate 2 halves the spacing between replayed messages."""
     vectors, sub = subscribe(probe, Vector3Stamped, "/ref/vector")
     try:
         code, out, err = finish(start_replay(reference_bag["path"], "--rate", "2", "--topics",
@@ -204,6 +207,7 @@ def test_rate_two_halves_the_spacing(reference_bag, probe):
 
 
 def test_topics_filter_and_remap(reference_bag, probe):
+    """--topics plays only the topics named and --remap renames them."""
     remapped, sub1 = subscribe(probe, Vector3Stamped, "/elsewhere/vector")
     imus, sub2 = subscribe(probe, Imu, "/ref/imu", reliable=False)
     try:
@@ -224,6 +228,7 @@ def test_topics_filter_and_remap(reference_bag, probe):
 
 
 def test_start_end_and_loop(reference_bag, probe):
+    """--start and --end play a window of the bag and --loop repeats it until stopped."""
     import signal
 
     vectors, sub = subscribe(probe, Vector3Stamped, "/ref/vector")
@@ -266,6 +271,7 @@ def own_bag(tmp_path, name, count=40, per_chunk=10):
 
 
 def test_a_truncated_bag_plays_what_can_be_read_then_says_where_it_stopped(tmp_path, probe):
+    """A truncated bag plays what can be read, then says where and why it stopped."""
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader
 
@@ -303,6 +309,7 @@ def test_a_truncated_bag_plays_what_can_be_read_then_says_where_it_stopped(tmp_p
 
 
 def test_a_corrupt_chunk_stops_replay_with_the_reason(tmp_path, probe):
+    """A corrupt chunk stops replay with the reason, after the messages before it."""
     from mcap.reader import make_reader
 
     mcap_path = own_bag(tmp_path, "corrupt")
@@ -328,6 +335,7 @@ def test_a_corrupt_chunk_stops_replay_with_the_reason(tmp_path, probe):
 
 
 def test_bad_paths_exit_2_with_the_reason(tmp_path):
+    """A missing path or a file that is not MCAP makes replay exit with status 2 and the reason."""
     result = subprocess.run(replay_argv(tmp_path / "missing"), env=ros_environment(DOMAIN),
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and f"{tmp_path / 'missing'}: no such bag" in result.stderr

@@ -35,6 +35,7 @@ def stop(process, sig=signal.SIGINT):
 
 
 def test_fixed_roll_publishes_rotated_gravity(colcon_workspace, probe, tmp_path):
+    """tilt --roll publishes gravity rotated by that roll."""
     received = probe.subscribe(Vector3Stamped, "gravity")
     process = start_tilt(colcon_workspace, tmp_path, "--roll", "20")
     try:
@@ -48,6 +49,7 @@ def test_fixed_roll_publishes_rotated_gravity(colcon_workspace, probe, tmp_path)
 
 
 def test_imu_mode_publishes_a_resting_tilted_imu(colcon_workspace, probe, tmp_path):
+    """tilt --imu publishes the IMU message of a resting, tilted container."""
     received = probe.subscribe(Imu, "imu", qos_profile_sensor_data)
     process = start_tilt(colcon_workspace, tmp_path, "--imu", "--pitch", "15")
     try:
@@ -67,6 +69,7 @@ def test_imu_mode_publishes_a_resting_tilted_imu(colcon_workspace, probe, tmp_pa
 
 
 def test_shake_and_sinusoidal_roll_vary_within_their_amplitudes(colcon_workspace, probe, tmp_path):
+    """A shake and a sinusoidal roll vary the gravity within their amplitudes."""
     received = probe.subscribe(Vector3Stamped, "gravity")
     process = start_tilt(colcon_workspace, tmp_path, "--shake-x", "0.01", "--frequency", "2",
                          "--roll-amplitude", "10", "--period", "1")
@@ -84,12 +87,14 @@ def test_shake_and_sinusoidal_roll_vary_within_their_amplitudes(colcon_workspace
 
 
 def test_bad_arguments_exit_with_the_reason(colcon_workspace, tmp_path):
+    """A bad argument makes tilt exit with status 2 and the reason."""
     process = start_tilt(colcon_workspace, tmp_path, "--period", "-1")
     assert process.wait(60) == 2
     assert "--period" in process.output() and "not a positive number" in process.output()
 
 
 def test_arrow_keys_in_a_terminal_change_the_tilt_and_q_quits(colcon_workspace, probe, tmp_path):
+    """In a terminal, the arrow keys change the tilt and q quits."""
     import os
     import pty
     import subprocess

@@ -30,7 +30,6 @@ _PRIMITIVES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "
 _NAME = r"[a-zA-Z][a-zA-Z0-9_]*"
 _TYPE_NAME = re.compile(rf"^({_NAME})/(?:({_NAME})/)?({_NAME})$")
 
-INFINITE_NS = 9223372036854775807
 # The "infinity" Fast DDS reported before RMW_DURATION_INFINITE (rosbag2 qos.cpp maps it too); every
 # duration at or above it is taken as infinite.
 _FOXY_FASTRTPS_INFINITE_NS = 0x7FFFFFFF * 1_000_000_000 + 0xFFFFFFFF

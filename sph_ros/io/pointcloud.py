@@ -3,15 +3,13 @@
 Packing is whole-array numpy: the eight columns are written into one structured array (one strided
 copy per column, optionally rotated into another frame first) and its bytes become `data` in one copy
 (`array.frombytes` of the array's buffer: the same bytes as `.tobytes()`, one copy fewer).
-No per-point Python. `python -m sph_ros.io.pointcloud` prints the build time for 10k and 100k points.
+No per-point Python; `bench message` times a build.
 """
 import array
-import sys
-import time
 
 import numpy as np
 
-from sensor_msgs.msg import PointCloud2, PointField
+from sensor_msgs.msg import PointCloud2
 
 from .messages import PARTICLE_DTYPE, PARTICLE_FIELDS, POINT_STEP, particle_point_fields
 
@@ -75,11 +73,6 @@ def pack_particles(position, velocity, density, pressure, header, rotation=None)
     return records_to_cloud(particle_records(position, velocity, density, pressure, rotation), header)
 
 
-_DATATYPE_NAMES = {PointField.INT8: "INT8", PointField.UINT8: "UINT8", PointField.INT16: "INT16",
-                   PointField.UINT16: "UINT16", PointField.INT32: "INT32", PointField.UINT32: "UINT32",
-                   PointField.FLOAT32: "FLOAT32", PointField.FLOAT64: "FLOAT64"}
-
-
 def unpack_particles(cloud):
     """The (N,) PARTICLE_DTYPE array of a particles cloud, after checking that the message declares
     exactly this layout and that its sizes agree; raises ValueError naming the first mismatch."""
@@ -99,37 +92,3 @@ def unpack_particles(cloud):
         raise ValueError(f"data has {len(cloud.data)} bytes, row_step x height = "
                          f"{cloud.row_step * cloud.height}")
     return np.frombuffer(cloud.data, dtype=PARTICLE_DTYPE).copy()
-
-
-def build_time(count, repeats=20, rotation=None, seed=0):
-    """Median wall seconds to build one particles PointCloud2 of `count` points from float64 arrays
-    (the node's path: records, is_dense check, bytes into the message)."""
-    from std_msgs.msg import Header
-
-    rng = np.random.default_rng(seed)
-    position = rng.random((count, 3))
-    velocity = rng.random((count, 3))
-    density = rng.random(count) + 1000.0
-    pressure = rng.random(count)
-    header = Header(frame_id="container")
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        pack_particles(position, velocity, density, pressure, header, rotation)
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
-
-
-def main(argv=None):
-    """Print the message build time for 10k and 100k particles (container and rotated output)."""
-    counts = [int(a) for a in (argv if argv is not None else sys.argv[1:])] or [10_000, 100_000]
-    rotation = np.array([[1.0, 0.0, 0.0], [0.0, 0.94, -0.34], [0.0, 0.34, 0.94]])
-    for count in counts:
-        plain = build_time(count)
-        rotated = build_time(count, rotation=rotation)
-        print(f"PointCloud2 build, {count} particles: {plain * 1e3:.2f} ms "
-              f"(rotated into world frame: {rotated * 1e3:.2f} ms)")
-
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,12 @@
 """The ROS parameters of sim_node: one table for the node's own parameters, the scene schema for the
 scene keys, and one validator used at start (declaration) and at run time (set_parameters).
 
+Every parameter is a scene-schema `Key` (type, default, range, choices, unit, description; the
+frame-id rule is a Key option), so node parameters and scene keys are checked by the same
+`Key.check`. This table is the one source of the node's defaults: config/sim_node.yaml and the
+README's parameter table (`python -m sph_ros.nodes.parameters --markdown`) are checked against it
+by test/test_parameters.py.
+
 Numbers are declared with dynamic typing so that `publish_rate:=30` (an integer) is accepted for a
 float parameter; the type, range and choices are then checked here, and a refusal always names the
 parameter, the value and what is allowed. The descriptors still carry the description, the range
@@ -9,151 +15,128 @@ parameter, the value and what is allowed. The descriptors still carry the descri
 Scene keys are exposed as `scene_overrides.<dotted key>` (not set = the scene file's value), for the
 scalar keys of the scene schema; their description and range come from the schema itself.
 """
-import math
-from dataclasses import dataclass
+import argparse
+import dataclasses
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
+from ..scene import schema
+from ..scene.schema import Invalid, Key, markdown_cell
+
 OVERRIDE_PREFIX = "scene_overrides."
+# What leaving a scene override unset means, in the words of its rule.
+NOT_SET_TEXT = "not set: the scene file's value"
+
+# ROS parameter types of the Key types a parameter may have.
+_ROS_TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
+              "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
+              "path": ParameterType.PARAMETER_STRING, "vec3": ParameterType.PARAMETER_DOUBLE_ARRAY}
+_ROS_TYPE_NAMES = {"float": "double", "int": "integer", "bool": "bool", "str": "string",
+                   "path": "string", "vec3": "double[3]"}
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class NodeParameter:
-    """One parameter: name, Python type (float/int/bool/str), default, description and limits."""
+    """One ROS parameter: its `key` (name, type, default, rule, unit, description; checked by
+    `key.check`), whether it is read-only (read at start), and whether it may be left unset (a
+    scene override: None means the scene file's value)."""
 
-    name: str
-    kind: type
-    default: object
-    description: str
-    minimum: float = None
-    maximum: float = None
-    choices: tuple = None
+    key: Key
     read_only: bool = False
-    unit: str = ""
-    frame_name: bool = False  # must be a valid frame id (non-empty, no spaces, no leading '/')
-    schema_key: object = None  # a scene schema Key: its own check and words are used
+    optional: bool = False
+
+    @property
+    def name(self):
+        return self.key.name
+
+    @property
+    def default(self):
+        return self.key.default
+
+    @property
+    def description(self):
+        return self.key.description
 
     def allowed(self):
         """What is allowed, in words."""
-        if self.schema_key is not None:
-            return self.schema_key.rule_text() + "; not set: the scene file's value"
-        if self.choices:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        text = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}[self.kind]
-        if self.minimum is not None and self.maximum is not None:
-            text += f" in [{self.minimum:g}, {self.maximum:g}]"
-        elif self.minimum is not None:
-            text += f" >= {self.minimum:g}"
-        elif self.maximum is not None:
-            text += f" <= {self.maximum:g}"
-        if self.frame_name:
-            text += " (a frame id: non-empty, no spaces, no leading '/')"
-        return text + (f" {self.unit}" if self.unit else "")
+        return self.key.rule_text() + (f"; {NOT_SET_TEXT}" if self.optional else "")
+
+
+def _parameter(name, kind, default, description, read_only=False, **rule):
+    return NodeParameter(Key(name, kind, default, description=description, **rule), read_only)
 
 
 NODE_PARAMETERS = (
-    NodeParameter("scene", str, "tank", "Scene: a preset name (tank, dam_break, glass, ...) or the "
-                  "path of a scene YAML file. Read at start.", read_only=True),
-    NodeParameter("publish_rate", float, 30.0, "Rate of the particles, particles/sim_time (and "
-                  "/clock) messages, wall-clock Hz.", minimum=0.1, maximum=1000.0, unit="Hz"),
-    NodeParameter("real_time_factor", float, 1.0, "Target simulated seconds per wall second; 1 keeps "
-                  "simulated time in step with the wall clock, 0 runs as fast as possible.",
-                  minimum=0.0, maximum=1000.0),
-    NodeParameter("frame_id", str, "container", "The container frame: frame_id of clouds and the "
-                  "container marker in container output, and the frame gravity/imu inputs may name.",
-                  frame_name=True),
-    NodeParameter("output_frame", str, "container", "Frame of the published points: 'container' "
-                  "(as simulated) or 'world' (rotated by the IMU orientation, frame_id = "
-                  "world_frame), so that viewers need no TF.", choices=("container", "world")),
-    NodeParameter("world_frame", str, "world", "Name of the fixed world frame (gravity inputs in it "
-                  "are rotated into the container; world output is stamped with it).",
-                  frame_name=True),
-    NodeParameter("reliability", str, "reliable", "QoS reliability of particles and "
-                  "particles/sim_time: 'reliable' (RViz's default) or 'best_effort' "
-                  "(REP 2003 sensor data). Read at start.", choices=("reliable", "best_effort"),
-                  read_only=True),
-    NodeParameter("max_acceleration", float, 100.0, "Largest accepted |gravity| or |IMU specific "
-                  "force|; longer vectors are rejected.", minimum=0.1, maximum=10000.0, unit="m/s^2"),
-    NodeParameter("publish_clock", bool, False, "Publish rosgraph_msgs/Clock on /clock with the "
-                  "simulated time and stamp every output with it (for use_sim_time graphs); false "
-                  "stamps outputs with the node clock. Read at start.", read_only=True),
-    NodeParameter("record", str, "", "Bag directory to record into (rosbag2 layout, MCAP); empty: "
-                  "not recording. An existing directory is never overwritten: -2, -3, ... is "
-                  "appended. Setting it at run time starts (or, empty, stops) a recording; service "
-                  "~/record starts/stops one too."),
-    NodeParameter("record_rate", float, 0.0, "Particle frames recorded per second of simulated "
-                  "time (the first published cloud at or after each 1/record_rate); 0: the value "
-                  "of publish_rate.", minimum=0.0, maximum=1000.0, unit="Hz"),
-    NodeParameter("record_flush_s", float, 1.0, "Longest time recorded data waits before it is "
-                  "flushed to the disk (fsync), i.e. what a killed process can lose.",
-                  minimum=0.05, maximum=60.0, unit="s"),
+    _parameter("scene", "str", "tank", "Scene: a preset name (tank, dam_break, glass, ...) or the "
+               "path of a scene YAML file. Read at start.", read_only=True),
+    _parameter("publish_rate", "float", 30.0, "Rate of the particles, particles/sim_time (and "
+               "/clock) messages, wall-clock Hz.", minimum=0.1, maximum=1000.0, unit="Hz"),
+    _parameter("real_time_factor", "float", 1.0, "Target simulated seconds per wall second; 1 "
+               "keeps simulated time in step with the wall clock, 0 runs as fast as possible.",
+               minimum=0.0, maximum=1000.0),
+    _parameter("frame_id", "str", "container", "The container frame: frame_id of clouds and the "
+               "container marker in container output, and the frame gravity/imu inputs may name.",
+               frame_name=True),
+    _parameter("output_frame", "str", "container", "Frame of the published points: 'container' "
+               "(as simulated) or 'world' (rotated by the IMU orientation, frame_id = "
+               "world_frame), so that viewers need no TF.", choices=("container", "world")),
+    _parameter("world_frame", "str", "world", "Name of the fixed world frame (gravity inputs in it "
+               "are rotated into the container; world output is stamped with it).",
+               frame_name=True),
+    _parameter("reliability", "str", "reliable", "QoS reliability of particles and "
+               "particles/sim_time: 'reliable' (RViz's default) or 'best_effort' "
+               "(REP 2003 sensor data). Read at start.", read_only=True,
+               choices=("reliable", "best_effort")),
+    _parameter("max_acceleration", "float", 100.0, "Largest accepted norm of gravity or of the "
+               "IMU's specific force; longer vectors are rejected.", minimum=0.1,
+               maximum=10000.0, unit="m/s^2"),
+    _parameter("publish_clock", "bool", False, "Publish rosgraph_msgs/Clock on /clock with the "
+               "simulated time and stamp every output with it (for use_sim_time graphs); false "
+               "stamps outputs with the node clock. Read at start.", read_only=True),
+    _parameter("record", "str", "", "Bag directory to record into (rosbag2 layout, MCAP); empty: "
+               "not recording. An existing directory is never overwritten: -2, -3, ... is "
+               "appended. Setting it at run time starts (or, empty, stops) a recording; service "
+               "~/record starts/stops one too.", empty_ok=True),
+    _parameter("record_rate", "float", 0.0, "Particle frames recorded per second of simulated "
+               "time (the first published cloud at or after each 1/record_rate); 0: the value "
+               "of publish_rate.", minimum=0.0, maximum=1000.0, unit="Hz"),
+    _parameter("record_flush_s", "float", 1.0, "Longest time recorded data waits before it is "
+               "flushed to the disk (fsync), i.e. what a killed process can lose.",
+               minimum=0.05, maximum=60.0, unit="s"),
 )
 
 
-def _type_name(value):
-    return {bool: "bool", int: "integer", float: "double", str: "string"}.get(type(value),
-                                                                          type(value).__name__)
-
-
 def check_value(spec, value):
-    """The value coerced to the parameter's type, or ValueError naming parameter, value and rule."""
-    def refuse(why):
-        return ValueError(f"parameter {spec.name}: {value!r} {why}; allowed: {spec.allowed()}")
-
-    if spec.schema_key is not None:
-        if spec.kind is list and not isinstance(value, (str, bytes)) and hasattr(value, "__len__"):
-            value = list(value)  # rclpy hands arrays over as array.array
-        try:
-            return spec.schema_key.check(value)
-        except ValueError as error:
-            raise ValueError(f"parameter {spec.name}: {error}; allowed: {spec.allowed()}") from None
-
-    if spec.kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise refuse(f"is a {_type_name(value)}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise refuse("is not finite")
-    elif spec.kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise refuse(f"is a {_type_name(value)}")
-    elif spec.kind is bool:
-        if not isinstance(value, bool):
-            raise refuse(f"is a {_type_name(value)}")
-    elif spec.kind is str:
-        if not isinstance(value, str):
-            raise refuse(f"is a {_type_name(value)}")
-    if spec.minimum is not None and value < spec.minimum:
-        raise refuse("is below the minimum")
-    if spec.maximum is not None and value > spec.maximum:
-        raise refuse("is above the maximum")
-    if spec.choices is not None and value not in spec.choices:
-        raise refuse("is not a choice")
-    if spec.frame_name and (not value or value.startswith("/") or any(c.isspace() for c in value)):
-        raise refuse("is not a valid frame id")
-    return value
+    """The value normalised to the parameter's type (`Key.check`), or ValueError naming the
+    parameter, the value, the fault and what is allowed."""
+    if spec.key.type == "vec3" and not isinstance(value, (str, bytes)) and hasattr(value, "__len__"):
+        value = list(value)  # rclpy hands arrays over as array.array
+    try:
+        return spec.key.check(value)
+    except Invalid as error:
+        raise ValueError(f"parameter {spec.name}: {value!r} {error.why} (must be "
+                         f"{error.expected}); allowed: {spec.allowed()}") from None
 
 
 def descriptor(spec):
     """The ParameterDescriptor of a NodeParameter (description, range, read-only)."""
+    key = spec.key
     d = ParameterDescriptor()
     d.name = spec.name
-    d.description = spec.description + (f" [{spec.unit}]" if spec.unit else "")
+    d.description = key.description + (f" [{key.unit}]" if key.unit else "")
     d.read_only = spec.read_only
     d.dynamic_typing = True
-    d.type = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
-              bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
-              list: ParameterType.PARAMETER_DOUBLE_ARRAY}[spec.kind]
+    d.type = _ROS_TYPES[key.type]
     d.additional_constraints = "allowed: " + spec.allowed()
     # A range goes into the descriptor where both ends are finite (rclpy then enforces it too);
     # half-open rules (> 0, >= 8) are stated in additional_constraints and checked here.
-    if spec.minimum is not None and spec.maximum is not None:
-        if spec.kind in (float, list):
-            d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
-                                                         to_value=float(spec.maximum), step=0.0)]
-        elif spec.kind is int:
-            d.integer_range = [IntegerRange(from_value=int(spec.minimum),
-                                            to_value=int(spec.maximum), step=1)]
+    if key.minimum is not None and key.maximum is not None:
+        if key.type in ("float", "vec3"):
+            d.floating_point_range = [FloatingPointRange(from_value=float(key.minimum),
+                                                         to_value=float(key.maximum), step=0.0)]
+        elif key.type == "int":
+            d.integer_range = [IntegerRange(from_value=int(key.minimum),
+                                            to_value=int(key.maximum), step=1)]
     return d
 
 
@@ -166,28 +149,53 @@ def cross_check(values):
 
 
 def scene_override_specs():
-    """NodeParameters `scene_overrides.<key>` for the scalar keys of the scene schema (description
-    and range from the schema), default not set."""
-    try:
-        from ..scene import schema
-    except ImportError:
-        return ()
-    return tuple(_override_spec(key, entry) for key, entry in _schema_scalars(schema))
-
-
-# Schema types exposed as parameters, and their ROS types. Lists of regions (`fluid`) and mappings
-# are not: a scene file describes those.
-_OVERRIDE_TYPES = {"float": float, "int": int, "bool": bool, "str": str, "path": str, "vec3": list}
-
-
-def _schema_scalars(schema):
-    for name, key in schema.SCHEMA.items():
-        if key.type in _OVERRIDE_TYPES and not name.startswith("fluid.") and name != "name":
-            yield name, key
+    """NodeParameters `scene_overrides.<key>` for the scalar keys of the scene schema (its Key
+    under the prefixed name: the same rule and check), not set by default."""
+    return tuple(_override_spec(name, key) for name, key in schema.SCHEMA.items()
+                 if key.type in _ROS_TYPES and not name.startswith("fluid.") and name != "name")
 
 
 def _override_spec(name, key):
     text = key.description.rstrip(".") + f". Scene key {name}: {key.rule_text()}, " \
-        f"{key.default_words()}; not set: the scene file's value. Read at start."
-    return NodeParameter(OVERRIDE_PREFIX + name, _OVERRIDE_TYPES[key.type], None, text,
-                         minimum=key.minimum, maximum=key.maximum, read_only=True, schema_key=key)
+        f"{key.default_words()}; {NOT_SET_TEXT}. Read at start."
+    return NodeParameter(dataclasses.replace(key, name=OVERRIDE_PREFIX + name, default=None,
+                                             description=text), read_only=True, optional=True)
+
+
+# ---- the README's parameter table ------------------------------------------------------------------
+
+def _default_text(value):
+    if isinstance(value, bool):
+        return f"`{str(value).lower()}`"
+    if value == "":
+        return '`""`'
+    return f"`{value}`"
+
+
+def markdown():
+    """The node's parameters as the README's Markdown table (`--markdown`)."""
+    rows = ["| parameter | type | default | range | description |", "|---|---|---|---|---|"]
+    for spec in NODE_PARAMETERS:
+        key = spec.key
+        rule = key.range_text().removeprefix("in ") or ("a frame id" if key.frame_name else "")
+        rule += f" {key.unit}" if key.unit else ""
+        description = key.description + (" Read-only." if spec.read_only and "Read at start"
+                                          not in key.description else "")
+        rows.append(f"| `{spec.name}` | {_ROS_TYPE_NAMES[key.type]} | {_default_text(key.default)} | "
+                    f"{markdown_cell(rule.strip())} | {markdown_cell(description)} |")
+    rows.append(f"| `{OVERRIDE_PREFIX}<key>` | the key's | not set | the key's | A scalar scene key "
+                f"(docs/scene_keys.md) on top of the scene file; {NOT_SET_TEXT}. Read at start. |")
+    return "\n".join(rows) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m sph_ros.nodes.parameters",
+                                     description="Print sim_node's parameters.")
+    parser.add_argument("--markdown", action="store_true", required=True,
+                        help="as the README's Markdown table")
+    parser.parse_args(argv)
+    print(markdown(), end="")
+
+
+if __name__ == "__main__":
+    main()

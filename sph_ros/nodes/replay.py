@@ -252,9 +252,7 @@ class Player:
 
 
 def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from .ros_session import ros_initialised
 
     try:
         reader = BagReader(arguments.bag)
@@ -265,7 +263,16 @@ def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
         print(f"replay: note: {problem}; reading it sequentially", file=err, flush=True)
     # The node only publishes (discovery and matching run in the middleware's own threads), so it
     # is never spun: nothing can hold the playback loop.
-    rclpy.init(args=ros_args)
+    with ros_initialised(ros_args):
+        return _play(reader, arguments, out, err)
+
+
+def _play(reader, arguments, out, err):
+    """The playback of `play`, with rclpy initialised: the exit code."""
+    import rclpy
+
+    from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal
+
     node = rclpy.create_node(NODE_NAME)
     stop = threading.Event()
     player = Player(node, reader, arguments, out, err)
@@ -292,13 +299,8 @@ def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
                 break
             if not arguments.loop or played == 0 or stop.is_set():
                 break
-    except (KeyboardInterrupt, ExternalShutdownException):
-        stop.set()
-        code = 130
-    except _rclpy.RCLError:
-        # a SIGINT/SIGTERM that shut the context down during a publish (seen once in `make test`:
-        # "publisher's context is invalid" before the KeyboardInterrupt)
-        if rclpy.ok():
+    except SHUTDOWN_ERRORS as error:
+        if not is_shutdown_signal(error):
             raise
         stop.set()
         code = 130
@@ -317,7 +319,6 @@ def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
         player.wait_for_acks()
         reader.close()
         node.destroy_node()
-        rclpy.try_shutdown()
     return code
 
 

@@ -42,19 +42,10 @@ class ResimulationError(Exception):
     """The bag cannot be re-simulated; the message says why."""
 
 
-def _set_by_key(config, dotted, value):
-    """Set a dotted key such as 'container.file' or 'fluid[0].mesh.file' in a config mapping."""
-    import re
-
-    parts = [int(p) if p.isdigit() else p for p in re.findall(r"[^.\[\]]+", dotted)]
-    node = config
-    for part in parts[:-1]:
-        node = node[part]
-    node[parts[-1]] = value
-
-
 def load_recorded_scene(reader, folder):
     """(scene config dict with mesh paths pointing at extracted attachments, sph_ros metadata)."""
+    from ..scene.loader import set_dotted
+
     meta = reader.metadata_records().get(SPH_METADATA)
     if meta is None:
         raise ResimulationError(f"{reader.path}: not recorded by sph_ros sim_node (no MCAP "
@@ -73,7 +64,7 @@ def load_recorded_scene(reader, folder):
         target = Path(folder, *name[len(FILE_ATTACHMENT_PREFIX):].split("/"))
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(attachments[name].data)
-        _set_by_key(config, key, str(target))
+        set_dotted(config, key, str(target), reader.path)
     return config, meta
 
 

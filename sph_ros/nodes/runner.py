@@ -2,7 +2,7 @@
 between steps and hands out snapshots. No ROS in here: the node talks to it through thread-safe calls.
 
 Why a thread of its own (and not a timer callback in the executor):
-- A step is one call into numba kernels compiled `nogil`, ~10 ms for the default tank. Run from a
+- A step is one call into numba kernels compiled `nogil`, milliseconds long. Run from a
   timer callback it would hold the executor for that long and delay subscriptions, services and
   publishing; run here, the kernels release the GIL and the executor keeps serving callbacks while the
   step computes.
@@ -18,10 +18,8 @@ Why a thread of its own (and not a timer callback in the executor):
 One thread owns the simulation from its build on (`SolverRunner.building`): numba's parallel loops
 run on libgomp, which gives every thread that starts one a pool of its own, and once the pools'
 threads outnumber the cores it cuts their spin-wait before sleeping (libgomp's throttled
-GOMP_SPINCOUNT), so every loop of a step then pays a wake-up (about 90 us here). Measured (the tank,
-2 cores, real-time factor of a plain stepping loop): built and stepped in one thread 0.16; stepped
-in a thread after one parallel call in the main thread 0.12-0.13, with both OpenMP threads idle a
-quarter of the time.
+GOMP_SPINCOUNT), so every loop of a step then pays a wake-up (figures: docs/node_design.md, "One
+thread builds and steps the simulation").
 
 Pacing: simulated time follows `anchor_sim + factor * (wall - anchor_wall)`. When the solver is ahead
 it sleeps (waking at once for requests and stop); when it falls behind by more than `MAX_LAG_S` of

@@ -17,21 +17,33 @@ Services: `~/reset` (std_srvs/Trigger), `~/pause` (std_srvs/SetBool), `~/record`
 true starts recording into the `record` parameter's path, or `sph_ros_<date>-<time>` when it is
 empty; false closes the bag).
 
-Recording (`record`, `record_rate`, `record_flush_s`; what a bag holds: `sph_ros.io.recorder`): the
-node hands every message it publishes or receives to a `Recorder`, whose own thread serialises,
-compresses and writes; a recording that fails (unwritable path, disk full) is logged, reported in
-/diagnostics (status "<node>: recorder") and stopped, and the simulation goes on.
+Recording (`record`, `record_rate`, `record_flush_s`): the node hands every message it publishes or
+receives to a `sph_ros.io.recording.RunRecording` (what a bag holds: `sph_ros.io.recorder`), whose
+recorder thread serialises, compresses and writes; a recording that fails (unwritable path, disk
+full) is logged, reported in /diagnostics (status "<node>: recorder") and stopped, and the
+simulation goes on.
 
 Threading: the solver runs in `SolverRunner`'s own thread (see `sph_ros.nodes.runner` for why);
 every ROS callback here runs in a single-threaded executor and only posts requests to the runner, so
 none of them waits for a step. The solver thread itself takes a snapshot every 1 / `publish_rate`
 wall seconds, between two steps, and packs, publishes and records it there, as it records each
-applied input, so clouds and inputs reach the bag in the order the solver produced them (one lock,
-`_output_lock`, keeps that apart from the executor's recording and container marker). Why not in the
-executor: numba's OpenMP threads take every core, and a parallel loop waits for its slowest thread,
-so Python running beside a step delays the whole step. Measured (tank, 2 cores, `bench node`, real-time
-factor at 30 Hz): 0.115-0.118 with the clouds published in the executor, 0.122-0.125 from the
-solver thread, 0.138 at 1 Hz; without a subscriber, 30 Hz and 1 Hz read the same.
+applied input, so clouds and inputs reach the bag in the order the solver produced them. Why not in
+the executor: numba's OpenMP threads take every core, and a parallel loop waits for its slowest
+thread, so Python running beside a step delays the whole step (figures: docs/node_design.md,
+"Publishing from the solver thread").
+
+The rule of the locks, which every callback follows (the executor's, and `_on_snapshot`,
+`_on_applied`, `_on_solver_error` in the solver thread):
+- `_output_lock` guards the output side: the IMU orientation (`_orientation`), the orientation of
+  the published marker, and the order of publishing and recording. A callback that publishes a
+  message, hands one to the recording, or reads or sets the orientation holds it across all of
+  these, so the bag holds messages in the order they were published and each cloud is rotated by
+  the orientation recorded before it. Nothing under it waits for a step or for the disk.
+- `_values` (the parameters) is replaced whole by the on-set callback and never changed in place,
+  so it needs no lock: a thread that reads it gets a complete, validated set.
+- `runner` (SolverRunner) and `recording` (RunRecording, which also starts and stops bags) carry
+  locks of their own and are called from any thread without `_output_lock`; `_rejected` is touched
+  by executor callbacks only, `_solver_error` is written once by the solver thread.
 
 Stamps: with `publish_clock` false every output is stamped with the node clock at publish time; with
 true, with the simulated time (the ROS simulator convention for `use_sim_time` graphs), and `/clock`
@@ -46,14 +58,12 @@ import numpy as np
 import rclpy
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Quaternion, Vector3, Vector3Stamped
+from geometry_msgs.msg import Point, Quaternion, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, PointCloud2, TimeReference
@@ -62,17 +72,15 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
 from ..io import messages as layout
-from ..io.msgdefs import type_name_of
 from ..io.pointcloud import pack_particles
-from ..io.recorder import (APPLIED_GRAVITY_TOPIC, APPLIED_RESET_TOPIC, RecordError, Recorder,
-                           describe_run)
+from ..io.recording import RecordedTopics, RecordingSettings, RunRecording
 from .inputs import InputRejected, parse_gravity, parse_imu
 from .parameters import NODE_PARAMETERS, check_value, cross_check, descriptor, scene_override_specs
+from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 from .runner import SolverRunner
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
-RECORDER_STOP_TIMEOUT_S = 10.0
 OUTPUT_DEPTH = 2
 WARN_THROTTLE_S = 2.0
 
@@ -119,9 +127,7 @@ class SimNode(Node):
         # solver's own thread before the node serves ROS, so that a live node answers signals and
         # callbacks promptly, and so that the main thread never starts an OpenMP pool of its own
         # (see `sph_ros.nodes.runner`).
-        self._output_lock = threading.RLock()  # outputs and recorder, solver thread vs executor
-        self._applied_history = []             # Applied since the last reset
-        self._recorder = None
+        self._output_lock = threading.RLock()  # see the rule of the locks, module docstring
         try:
             self.runner = SolverRunner.building(
                 lambda: Simulation.from_scene(v["scene"], overrides or None), v["real_time_factor"],
@@ -139,8 +145,6 @@ class SimNode(Node):
         self._marker_orientation = None        # orientation of the last published world marker
         self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0}
         self._solver_error = None
-        self._record_error = None
-        self._last_marker = None
 
         reliability = (ReliabilityPolicy.RELIABLE if v["reliability"] == "reliable"
                        else ReliabilityPolicy.BEST_EFFORT)
@@ -160,9 +164,14 @@ class SimNode(Node):
         self._clock_pub = (self.create_publisher(Clock, layout.CLOCK_TOPIC, status_qos)
                            if v["publish_clock"] else None)
 
-        self._qos = {self._particles_pub: output_qos, self._sim_time_pub: output_qos,
-                     self._container_pub: latched_qos, self._diagnostics_pub: status_qos}
-        self._status_qos = status_qos
+        topics = RecordedTopics.resolved(self.resolve_topic_name)
+        self.recording = RunRecording(
+            topics, self.sim.scene, self.get_fully_qualified_name(),
+            offered_qos=lambda topic: self._publishers_qos(topic, own=True),
+            default_qos={topics.particles: output_qos, topics.sim_time: output_qos,
+                         topics.container: latched_qos, topics.diagnostics: status_qos,
+                         topics.clock: status_qos},
+            publishers_qos=self._publishers_qos, log=self._log)
         self._gravity_sub = self.create_subscription(
             Vector3Stamped, layout.GRAVITY_TOPIC, self._on_gravity,
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
@@ -233,16 +242,15 @@ class SimNode(Node):
             with self._output_lock:
                 self._marker_orientation = None
                 self._publish_container()
-        if self._recorder is not None:
-            if names & {"record_rate", "publish_rate"}:
-                self._recorder.set_record_rate(self._record_rate())
-            if "record_flush_s" in names:
-                self._recorder.set_flush_s(self._values["record_flush_s"])
+        if names & {"record_rate", "publish_rate"}:
+            self.recording.set_record_rate(self._record_rate())
+        if "record_flush_s" in names:
+            self.recording.set_flush_s(self._values["record_flush_s"])
         if "record" in names:
             if self._values["record"]:
                 self._start_recording(self._values["record"])
             else:
-                self._stop_recording()
+                self.recording.stop()
 
     # ---- lifecycle ----------------------------------------------------------------------------
     def start(self):
@@ -253,7 +261,7 @@ class SimNode(Node):
         stopped = self.runner.stop(timeout)
         if not stopped:
             self.get_logger().error(f"solver thread did not stop within {timeout} s")
-        self._stop_recording()
+        self.recording.stop()
         self.destroy_node()
         return stopped
 
@@ -274,22 +282,24 @@ class SimNode(Node):
                                   throttle_duration_sec=WARN_THROTTLE_S)
 
     def _on_gravity(self, msg):
-        self._record_input(self._gravity_sub.topic_name, msg)
+        with self._output_lock:
+            self.recording.input(self._gravity_sub.topic_name, msg)
+            orientation = self._orientation
         v = self._values
         try:
             gravity = parse_gravity(msg, v["frame_id"], v["world_frame"], v["max_acceleration"])
         except InputRejected as error:
             self._reject(layout.GRAVITY_TOPIC, error)
             return
-        self.runner.set_gravity(gravity.in_container(self._orientation))
+        self.runner.set_gravity(gravity.in_container(orientation))
 
     def _on_imu(self, msg):
         v = self._values
-        # recorded and taken as the world orientation at once, so that a cloud the solver thread
-        # publishes meanwhile is rotated by the orientation the bag holds before it (else
-        # --resimulate, which tracks the bag's imu messages, once read 6 cm off in one frame)
+        # recorded and taken as the world orientation in one hold of the lock, so that a cloud the
+        # solver thread publishes meanwhile is rotated by the orientation the bag holds before it,
+        # which `replay --resimulate` relies on (docs/node_design.md, "The IMU message")
         with self._output_lock:
-            self._record_input(self._imu_sub.topic_name, msg)
+            self.recording.input(self._imu_sub.topic_name, msg)
             try:
                 force, orientation = parse_imu(msg, v["frame_id"], v["max_acceleration"])
             except InputRejected as error:
@@ -325,7 +335,7 @@ class SimNode(Node):
     def _on_applied(self, applied):  # solver thread: an input or reset took effect
         try:
             with self._output_lock:
-                self._note_applied(applied)
+                self.recording.applied(applied, self._values["frame_id"])
         except Exception as error:  # as in _on_snapshot: the solver goes on
             if self.context.ok():
                 self.get_logger().error(f"could not record the applied {applied.kind}: "
@@ -356,12 +366,8 @@ class SimNode(Node):
         cloud = pack_particles(snapshot.position, snapshot.velocity, snapshot.density,
                                snapshot.pressure, header, rotation)
         self._particles_pub.publish(cloud)
-        recorder = self._recorder
-        if recorder is not None:
-            recorder.message(self._clock_topic(),
-                             Clock(clock=layout.ns_to_time_msg(snapshot.time_ns)))
-            recorder.frame(snapshot.time_ns, [(self._sim_time_pub.topic_name, sim_time),
-                                              (self._particles_pub.topic_name, cloud)])
+        self.recording.frame(snapshot.time_ns, layout.ns_to_time_msg(snapshot.time_ns), sim_time,
+                             cloud)
         if rotation is not None and (self._marker_orientation is None
                                      or not np.array_equal(self._marker_orientation, rotation)):
             self._publish_container(stamp)
@@ -380,9 +386,7 @@ class SimNode(Node):
         marker.color = ColorRGBA(r=0.6, g=0.8, b=1.0, a=0.25)
         marker.points = self._marker_points
         self._container_pub.publish(marker)
-        self._last_marker = marker
-        if self._recorder is not None:
-            self._recorder.message(self._container_pub.topic_name, marker)
+        self.recording.container(marker)
         self._marker_orientation = None if rotation is None else rotation.copy()
 
     def _publish_diagnostics(self):
@@ -425,190 +429,76 @@ class SimNode(Node):
         status = DiagnosticStatus(level=level, name=f"{self.get_name()}: simulation",
                                   message=summary, hardware_id=f"sph_ros/{self.sim.scene.name}",
                                   values=[KeyValue(key=k, value=val) for k, val in values.items()])
-        array = DiagnosticArray(header=Header(stamp=self._stamp()),
-                                status=[status, self._recorder_status()])
-        self._diagnostics_pub.publish(array)
-        if self._recorder is not None:
-            self._recorder.message(self._diagnostics_pub.topic_name, array)
+        recorder_status = self.recording.status(f"{self.get_name()}: recorder",
+                                                f"sph_ros/{self.sim.scene.name}", self._record_rate())
+        with self._output_lock:
+            array = DiagnosticArray(header=Header(stamp=self._stamp()),
+                                    status=[status, recorder_status])
+            self._diagnostics_pub.publish(array)
+            self.recording.diagnostics(array)
 
     # ---- recording ------------------------------------------------------------------------------
     def _record_rate(self):
-        return self._values["record_rate"] or self._values["publish_rate"]
+        v = self._values
+        return v["record_rate"] or v["publish_rate"]
 
-    def _clock_topic(self):
-        return self.resolve_topic_name(layout.CLOCK_TOPIC)
-
-    def _offered_qos(self, publisher):
-        """The QoS our publisher offers, as the graph reports it (what rosbag2 records)."""
-        infos = [i.qos_profile for i in self.get_publishers_info_by_topic(publisher.topic_name)
-                 if i.node_name == self.get_name() and i.node_namespace == self.get_namespace()]
-        return infos[:1] or [self._qos[publisher]]
-
-    def _applied_message(self, applied):
-        x, y, z = (float(c) for c in applied.gravity)
-        return Vector3Stamped(header=Header(stamp=layout.ns_to_time_msg(applied.time_ns),
-                                            frame_id=self._values["frame_id"]),
-                              vector=Vector3(x=x, y=y, z=z))
-
-    def _applied_topic(self, applied):
-        return self.resolve_topic_name(APPLIED_RESET_TOPIC if applied.kind == "reset"
-                                       else APPLIED_GRAVITY_TOPIC)
-
-    def _note_applied(self, applied):
-        """Keep the inputs since the last reset (a recording started later replays them first)
-        and record the change."""
-        if applied.kind == "reset":
-            self._applied_history = [applied]
-        else:
-            self._applied_history.append(applied)
-        if self._recorder is not None:
-            self._recorder.message(self._applied_topic(applied), self._applied_message(applied))
-
-    def _record_input(self, topic, msg):
-        recorder = self._recorder
-        if recorder is None or not recorder.active:
-            return
-        if not recorder.declared(topic):
-            recorder.topic(topic, type_name_of(msg),
-                           [i.qos_profile for i in self.get_publishers_info_by_topic(topic)])
-        recorder.message(topic, msg)
+    def _publishers_qos(self, topic, own=False):
+        """The QoS profiles of the publishers of `topic` as the graph reports them (what rosbag2
+        records); `own`: only this node's."""
+        return [i.qos_profile for i in self.get_publishers_info_by_topic(topic)
+                if not own or (i.node_name == self.get_name()
+                               and i.node_namespace == self.get_namespace())]
 
     def _start_recording(self, path):
-        """Start a recording into `path` (a new directory); (success, message)."""
-        self._stop_recording()
         v = self._values
-        recorder = Recorder(path, flush_s=v["record_flush_s"], record_rate=self._record_rate(),
-                            on_error=self._on_record_error,
-                            frame_topics=(self._particles_pub.topic_name,),
-                            custom_data={"sph_ros.scene": self.sim.scene.name})
-        try:
-            bag_dir = recorder.start()
-        except RecordError as error:
-            self._record_error = f"cannot record: {error}"
-            self.get_logger().error(f"{self._record_error}; the simulation goes on without "
-                                    "recording")
-            return False, self._record_error
-        outputs = ((self._particles_pub, "sensor_msgs/msg/PointCloud2"),
-                   (self._sim_time_pub, "sensor_msgs/msg/TimeReference"),
-                   (self._container_pub, "visualization_msgs/msg/Marker"),
-                   (self._diagnostics_pub, "diagnostic_msgs/msg/DiagnosticArray"))
-        for publisher, type_name in outputs:
-            recorder.topic(publisher.topic_name, type_name, self._offered_qos(publisher))
-        clock_qos = ([i.qos_profile for i in self.get_publishers_info_by_topic(self._clock_topic())
-                      if i.node_name == self.get_name()] if self._clock_pub is not None else [])
-        recorder.topic(self._clock_topic(), "rosgraph_msgs/msg/Clock",
-                       clock_qos[:1] or [self._status_qos])
-        applied_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        applied_topics = [self.resolve_topic_name(t) for t in (APPLIED_GRAVITY_TOPIC,
-                                                               APPLIED_RESET_TOPIC)]
-        for topic in applied_topics:
-            recorder.topic(topic, "geometry_msgs/msg/Vector3Stamped", [applied_qos])
-        describe_run(recorder, self.sim.scene, v, self.get_fully_qualified_name(), applied_topics)
-        with self._output_lock:  # no input applied and no cloud published between these
-            for applied in self._applied_history:
-                recorder.message(self._applied_topic(applied), self._applied_message(applied))
-            if self._last_marker is not None:
-                recorder.message(self._container_pub.topic_name, self._last_marker)
-            self._recorder = recorder
-        self._record_error = None
-        self.get_logger().info(f"recording to {bag_dir}")
-        return True, f"recording to {bag_dir}"
+        return self.recording.start(RecordingSettings(
+            path=path, flush_s=v["record_flush_s"], record_rate=self._record_rate(),
+            frame_id=v["frame_id"], parameters=v))
 
-    def _stop_recording(self):
-        """Close the current recording, if any; (success, message)."""
-        with self._output_lock:
-            recorder, self._recorder = self._recorder, None
-        if recorder is None:
-            return True, "not recording"
-        finished = recorder.stop(RECORDER_STOP_TIMEOUT_S)
-        status = recorder.status()
-        if status["error"]:
-            return False, status["error"]
-        if not finished:
-            message = f"bag {status['path']} did not close within {RECORDER_STOP_TIMEOUT_S:g} s"
+    def _log(self, level, message):
+        """Log at `level` ("info" or "error"), also while shutting down (rclpy's logger then cannot
+        reach /rosout)."""
+        if not self.context.ok():
+            print(f"[{level.upper()}] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
+        elif level == "error":  # a call site per severity: rclpy refuses one whose severity changes
             self.get_logger().error(message)
-            return False, message
-        message = (f"bag {status['path']} closed: {status['messages']} messages, "
-                   f"{status['bytes'] / 1e6:.1f} MB of message data")
-        self._log_info(message)
-        return True, message
-
-    def _log_info(self, message):
-        """Log, also while shutting down (rclpy's logger then cannot reach /rosout)."""
-        if self.context.ok():
-            self.get_logger().info(message)
         else:
-            print(f"[INFO] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
-
-    def _on_record_error(self, message):  # recorder thread
-        self._record_error = message
-        self.get_logger().error(f"{message}; the simulation goes on without recording")
+            self.get_logger().info(message)
 
     def _on_record(self, request, response):
         if request.data:
-            if self._recorder is not None and self._recorder.active:
+            if self.recording.active:
                 response.success = True
-                response.message = f"already recording to {self._recorder.path}"
+                response.message = f"already recording to {self.recording.path}"
                 return response
             path = self._values["record"] or time.strftime("sph_ros_%Y%m%d-%H%M%S")
             response.success, response.message = self._start_recording(path)
         else:
-            response.success, response.message = self._stop_recording()
+            response.success, response.message = self.recording.stop()
         return response
-
-    def _recorder_status(self):
-        recorder = self._recorder
-        status = recorder.status() if recorder is not None else None
-        error = (status or {}).get("error") or self._record_error
-        if error:
-            level, summary = DiagnosticStatus.ERROR, error
-        elif status is not None:
-            level, summary = DiagnosticStatus.OK, f"recording to {status['path']}"
-        else:
-            level, summary = DiagnosticStatus.OK, "not recording"
-        status = status or {}
-        values = {
-            "recording": str(bool(status.get("active"))).lower(),
-            "path": str(status.get("path", "")),
-            "messages": str(status.get("messages", 0)),
-            "message_bytes": str(status.get("bytes", 0)),
-            "messages_on_disk": str(status.get("on_disk_messages", 0)),
-            "flushes": str(status.get("flushes", 0)),
-            "dropped_frames": str(status.get("dropped", 0)),
-            "writer_cpu_s": repr(float(status.get("writer_cpu_s", 0.0))),
-            "record_rate_hz": repr(float(self._record_rate())),
-            "error": error or "",
-        }
-        return DiagnosticStatus(level=level, name=f"{self.get_name()}: recorder", message=summary,
-                                hardware_id=f"sph_ros/{self.sim.scene.name}",
-                                values=[KeyValue(key=k, value=val) for k, val in values.items()])
 
 
 def main(args=None):
     """`sim_node [--ros-args ...]`: run until SIGINT/SIGTERM (exit 0); a bad parameter or scene
     exits 2 with the reason."""
-    rclpy.init(args=args)
     node = None
     code = 0
-    try:
-        node = SimNode()
-        node.start()
-        rclpy.spin(node)
-    except StartupError as error:
-        print(f"{NODE_NAME}: cannot start: {error}", file=sys.stderr, flush=True)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        # a SIGINT/SIGTERM that shuts the context down while the executor builds its wait set
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            if node.solver_error is not None:
-                code = 1
-            node.close()
-        rclpy.try_shutdown()
+    with ros_initialised(args):
+        try:
+            node = SimNode()
+            node.start()
+            rclpy.spin(node)
+        except StartupError as error:
+            print(f"{NODE_NAME}: cannot start: {error}", file=sys.stderr, flush=True)
+            code = 2
+        except SHUTDOWN_ERRORS as error:
+            if not is_shutdown_signal(error):
+                raise
+        finally:
+            if node is not None:
+                if node.solver_error is not None:
+                    code = 1
+                node.close()
     return code
 
 

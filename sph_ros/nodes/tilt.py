@@ -22,8 +22,6 @@ import time
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
@@ -33,6 +31,7 @@ from std_msgs.msg import Header
 
 from ..io.messages import GRAVITY_TOPIC, IMU_TOPIC
 from .inputs import quaternion_from_rpy, quaternion_to_matrix
+from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 
 KEYS = {"\x1b[D": ("roll", -1), "\x1b[C": ("roll", +1), "\x1b[A": ("pitch", +1),
         "\x1b[B": ("pitch", -1)}
@@ -196,24 +195,20 @@ def main(argv=None):
     argv = sys.argv if argv is None else argv
     ros_args = rclpy.utilities.remove_ros_args(argv)
     args = parse_args(ros_args[1:])
-    rclpy.init(args=argv)
-    keyboard = Keyboard(enabled=not args.no_keys)
-    node = None
-    try:
-        node = TiltNode(args, keyboard)
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        # a SIGINT/SIGTERM that shuts the context down while a timer callback publishes
-        if rclpy.ok():
-            raise
-    finally:
-        keyboard.restore()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with ros_initialised(argv):
+        keyboard = Keyboard(enabled=not args.no_keys)
+        node = None
+        try:
+            node = TiltNode(args, keyboard)
+            while rclpy.ok() and not node.done:
+                rclpy.spin_once(node, timeout_sec=0.1)
+        except SHUTDOWN_ERRORS as error:
+            if not is_shutdown_signal(error):
+                raise
+        finally:
+            keyboard.restore()
+            if node is not None:
+                node.destroy_node()
     return 0
 
 
