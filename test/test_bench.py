@@ -1,5 +1,6 @@
-"""bench accuracy --json and the speed-against-error report: its Pareto front, CSV, Markdown table
-and plots (from a synthetic set of runs, and one real tiny run through the command line)."""
+"""The bench commands: accuracy and speed as JSON, the speed-against-error report (its Pareto front,
+CSV, Markdown table and plots, from a synthetic set of runs and one real tiny run through the
+command line), and the message build time."""
 import csv
 import json
 import os
@@ -13,6 +14,7 @@ from sph_ros.bench.report import (COLUMNS, markdown_table, pareto_front, plan, r
 
 
 def test_pareto_front():
+    """pareto_front keeps the points no other point beats in both cost and error."""
     points = [(1.0, 0.5), (2.0, 0.2), (3.0, 0.3), (4.0, 0.1), (0.5, 0.9), (2.0, 0.25)]
     assert sorted(pareto_front(points)) == [0, 1, 3, 4]
 
@@ -27,9 +29,9 @@ def _fake(case, solver, particles, cost, error, metrics):
 
 
 def test_a_run_that_blows_up_is_listed_and_the_report_goes_on(tmp_path):
-    """The seed's model with C = 500 and no viscosity blows up in its first step on the 10-layer
-    tank: the report logs it, leaves it out of the table, lists it with the reason, and runs the
-    next run."""
+    """A run that blows up is logged, listed with its reason apart from the table, and the next
+    run goes on."""
+    # the seed's model with C = 500 and no viscosity blows up in its first step on the 10-layer tank
     unstable, lines = [], []
     runs = [("hydrostatic", "muller2003", 10, {"viscosity": 0.0, "gas_constant": 500.0}),
             ("dam_break", "dfsph", 10, {})]
@@ -44,6 +46,8 @@ def test_a_run_that_blows_up_is_listed_and_the_report_goes_on(tmp_path):
 
 
 def test_report_files(tmp_path):
+    """write_report writes the CSV, the Markdown table with its machine line and one plot per
+    case."""
     dam = {"front_error": 0.1, "front_error_shifted": 0.05, "front_shift": -0.1, "height_error": 0.03,
            "front_Z_at_T3": 4.9}
     results = [_fake("dam_break", "wcsph", 1000, 10.0, 0.05, dam),
@@ -63,6 +67,8 @@ def test_report_files(tmp_path):
 
 
 def test_quick_plan_is_small_and_covers_every_case_and_solver():
+    """The quick plan is small and covers every case and solver; the full plan holds the
+    variants."""
     runs = plan(quick=True)
     assert {(case, solver) for case, solver, _, _ in runs} == {
         (c, s) for c in ("hydrostatic", "dam_break", "sloshing") for s in ("muller2003", "wcsph", "dfsph")}
@@ -77,6 +83,7 @@ def test_quick_plan_is_small_and_covers_every_case_and_solver():
 
 
 def test_accuracy_json(capsys):
+    """`bench accuracy --json` prints each run's case, solver, particles, error and times."""
     assert cli.main(["accuracy", "--json", "--case", "dam_break", "--solver", "dfsph",
                      "--resolution", "8"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -88,12 +95,12 @@ def test_accuracy_json(capsys):
 
 
 def test_speed_json_and_profile(capsys):
-    """`bench speed --json --profile` on one scene: the issue-2 keys plus scene, rtf, density error,
-    dfsph's iterations, and a per-pass breakdown whose passes sum to no more than the step."""
+    """`bench speed --json --profile` prints the figures of each case, its machine and a per-pass
+    breakdown that sums to no more than the step."""
     assert cli.main(["speed", "--json", "--profile", "--scene", "dam_break", "--seconds", "0.3"]) == 0
     output = json.loads(capsys.readouterr().out)
     (case,) = output["cases"]
-    host = output["machine"]  # what the figures were measured on
+    host = output["machine"]  # the machine the figures come from
     assert host["cores"] == os.cpu_count() and host["numba_threads"] >= 1 and host["llvm_cpu"]
     assert host["vector"] in ("avx512f", "avx2", "avx", "sse4.2", "")
     assert {"case", "particles", "solver", "particle_steps_per_s", "compile_s", "scene", "rtf",
@@ -114,10 +121,10 @@ def test_speed_json_and_profile(capsys):
 
 
 def test_speed_reports_a_case_that_blows_up_and_runs_the_others(capsys, monkeypatch):
-    """A case whose run becomes unstable is reported with its error; the next case still runs (the
-    refined dfsph tank had blown up and taken every later case with it). The tank with 15 cm of
-    water at 10 ms steps under the force condition at its largest (force_factor 1) and a 0.5%
-    tolerance blows up within a few steps (test_solvers.py, test_a_blown_up_run_stops_with_the_reason)."""
+    """A speed case that becomes unstable is reported with its error, and the next case still
+    runs."""
+    # the 15 cm tank at 10 ms steps under the force condition at its largest and a 0.5% tolerance
+    # blows up within a few steps (test_simulation.py, test_a_blown_up_run_stops_with_the_reason)
     monkeypatch.setattr(cli, "SPEED_CASES", [
         ("boom", "tank", {"time_step_max": 0.01, "force_factor": 1.0,
                           "dfsph.density_tolerance": 0.005, "fluid": DEEP_TANK_FLUID}),
@@ -126,3 +133,13 @@ def test_speed_reports_a_case_that_blows_up_and_runs_the_others(capsys, monkeypa
     boom, calm = json.loads(capsys.readouterr().out)["cases"]
     assert boom["case"] == "boom" and "became unstable" in boom["error"] and "rtf" not in boom
     assert calm["case"] == "calm" and calm["rtf"] > 0
+
+
+def test_message_prints_the_build_time_of_each_count(capsys):
+    """`bench message --count N` prints one positive build time per count, in both frames."""
+    assert cli.main(["message", "--count", "1000", "--count", "2000"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(",")[1].split()[0] for line in lines] == ["1000", "2000"]
+    for line in lines:
+        plain, rotated = (float(part.split(" ms")[0]) for part in line.split(": ")[1:])
+        assert plain > 0.0 and rotated > 0.0

@@ -1,4 +1,4 @@
-"""Validation cases: a scene, a schedule of gravity, what is measured while it runs, and the errors
+"""Validation cases: a scene, a schedule of gravity, what is observed while it runs, and the errors
 against analytic or published values (../shared/reference, copied into config/reference).
 
     result = run_case("dam_break", "wcsph", resolution=16)
@@ -160,7 +160,7 @@ def run_hydrostatic(solver, resolution=20, overrides=None, duration=0.8, ramp=0.
     """Water `HYDROSTATIC_DEPTH` deep at rest, `resolution` particles per depth; gravity ramped in
     over `ramp` s (Adami et al. 2012) while velocities relax with time constant `damping` s (the
     usual settling of an initial condition), then held free for the rest of `duration`: the
-    spurious motion at the end is the scheme's own. Measured over the last quarter of the run:
+    spurious motion at the end is the scheme's own. Read over the last quarter of the run:
     the interior pressure profile's fit p = a + b z against rho_0 g (H - z) (bottom error |a/(rho_0 g H)
     - 1|, slope error), the L2 error of all particles' pressure against rho_0 g (H - z) over rho_0 g H,
     the settled depth, and the spurious speed max |v| / sqrt(g H) at the end."""

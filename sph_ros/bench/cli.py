@@ -7,6 +7,7 @@ from ..simulation import SimulationUnstable
 from . import machine
 from .speed import SPEED_CASES, TERM_CASES, measure_speed
 
+DEFAULT_MESSAGE_COUNTS = (10_000, 100_000)
 # the small resolutions of `bench accuracy` (those the validation tests run too)
 ACCURACY_RESOLUTIONS = {"hydrostatic": 10, "dam_break": 16, "sloshing": 10}
 
@@ -89,6 +90,21 @@ def node(arguments):
               f"{result['real_time_factor_achieved']:.3f}, {result['steps_per_second']:.1f} steps/s "
               f"(dt {result['dt_s'] * 1e3:.2f} ms), {result['clouds_per_second']:.1f} clouds/s received, "
               f"density error avg {result['density_error_avg']:.4f}")
+    return 0
+
+
+def record(arguments):
+    from .record import measure_recording
+
+    return measure_recording(arguments)
+
+
+def message(arguments):
+    from .message import measure_messages
+
+    for count, plain, rotated in measure_messages(arguments.count or DEFAULT_MESSAGE_COUNTS):
+        print(f"PointCloud2 build, {count} particles: {plain * 1e3:.2f} ms "
+              f"(rotated into world frame: {rotated * 1e3:.2f} ms)")
     return 0
 
 
@@ -224,6 +240,22 @@ def main(argv=None):
     node_parser.add_argument("--publish-rate", type=float, default=30.0, help="Hz (default 30)")
     node_parser.add_argument("--json", action="store_true", help="print one JSON object")
     node_parser.set_defaults(run=node)
+    record_parser = commands.add_parser(
+        "record", help="sim_node's real-time factor with and without recording, the recorder "
+                       "thread's CPU, bag size per simulated second and replay throughput")
+    record_parser.add_argument("--scene", default="tank", help="preset name or YAML path (default tank)")
+    record_parser.add_argument("--window", type=float, default=20.0,
+                               help="wall seconds per phase (default 20)")
+    record_parser.add_argument("--cycles", type=int, default=3,
+                               help="recording on/off cycles (default 3)")
+    record_parser.add_argument("--folder", default=None, help="where the bags go (default: a temp dir)")
+    record_parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE",
+                               help="extra sim_node parameter (repeatable)")
+    record_parser.set_defaults(run=record)
+    message_parser = commands.add_parser("message", help="build time of one particles PointCloud2")
+    message_parser.add_argument("--count", type=int, action="append",
+                                help="particles (repeatable; default 10000 and 100000)")
+    message_parser.set_defaults(run=message)
     arguments = parser.parse_args(argv)
     return arguments.run(arguments)
 

@@ -1,6 +1,6 @@
-"""What the figures were measured on. This project's 2-core machines are not always the same CPU
-(one with AVX-512 in earlier sessions; a 2 GHz AMD Zen 1 with AVX2 on 2026-12-13, where the tank read
-0.35-0.38 M particle-steps/s against 0.49-0.53), so every figure is printed with its machine."""
+"""The machine a figure comes from: CPU model and clock, vector extension, cores and Numba threads.
+Machines that look alike differ in speed (see docs/speed_notes.md), so every figure is printed with
+its machine."""
 import os
 import platform
 

@@ -2,8 +2,8 @@
 wrapped in a timer for the run (the solvers look them up as module globals at call time), and its
 wall time is summed into the pass it belongs to. What no kernel accounts for is the Python between
 them ("python"). The message a node would publish is built once per step too ("message build").
-The wrappers cost about a microsecond per call, so the profiled step is a little slower than the
-plain one that `bench speed` reports.
+The wrappers add a little to every call, so the profiled step is a little slower than the plain one
+that `bench speed` reports.
 """
 import time
 from contextlib import contextmanager

@@ -21,8 +21,8 @@ FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), 
 # variants at one resolution (full report, the adaptive solvers, or only those named): time-step
 # factors, kernels, artificial viscosity, the seed's wall rule instead of wall particles, and dfsph's
 # sloshing tank at 30 layers with Wendland C2 over 3 spacings: at the default 2 spacings the
-# frequency error climbs to a plateau of about +5.5% as the tank is refined, a wider support
-# removes it (docs/sloshing_study.md, section 10)
+# frequency error climbs to a plateau as the tank is refined, and a wider support removes it
+# (docs/sloshing_study.md, section 10)
 VARIANTS = [
     ("dam_break", 16, {"cfl_factor": 0.1}), ("dam_break", 16, {"cfl_factor": 0.4}),
     ("dam_break", 16, {"kernel": "wendland_c2"}), ("dam_break", 16, {"kernel": "muller2003"}),

@@ -7,9 +7,9 @@ import numpy as np
 from ..simulation import Simulation
 
 _TANK_FIELD = {"container.sdf_cell_size": 0.005}
-# The tank's `fluid` with the 0.4 x 0.2 x 0.15 m of water that the default tank held until it became
-# 10 cm deep (config/scenes/tank.yaml): the refined tanks and the terms' tank keep it, and dfsph's
-# default 0.1% tolerance (the tank's own is 0.2%), so that their figures stay comparable.
+# A 15 cm deep fill of the tank (0.4 x 0.2 x 0.15 m of water) with dfsph's default 0.1% tolerance:
+# the refined tanks and the terms' tank use it, so that their figures compare with each other (and
+# with those in docs/speed_notes.md).
 DEEP_TANK_FLUID = [{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.2, 0.1, 0.15]}}]
 _DEEP_WATER = {"fluid": DEEP_TANK_FLUID, "dfsph.density_tolerance": 0.001, **_TANK_FIELD}
 
@@ -20,9 +20,8 @@ _DEEP_WATER = {"fluid": DEEP_TANK_FLUID, "dfsph.density_tolerance": 0.001, **_TA
 # itself)
 def _refined_tank(cells_along_x, solver="muller2003"):
     """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003) or
-    its largest step (dfsph) scaled with the spacing (the CFL limit ~ h). Measured: dfsph on the 50k
-    tank (24 layers) at the 12k tank's 5 ms blew up in its eighth step (speeds 1.3 m/s by then); at
-    3.1 ms it settles."""
+    its largest step (dfsph) scaled with the spacing (the CFL limit ~ h), since a refined tank
+    at the coarse tank's largest step blows up (docs/node_design.md, "Refined tanks")."""
     spacing = 0.4 / cells_along_x
     overrides = {"solver": solver, "particle_spacing": spacing, **_DEEP_WATER}
     if solver == "muller2003":  # the tank's seed-model settings (config/scenes/tank.yaml)
@@ -144,7 +143,7 @@ def peer_splash(seconds=1.0, peers=None, venv=None):
     if setup.returncode != 0:
         raise RuntimeError(f"{peers / 'setup_splash.sh'} failed: {setup.stderr.strip()[-500:]}")
     python = Path(setup.stdout.strip().splitlines()[-1]) / "bin" / "python"
-    # the peer's OpenMP waits as it would on its own (before this, it inherited our passive waiting)
+    # the peer's OpenMP waits as it would on its own, not as `sph_ros` set ours
     environment = {k: v for k, v in os.environ.items() if k not in OPENMP_DEFAULTS}
     result = None
     for _ in range(2):
