@@ -3,6 +3,13 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+DEV_STAMP := $(VENV)/.installed-dev
+# The lock tool; `make lock` puts it in the venv, outside both locks.
+UV_VERSION := 0.13.15
+UV := $(BIN)/uv
+# One lock for every platform and for Python 3.11 and later (3.12 included), preferring the pins
+# already in the output file unless UPGRADE="--upgrade" (or "--upgrade-package NAME") is given.
+LOCK := $(UV) pip compile --quiet --universal --python-version 3.11 --custom-compile-command "make lock" $(UPGRADE)
 
 # DDS traffic stays on this machine's loopback; every ROS process gets its own domain.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
@@ -13,10 +20,11 @@ export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 
 SCENE ?= tank
 
-.PHONY: venv run test bench clean
+.PHONY: venv run test bench lock clean
 
 venv: $(STAMP)
 
+# Run time: requirements.txt, locked from requirements.in.
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade "pip==26.3"
@@ -24,11 +32,25 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# Tests, colcon and the benchmark plots: requirements-dev.txt, locked from requirements-dev.in.
+$(DEV_STAMP): $(STAMP) requirements-dev.txt
+	$(BIN)/python -m pip install --quiet -r requirements.txt -r requirements-dev.txt
+	touch $(DEV_STAMP)
+
+$(UV):
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet "uv==$(UV_VERSION)"
+
+# Regenerates both locks from their .in files (run-time first: the dev lock is constrained to it).
+lock: $(UV)
+	$(LOCK) requirements.in -o requirements.txt
+	$(LOCK) requirements-dev.in -o requirements-dev.txt
+
 # The live node; extra ROS arguments in ROS_ARGS, e.g. ROS_ARGS="-p output_frame:=world".
 run: $(STAMP)
 	$(BIN)/sim_node --ros-args -p scene:=$(SCENE) $(ROS_ARGS)
 
-test: $(STAMP)
+test: $(DEV_STAMP)
 	ROS_DOMAIN_ID=43 $(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 bench: $(STAMP)

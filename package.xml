@@ -7,7 +7,10 @@
   <maintainer email="maintainers@sph-ros.org">sph_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS packages the code imports (rosdistro jazzy/distribution.yaml). -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -16,13 +19,17 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+
+  <!-- Python packages, by their keys in rosdistro's rosdep/python.yaml. -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-trimesh-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>  <!-- bench report's plots -->
+  <!-- mcap (MCAP bags) has no rosdep key: it is installed from requirements.in only. -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

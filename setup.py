@@ -33,6 +33,7 @@ setup(
     maintainer_email="maintainers@sph-ros.org",
     description="Live SPH fluid simulation for ROS 2",
     license="Apache-2.0",
+    license_files=["LICENSE"],
     entry_points={
         "console_scripts": [
             "sim_headless = sph_ros.nodes.headless:main",
