@@ -12,7 +12,7 @@ from sph_ros.scene import SCHEMA, Scene, build_scene, describe, list_presets, lo
 from sph_ros.scene.fill import sample_inside, sample_phi
 from sph_ros.scene.schema import COMPUTED, REQUIRED, SOLVERS, TOP_LEVEL, container_keys
 
-PRESETS = ["tank", "dam_break", "glass", "l_tank"]
+PRESETS = ["tank", "dam_break", "glass", "l_tank", "sealed_tank", "bottle"]
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def scenes():
 def _exact_signed(scene, points):
     """Signed distance to the container's walls, positive on the fluid side (exact, brute force)."""
     d = geometry.mesh_signed_distance(scene.container_vertices, scene.container_faces, points)
-    return -d if scene.config["container"].get("fluid_side") == "inside" else d
+    return -d if scene.fluid_side == "inside" else d
 
 
 def test_presets_listed():
@@ -139,6 +139,34 @@ def test_l_tank_notch_is_outside(scenes):
     assert sample_inside(field, [[-0.07, 0.07, 0.03], [0.07, -0.07, 0.03]]).tolist() == [True, True]
     p = scenes["l_tank"].positions
     assert not np.any((p[:, 0] > 0) & (p[:, 1] > 0))
+
+
+@pytest.mark.parametrize("name", ["sealed_tank", "bottle"])
+def test_closed_presets_enclose_their_fluid(name, scenes):
+    """The closed presets have no headroom and no interior node above their top, hold a third to
+    half of their volume as fluid, and are walled all round: wall particles under the floor and above
+    the top."""
+    scene = scenes[name]
+    field = scene.distance_field
+    assert field.closed and scene.config["container"]["headroom"] == 0.0
+    top = scene.container_vertices[:, 2].max()
+    above = field.origin[2] + np.arange(field.dims[2]) * field.cell_size > top + 1e-9
+    assert not field.inside[:, :, above].any()
+    volume = trimesh.Trimesh(scene.container_vertices, scene.container_faces).volume
+    fluid = scene.particle_count * scene.config["particle_mass"] / scene.config["rest_density"]
+    assert 1 / 3 <= fluid / volume <= 1 / 2
+    walls = scene.boundary_positions
+    s = scene.config["particle_spacing"]
+    assert walls[:, 2].min() < -0.25 * s and walls[:, 2].max() > top + 0.25 * s
+
+
+def test_bottle_neck_is_narrower_than_its_body(scenes):
+    """The bottle is not convex: beside the neck, above the shoulder, is wall; the neck and the
+    body are cavity."""
+    field = scenes["bottle"].distance_field
+    points = [[0.0, 0.0, 0.18], [0.0, 0.0, 0.05], [0.03, 0.0, 0.05], [0.03, 0.0, 0.18]]
+    assert sample_inside(field, points).tolist() == [True, True, True, False]
+    assert scenes["sealed_tank"].config["container"]["closed"] is True
 
 
 def test_resolved_config_has_every_key(scenes):

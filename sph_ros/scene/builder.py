@@ -8,6 +8,7 @@
     scene.to_yaml()                        # the resolved scene, every key explicit
 """
 import dataclasses
+import math
 from typing import Optional
 
 import numpy as np
@@ -15,7 +16,7 @@ import yaml
 
 from ..core.geometry import DistanceField, container_distance_field, container_grid
 from . import defaults
-from .containers import MeshProblem, container_mesh, load_mesh
+from .containers import MeshProblem, container_mesh, fluid_side as container_fluid_side, load_mesh
 from .fill import Lattice, Region, estimate_count, fill
 from .loader import resolve
 from .walls import sample_walls
@@ -44,6 +45,12 @@ class Scene:
     positions: np.ndarray
     region_counts: tuple = ()
     boundary_positions: np.ndarray = dataclasses.field(default_factory=lambda: np.empty((0, 3)))
+
+    @property
+    def fluid_side(self):
+        """'inside' where the container mesh encloses the fluid (a mesh with fluid_side inside, a
+        closed box), 'outside' where it is the vessel's material."""
+        return container_fluid_side(self.config["container"])
 
     @property
     def particle_count(self):
@@ -101,9 +108,10 @@ def build_scene(source, overrides=None):
         container["headroom"] = defaults.headroom(float(upper[2] - lower[2]))
     cell = container["sdf_cell_size"]
     spacing = config["particle_spacing"]
-    fluid_side = container.get("fluid_side", "outside")
+    fluid_side = container_fluid_side(container)
+    margin = _margin_cells(config, fluid_side)
 
-    origin, dims = container_grid(lower, upper, cell, MARGIN_CELLS, container["headroom"])
+    origin, dims = container_grid(lower, upper, cell, margin, container["headroom"])
 
     regions = _fluid_regions(config, ctx)
     grid_upper = origin + (np.asarray(dims) - 1) * cell
@@ -126,7 +134,7 @@ def build_scene(source, overrides=None):
     # spacing/2 test and its sqrt(3)-cell margin
     band = max(3.0 * cell, config["effective_radius"] + cell, 0.5 * spacing + 2.0 * cell)
     field = container_distance_field(vertices, faces, cell, fluid_side, container["headroom"],
-                                     MARGIN_CELLS, band)
+                                     margin, band)
     if not field.inside.any():
         ctx.fail(("container",), "has no interior: no node of its distance field lies in a cavity "
                                  "that is closed at the sides and bottom (are the walls thinner than "
@@ -159,6 +167,16 @@ def build_scene(source, overrides=None):
         region_counts=tuple(kept),
         boundary_positions=boundary,
     )
+
+
+def _margin_cells(config, fluid_side):
+    """Grid margin (cells) around the container mesh. A mesh that encloses the fluid has its wall
+    material outside it, where the wall particles must reach the kernel support h beyond the
+    surface: the grid covers that too (off the grid, nothing is a wall particle)."""
+    if fluid_side != "inside":
+        return MARGIN_CELLS
+    cell = config["container"]["sdf_cell_size"]
+    return MARGIN_CELLS + int(math.ceil(config["effective_radius"] / cell - 1e-9))
 
 
 def _fluid_speed_defaults(config, positions):

@@ -1,6 +1,7 @@
 """Container meshes (the vessel's SOLID material, closed and watertight, container frame, z up, m).
 
 - `box_tank`: an open-top box tank, written out face by face (28 triangles, exact coordinates).
+- `closed_box`: the cavity of a box closed by a lid (12 triangles; it encloses the fluid).
 - `drinking_glass`: an open-top cylindrical cup, a revolved (r, z) profile.
 - `load_mesh`: a mesh file (STL/OBJ/PLY), scaled then translated, checked to be watertight.
 """
@@ -65,6 +66,28 @@ def box_tank(size, wall_thickness):
     return _oriented(vertices, faces)
 
 
+def closed_box(size):
+    """The cavity of a closed box: x in [-lx/2, lx/2], y in [-ly/2, ly/2], z in [0, lz]. The mesh
+    encloses the fluid (fluid_side inside), so the walls, floor and lid are solid all round."""
+    lx, ly, lz = (float(s) for s in size)
+    corners = np.array([(sx * 0.5 * lx, sy * 0.5 * ly, z) for z in (0.0, lz)
+                        for sx, sy in ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0))])
+    quads = [(3, 2, 1, 0), (4, 5, 6, 7)]  # floor facing -z, lid facing +z (out of the cavity)
+    for a in range(4):
+        b = (a + 1) % 4
+        quads.append((a, b, 4 + b, 4 + a))
+    faces = [tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))]
+    return _oriented(corners, faces)
+
+
+def fluid_side(container):
+    """Which side of the container mesh holds the fluid: 'inside' for a mesh that encloses it and
+    for a closed box (its cavity mesh), 'outside' for the vessel's material (open box, glass, mesh)."""
+    if container["shape"] == "box":
+        return "inside" if container.get("closed") else "outside"
+    return container.get("fluid_side", "outside")
+
+
 def drinking_glass(inner_radius, inner_height, wall_thickness, base_thickness, sections=48):
     """Open-top cylindrical cup: cavity r < inner_radius, z in [0, inner_height]; base z in
     [-base_thickness, 0]; wall from inner_radius to inner_radius + wall_thickness; rim at inner_height.
@@ -99,6 +122,8 @@ def container_mesh(container):
     """The container's mesh from its resolved scene mapping (`config['container']`)."""
     shape = container["shape"]
     if shape == "box":
+        if container.get("closed"):
+            return closed_box(container["size"])
         return box_tank(container["size"], container["wall_thickness"])
     if shape == "glass":
         return drinking_glass(container["inner_radius"], container["inner_height"],

@@ -23,10 +23,12 @@ def base_thickness(container):
     return container["wall_thickness"]
 
 
-@formula("0.5 x the container's height (0 for fluid_side inside)")
+@formula("0.5 x the container's height (0 for a closed container: a closed box, or a mesh with "
+         "fluid_side inside)")
 def headroom(height, fluid_side="outside"):
     """Headroom above a container `height` m tall (box: inner height + floor; glass: inner height +
-    base; mesh: the mesh's extent in z); none for a mesh that encloses the fluid."""
+    base; mesh: the mesh's extent in z); none for a container that encloses the fluid (fluid_side
+    inside: a closed box, or a mesh that encloses it), from which nothing can rise."""
     if fluid_side == "inside":
         return 0.0
     return 0.5 * height

@@ -262,7 +262,8 @@ def _container(ctx, raw):
         # otherwise build_scene sets it once it has read the mesh's height
     if shape == "box":
         if out["headroom"] is None:
-            out["headroom"] = defaults.headroom(out["size"][2] + out["wall_thickness"])
+            out["headroom"] = defaults.headroom(out["size"][2] + out["wall_thickness"],
+                                                "inside" if out["closed"] else "outside")
     if shape == "glass":
         if out["base_thickness"] is None:
             out["base_thickness"] = defaults.base_thickness(out)

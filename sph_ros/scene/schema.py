@@ -281,10 +281,14 @@ _ALL = (
         shapes=("box",), required_for=("box",),
         description="Inner size [lx, ly, lz] of the box tank: the cavity spans x in [-lx/2, lx/2], "
                     "y in [-ly/2, ly/2], z in [0, lz] (inner floor at z = 0)."),
+    Key("container.closed", "bool", False, shapes=("box",),
+        description="true: a lid closes the box at z = lz, so nothing can leave it (flips, rolls); "
+                    "its walls are then solid all round (the distance field's fluid side is the "
+                    "cavity alone, as for a mesh with fluid_side inside) and there is no headroom."),
     Key("container.wall_thickness", "float", None, minimum=0.0, exclusive_minimum=True, unit="m",
         shapes=("box", "glass", "mesh"), required_for=("box", "glass"),
-        description="Thickness of the side walls (and of the box's floor). For a mesh it is only a "
-                    "hint for the default sdf_cell_size."),
+        description="Thickness of the side walls (and of the box's floor). For a mesh, and for a "
+                    "closed box, it is only a hint for the default sdf_cell_size."),
     Key("container.inner_radius", "float", minimum=0.0, exclusive_minimum=True, unit="m",
         shapes=("glass",), required_for=("glass",),
         description="Inner radius of the glass (of the circle through the inner polygon's corners)."),
