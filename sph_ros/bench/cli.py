@@ -256,6 +256,9 @@ def main(argv=None):
     message_parser.add_argument("--count", type=int, action="append",
                                 help="particles (repeatable; default 10000 and 100000)")
     message_parser.set_defaults(run=message)
+    from .stability import add_parser as add_stability_parser
+
+    add_stability_parser(commands)
     arguments = parser.parse_args(argv)
     return arguments.run(arguments)
 
