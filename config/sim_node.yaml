@@ -13,6 +13,7 @@
     reliability: reliable        # reliable (RViz default) | best_effort
     max_acceleration: 100.0      # m/s^2, longer gravity/IMU vectors are rejected
     publish_clock: false         # true: /clock + simulated-time stamps (use_sim_time graphs)
+    guard: true                  # roll a blown-up step back and retry; false: halt at the first
     record: ""                   # bag directory (rosbag2 layout, MCAP); "" = not recording
     record_rate: 0.0             # particle frames per simulated second; 0 = publish_rate
     record_flush_s: 1.0          # s, longest wait before recorded data is fsynced

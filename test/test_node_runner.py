@@ -156,22 +156,39 @@ def test_statistics_report_the_state():
     assert not runner.running
 
 
-def test_a_blown_up_run_is_reported_and_the_thread_ends():
-    """A run that blows up hands SimulationUnstable to on_error and to the statistics, and the
-    thread stops stepping."""
+def test_a_blown_up_run_halts_keeps_the_last_snapshot_and_a_reset_resumes_it():
+    """Without the guard, a run that blows up halts: the reason goes to on_halted and to the
+    statistics, the thread stays, stepping stops, due snapshots repeat the last good one, and a
+    reset starts the run over."""
     # the seed's model without its viscosity blows up on this tank (at 0.18 s)
     sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
                                          "time_step": 0.001, "viscosity": 0.0})
     rec = Recorder()
-    runner = SolverRunner(sim, real_time_factor=0.0, on_error=rec.error)
+    halts = []
+    runner = SolverRunner(sim, real_time_factor=0.0, on_snapshot=rec.snapshot, on_error=rec.error,
+                          on_halted=lambda reason, error: halts.append((reason, error)),
+                          snapshot_period=0.01)
     runner.start()
     try:
-        wait_for(lambda: rec.errors, what="the solver error")
-        assert isinstance(rec.errors[0], SimulationUnstable)
-        assert "speed_of_sound" in runner.statistics()["error"]
-        wait_for(lambda: not runner.running, what="the solver thread to end")
+        wait_for(lambda: halts, what="the halt")
+        [(reason, error)] = halts
+        assert isinstance(error, SimulationUnstable) and "speed_of_sound" in reason
+        stats = runner.statistics()
+        assert stats["halted"] == reason and stats["error"] is None
+        steps = stats["steps"]
+        count = len(rec.snapshots)
+        wait_for(lambda: len(rec.snapshots) >= count + 5, what="snapshots while halted")
+        assert runner.running and runner.statistics()["steps"] == steps
+        with rec.lock:
+            repeated = rec.snapshots[count:]
+        assert all(s is repeated[0] for s in repeated)
+        assert repeated[0].step_count < steps and np.isfinite(repeated[0].velocity).all()
+        runner.request_reset()
+        wait_for(lambda: runner.statistics()["halted"] is None
+                 and 0 < runner.statistics()["steps"] < steps, what="steps after the reset")
+        assert len(halts) == 1 and not rec.errors
     finally:
-        runner.stop(5.0)
+        assert runner.stop(5.0)
 
 
 def test_a_building_runner_builds_warms_up_and_steps_in_its_own_thread():

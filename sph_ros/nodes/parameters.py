@@ -93,6 +93,12 @@ NODE_PARAMETERS = (
     _parameter("publish_clock", "bool", False, "Publish rosgraph_msgs/Clock on /clock with the "
                "simulated time and stamp every output with it (for use_sim_time graphs); false "
                "stamps outputs with the node clock. Read at start.", read_only=True),
+    _parameter("guard", "bool", True, "Keep the run alive through a blow-up: a step that leaves a "
+               "non-finite value, a particle through a wall or one faster than the scene's "
+               "speed_of_sound is rolled back to a recent good state and retried with a smaller "
+               "step; repeated failures pause the simulation (status ERROR, the last good cloud "
+               "still published, ~/reset starts over). false: the first blow-up stops the "
+               "simulation the same way. Read at start.", read_only=True),
     _parameter("record", "str", "", "Bag directory to record into (rosbag2 layout, MCAP); empty: "
                "not recording. An existing directory is never overwritten: -2, -3, ... is "
                "appended. Setting it at run time starts (or, empty, stops) a recording; service "

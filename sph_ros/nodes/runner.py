@@ -21,6 +21,18 @@ threads outnumber the cores it cuts their spin-wait before sleeping (libgomp's t
 GOMP_SPINCOUNT), so every loop of a step then pays a wake-up (figures: docs/node_design.md, "One
 thread builds and steps the simulation").
 
+A blow-up does not end the thread. With the simulation's guard on, a failed step is rolled back
+inside `Simulation.step()`; the runner drains `take_guard_events()` after every step, keeps a tally
+(rollbacks since the last reset, the last cause) and hands each event to `on_guard_event`. When the
+step raises instead (`SimulationPaused` after repeated failures, `SimulationUnstable` with the guard
+off, or any other error of the step) the runner *halts*: it stops stepping, reports the reason
+(`statistics()["halted"]`, `on_halted`), keeps serving requests, and answers every due snapshot
+with the last one it handed out, the last good state. A reset ends the halt.
+
+Snapshot times never go backwards between resets: after a rollback the simulated time falls back a
+little, and a snapshot that comes due then waits until the simulated time is back at or past the last
+one handed out, so that published stamps, `/clock` and a recording's frames stay monotonic.
+
 Pacing: simulated time follows `anchor_sim + factor * (wall - anchor_wall)`. When the solver is ahead
 it sleeps (waking at once for requests and stop); when it falls behind by more than `MAX_LAG_S` of
 wall time it re-anchors, i.e. runs flat out without trying to catch up on the lost time, and the
@@ -75,17 +87,40 @@ class Snapshot:
     paused: bool
 
 
+@dataclass
+class GuardTally:
+    """What the guard did since the last reset: `rollbacks`, the latest event (`last`, a
+    `sph_ros.core.guard.GuardEvent`, or None) and the wall-clock time it was taken (`last_wall`,
+    the runner's clock)."""
+
+    rollbacks: int = 0
+    last: object = None
+    last_wall: float = float("nan")
+
+    def figures(self):
+        last = self.last
+        return {"rollbacks": self.rollbacks,
+                "last_rollback_cause": "" if last is None else last.cause,
+                "last_rollback_detail": "" if last is None else last.detail,
+                "last_rollback_time": float("nan") if last is None else float(last.time),
+                "last_rollback_wall": self.last_wall}
+
+
 class SolverRunner:
     """Runs `sim` in a thread: `start()`, `stop()`, `set_gravity()`, `request_reset()`,
     `set_paused()`, `set_real_time_factor()`, `set_snapshot_period()`, `request_snapshot()`,
     `statistics()`."""
 
     def __init__(self, sim, real_time_factor=1.0, on_snapshot=None, on_error=None, on_applied=None,
-                 clock=time.monotonic, snapshot_period=0.0):
+                 clock=time.monotonic, snapshot_period=0.0, on_guard_event=None, on_halted=None):
         """`on_snapshot(Snapshot)`, `on_applied(Applied)` (for recorders: the exact simulated time
-        and step at which each input took effect) and `on_error(exception)` are called from the
-        solver thread. `snapshot_period` (wall s; 0: only on request) paces the snapshots. `sim`
-        None: `building` passes the simulation its thread builds."""
+        and step at which each input took effect), `on_guard_event(GuardEvent)` (each rollback or
+        pause of the guard, after the step that made it), `on_halted(reason, exception)` (the
+        step raised, or the guard paused the run (exception None): the runner stops stepping until
+        a reset) and `on_error(exception)` (the thread itself
+        failed and ends) are called from the solver thread. `snapshot_period` (wall s; 0: only on
+        request) paces the snapshots. `sim` None: `building` passes the simulation its thread
+        builds."""
         self._sim = sim
         self._factory = None
         self._built = threading.Event()
@@ -96,6 +131,10 @@ class SolverRunner:
         self._on_snapshot = on_snapshot
         self._on_applied = on_applied
         self._on_error = on_error
+        self._on_guard_event = on_guard_event
+        self._on_halted = on_halted
+        self._last_snapshot = None     # the last one handed out, re-sent while halted
+        self._tally = GuardTally()
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -111,7 +150,8 @@ class SolverRunner:
         # Published by the solver thread (under _lock).
         self._stats = {"time": 0.0, "time_ns": 0, "steps": 0, "dt": float("nan"),
                        "achieved_real_time_factor": 0.0, "steps_per_second": 0.0,
-                       "behind": False, "paused": False, "error": None}
+                       "behind": False, "paused": False, "error": None, "halted": None,
+                       **GuardTally().figures()}
         self._figures = {}
 
     @classmethod
@@ -256,6 +296,8 @@ class SolverRunner:
         anchor_wall, anchor_sim = self._clock(), sim.time
         window_wall, window_sim, window_steps = self._clock(), 0.0, 0
         was_paused = False
+        halted = False            # the step raised: no stepping until a reset
+        owed = False              # a snapshot came due while the time was behind the last one
         snapshot_due = self._clock()   # wall time of the next paced snapshot
         self._update_figures(sim)
         while not self._stop.is_set():
@@ -264,6 +306,9 @@ class SolverRunner:
                 sim.reset()
                 if applied_gravity is not None:
                     sim.gravity = applied_gravity
+                halted, owed = False, False
+                self._last_snapshot = None
+                self._set_tally(GuardTally(), halted=None)
                 self._update_figures(sim)
                 self._applied("reset", sim)
             if gravity is not None:
@@ -275,19 +320,21 @@ class SolverRunner:
                 snapshot = True
                 # a period after the last one was due, or after the next step if that is past
                 snapshot_due = max(snapshot_due + period, now)
-            if snapshot:
-                self._snapshot(sim, paused)
+            if snapshot or owed:
+                owed = not self._hand_out_snapshot(sim, paused, halted)
                 now = self._clock()
             if now - window_wall >= STATS_WINDOW_S:
                 self._update_stats(sim, window_sim / (now - window_wall),
                                    window_steps / (now - window_wall), paused)
-                self._update_figures(sim)
+                if not halted:  # a halted state does not change (and may hold a blown-up one)
+                    self._update_figures(sim)
                 window_wall, window_sim, window_steps = now, 0.0, 0
-            if paused or reset or factor_changed or was_paused:
+            stepping = not (paused or halted)
+            if not stepping or reset or factor_changed or was_paused:
                 anchor_wall, anchor_sim = now, sim.time
-            was_paused = paused
+            was_paused = not stepping
             longest_wait = MAX_SLEEP_S if period <= 0.0 else min(MAX_SLEEP_S, snapshot_due - now)
-            if paused:
+            if not stepping:
                 self._wake.wait(longest_wait)
                 continue
             if factor > 0.0:
@@ -302,11 +349,72 @@ class SolverRunner:
                 else:
                     with self._lock:
                         self._stats["behind"] = False
-            window_sim += sim.step()
-            window_steps += 1
+            try:
+                window_sim += sim.step()
+                window_steps += 1
+            except Exception as error:  # a blow-up (or a failing step) halts, it never ends the run
+                halted = True
+                if not self._take_guard_events(sim):
+                    self._halt(sim, error)
+            else:
+                halted = self._take_guard_events(sim)
             with self._lock:
                 self._stats.update(time=sim.time, time_ns=seconds_to_ns(sim.time),
                                    steps=sim.step_count)
+
+    def _hand_out_snapshot(self, sim, paused, halted):
+        """Hand out a snapshot (the last one again while halted); False if the simulated time is
+        behind the last one handed out (after a rollback), so it is owed until the time is back."""
+        last = self._last_snapshot
+        if halted:
+            if last is not None and self._on_snapshot is not None:
+                self._on_snapshot(last)
+            return True
+        if last is not None and seconds_to_ns(sim.time) < last.time_ns:
+            return False
+        self._snapshot(sim, paused)
+        return True
+
+    def _take_guard_events(self, sim):
+        """Drain the guard's events into the tally and `on_guard_event`; True if one paused the
+        run (the next step would raise SimulationPaused)."""
+        take = getattr(sim, "take_guard_events", None)
+        events = take() if take is not None else []
+        if not events:
+            return False
+        tally = GuardTally(self._tally.rollbacks, self._tally.last, self._tally.last_wall)
+        for event in events:
+            tally.rollbacks += 1
+            tally.last, tally.last_wall = event, self._clock()
+        self._set_tally(tally)
+        self._update_figures(sim)
+        for event in events:
+            if self._on_guard_event is not None:
+                self._on_guard_event(event)
+        paused = any(event.paused for event in events)
+        if paused:
+            self._halt(sim, None)
+        return paused
+
+    def _halt(self, sim, error):
+        """Stop stepping: `error` is what the step raised, None when the guard paused the run."""
+        if error is None or getattr(sim, "paused", False):
+            reason = "paused by the guard: " + (getattr(sim, "pause_reason", "") or str(error))
+        else:
+            reason = f"{type(error).__name__}: {error}"
+        with self._lock:
+            self._stats["halted"] = reason
+        try:
+            self._update_figures(sim)
+        except Exception:  # figures of a blown-up state: the ones from before the step stay
+            pass
+        if self._on_halted is not None:
+            self._on_halted(reason, error)
+
+    def _set_tally(self, tally, **extra):
+        with self._lock:
+            self._tally = tally
+            self._stats.update(tally.figures(), **extra)
 
     def _applied(self, kind, sim):
         if self._on_applied is not None:
@@ -318,6 +426,7 @@ class SolverRunner:
                             step_count=sim.step_count, position=state.position,
                             velocity=state.velocity, density=state.density,
                             pressure=state.pressure, gravity=sim.gravity, paused=paused)
+        self._last_snapshot = snapshot
         if self._on_snapshot is not None:
             self._on_snapshot(snapshot)
 

@@ -17,6 +17,16 @@ Services: `~/reset` (std_srvs/Trigger), `~/pause` (std_srvs/SetBool), `~/record`
 true starts recording into the `record` parameter's path, or `sph_ros_<date>-<time>` when it is
 empty; false closes the bag).
 
+The guard (`guard`, on by default; `sph_ros.core.guard`): a step that blows up is rolled back inside
+the simulation and retried with a smaller step. Every rollback is logged (WARN: cause, detail, count)
+and published at once on /diagnostics (status WARN, message and keys naming the cause); the 1 Hz
+status stays WARN while the step is reduced and for `ROLLBACK_WARN_S` after the last rollback. When
+the step itself fails (the guard paused the run after repeated failures, or with the guard off the
+first blow-up), the node does not end: the solver halts, /diagnostics says ERROR with the reason
+(published at once and at 1 Hz), the last good cloud is published again at `publish_rate`, every
+service and input keeps working, and `~/reset` starts the simulation over. A recording holds these
+/diagnostics messages, so a reader of the bag sees when and why each rollback and halt came.
+
 Recording (`record`, `record_rate`, `record_flush_s`): the node hands every message it publishes or
 receives to a `sph_ros.io.recording.RunRecording` (what a bag holds: `sph_ros.io.recorder`), whose
 recorder thread serialises, compresses and writes; a recording that fails (unwritable path, disk
@@ -47,12 +57,16 @@ The rule of the locks, which every callback follows (the executor's, and `_on_sn
 
 Stamps: with `publish_clock` false every output is stamped with the node clock at publish time; with
 true, with the simulated time (the ROS simulator convention for `use_sim_time` graphs), and `/clock`
-carries the same value just before each cloud. Either way `particles/sim_time` gives the exact
+carries the same value just before each cloud. Between two resets these never go backwards: after a
+rollback the solver publishes no cloud until its simulated time is back past the last one
+(`sph_ros.nodes.runner`), and other outputs are stamped no earlier than the latest stamp given out; a
+reset starts the simulated time, and the stamps, again at 0. Either way `particles/sim_time` gives the exact
 simulated time of each cloud (see `sph_ros.io.messages`).
 """
 import sys
 import threading
 import time
+import traceback
 
 import numpy as np
 import rclpy
@@ -83,6 +97,12 @@ NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
 OUTPUT_DEPTH = 2
 WARN_THROTTLE_S = 2.0
+# The status stays WARN this long (wall s) after a rollback, so that a 1 Hz reader sees it.
+ROLLBACK_WARN_S = 10.0
+
+
+def traceback_text(error):
+    return "".join(traceback.format_exception(type(error), error, error.__traceback__)).rstrip()
 
 
 class StartupError(Exception):
@@ -130,9 +150,11 @@ class SimNode(Node):
         self._output_lock = threading.RLock()  # see the rule of the locks, module docstring
         try:
             self.runner = SolverRunner.building(
-                lambda: Simulation.from_scene(v["scene"], overrides or None), v["real_time_factor"],
-                on_snapshot=self._on_snapshot, on_error=self._on_solver_error,
-                on_applied=self._on_applied, snapshot_period=1.0 / v["publish_rate"])
+                lambda: Simulation.from_scene(v["scene"], overrides or None, guard=v["guard"]),
+                v["real_time_factor"], on_snapshot=self._on_snapshot,
+                on_error=self._on_solver_error, on_applied=self._on_applied,
+                on_guard_event=self._on_guard_event, on_halted=self._on_halted,
+                snapshot_period=1.0 / v["publish_rate"])
         except (ValueError, OSError) as error:
             raise StartupError(f"parameter scene {v['scene']!r}: {error}") from error
         self.sim = self.runner.sim
@@ -145,6 +167,7 @@ class SimNode(Node):
         self._marker_orientation = None        # orientation of the last published world marker
         self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0}
         self._solver_error = None
+        self._stamp_floor_ns = 0   # the latest simulated-time stamp given out since the reset
 
         reliability = (ReliabilityPolicy.RELIABLE if v["reliability"] == "reliable"
                        else ReliabilityPolicy.BEST_EFFORT)
@@ -269,10 +292,27 @@ class SimNode(Node):
     def solver_error(self):
         return self._solver_error
 
-    def _on_solver_error(self, error):  # solver thread
+    def _on_solver_error(self, error):  # solver thread, which ends: a defect of the node itself
         self._solver_error = error
-        self.get_logger().fatal(f"the solver stopped: {type(error).__name__}: {error}")
+        self.get_logger().fatal(f"the solver thread failed: {type(error).__name__}: {error}")
         self.context.try_shutdown()
+
+    def _on_guard_event(self, event):  # solver thread, after the step that rolled back
+        s = self.runner.statistics()
+        what = "paused the simulation" if event.paused else "rolled back"
+        self.get_logger().warning(
+            f"guard {what} at t = {event.time:.6g} s (step {event.step}): {event.cause}: "
+            f"{event.detail}; time step x{event.scale:.3g}; {s['rollbacks']} rollbacks since the "
+            "reset")
+        self._publish_diagnostics(event=event)
+
+    def _on_halted(self, reason, error):  # solver thread: it stops stepping until a reset
+        from ..simulation import SimulationUnstable
+        if error is not None and not isinstance(error, SimulationUnstable):
+            self.get_logger().error(f"the solver step failed: {traceback_text(error)}")
+        self.get_logger().error(f"simulation halted: {reason}; still publishing the last good "
+                                "cloud; ~/reset starts over")
+        self._publish_diagnostics(halted=True)
 
     # ---- inputs -------------------------------------------------------------------------------
     def _reject(self, topic, error):
@@ -335,6 +375,8 @@ class SimNode(Node):
     def _on_applied(self, applied):  # solver thread: an input or reset took effect
         try:
             with self._output_lock:
+                if applied.kind == "reset":
+                    self._stamp_floor_ns = 0
                 self.recording.applied(applied, self._values["frame_id"])
         except Exception as error:  # as in _on_snapshot: the solver goes on
             if self.context.ok():
@@ -343,9 +385,13 @@ class SimNode(Node):
                                         throttle_duration_sec=WARN_THROTTLE_S)
 
     def _stamp(self, time_ns=None):
+        """The stamp of an output (of a cloud at simulated time `time_ns`); with publish_clock, the
+        simulated time, never before the latest one given out since the reset."""
         if self._values["publish_clock"]:
             if time_ns is None:
                 time_ns = self.runner.statistics()["time_ns"]
+            with self._output_lock:
+                time_ns = self._stamp_floor_ns = max(self._stamp_floor_ns, time_ns)
             return layout.ns_to_time_msg(time_ns)
         return self.get_clock().now().to_msg()
 
@@ -389,8 +435,62 @@ class SimNode(Node):
         self.recording.container(marker)
         self._marker_orientation = None if rotation is None else rotation.copy()
 
-    def _publish_diagnostics(self):
+    def _publish_diagnostics(self, event=None, halted=False):
+        """The /diagnostics array, also recorded: from the 1 Hz timer, and at once from the solver
+        thread for a guard `event` (its figures in the last_rollback_* keys) or a halt."""
         s = self.runner.statistics()
+        level, summary = self._simulation_status(s, event)
+        last = {"cause": s["last_rollback_cause"], "detail": s["last_rollback_detail"],
+                "time": s["last_rollback_time"]}
+        if event is not None:
+            last = {"cause": event.cause, "detail": event.detail, "time": float(event.time)}
+        occasion = ("pause" if event.paused else "rollback") if event is not None else \
+            "halt" if halted else ""
+        values = {
+            "simulated_time_s": repr(float(s["time"])),
+            "simulated_time_ns": str(s["time_ns"]),
+            "steps": str(s["steps"]),
+            "real_time_factor_target": repr(float(self._values["real_time_factor"])),
+            "real_time_factor_achieved": repr(float(s["achieved_real_time_factor"])),
+            "steps_per_second": repr(float(s["steps_per_second"])),
+            "dt_s": repr(float(s["dt"])),
+            "particles": str(s.get("particles", self.sim.particle_count)),
+            "density_error_avg": repr(float(s.get("density_error_avg", float("nan")))),
+            "density_error_max": repr(float(s.get("density_error_max", float("nan")))),
+            "kinetic_energy_j": repr(float(s.get("kinetic_energy", float("nan")))),
+            "particles_outside": str(s.get("outside_count", 0)),
+            "particles_spilled": str(s.get("spilled_count", 0)),
+            "particles_leaked": str(s.get("leaked_count", 0)),
+            "nonfinite_values": str(s.get("nonfinite_count", 0)),
+            "guard": str(bool(self._values["guard"])).lower(),
+            "rollbacks": str(s["rollbacks"]),
+            "last_rollback_cause": last["cause"],
+            "last_rollback_detail": last["detail"],
+            "last_rollback_time_s": repr(last["time"]),
+            "time_step_scale": repr(float(s.get("time_step_scale", 1.0))),
+            "halted": str(s["halted"] is not None).lower(),
+            "halted_reason": s["halted"] or "",
+            "rejected_inputs": str(sum(self._rejected.values())),
+            "rejected_gravity": str(self._rejected[layout.GRAVITY_TOPIC]),
+            "rejected_imu": str(self._rejected[layout.IMU_TOPIC]),
+            "paused": str(bool(s["paused"])).lower(),
+            "scene": self.sim.scene.name,
+            "event": occasion,
+        }
+        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: simulation",
+                                  message=summary, hardware_id=f"sph_ros/{self.sim.scene.name}",
+                                  values=[KeyValue(key=k, value=val) for k, val in values.items()])
+        recorder_status = self.recording.status(f"{self.get_name()}: recorder",
+                                                f"sph_ros/{self.sim.scene.name}", self._record_rate())
+        with self._output_lock:
+            array = DiagnosticArray(header=Header(stamp=self._stamp()),
+                                    status=[status, recorder_status])
+            self._diagnostics_pub.publish(array)
+            self.recording.diagnostics(array)
+
+    def _simulation_status(self, s, event):
+        """(level, message) of the simulation status from the runner's statistics `s`; for a guard
+        `event`, that event's."""
         target = self._values["real_time_factor"]
         achieved = s["achieved_real_time_factor"]
         level, summary = DiagnosticStatus.OK, "running"
@@ -403,39 +503,23 @@ class SimNode(Node):
             level, summary = DiagnosticStatus.WARN, (
                 f"{s.get('outside_count', 0)} particles outside the container, "
                 f"{s.get('nonfinite_count', 0)} non-finite values")
+        scale = float(s.get("time_step_scale", 1.0))
+        recent = time.monotonic() - s["last_rollback_wall"] < ROLLBACK_WARN_S
+        if s["rollbacks"] and (recent or scale < 1.0):
+            level, summary = DiagnosticStatus.WARN, (
+                f"{s['rollbacks']} rollbacks since the reset, the last at t = "
+                f"{s['last_rollback_time']:.6g} s: {s['last_rollback_cause']}; time step "
+                f"x{scale:.3g}")
+        if event is not None and not event.paused:
+            level, summary = DiagnosticStatus.WARN, (
+                f"rollback {s['rollbacks']} at t = {event.time:.6g} s (step {event.step}): "
+                f"{event.cause}: {event.detail}; time step x{event.scale:.3g}")
+        if s["halted"]:
+            level, summary = DiagnosticStatus.ERROR, (f"simulation halted: {s['halted']}; the last "
+                                                      "good cloud is published; ~/reset starts over")
         if s["error"]:
-            level, summary = DiagnosticStatus.ERROR, f"solver stopped: {s['error']}"
-        values = {
-            "simulated_time_s": repr(float(s["time"])),
-            "simulated_time_ns": str(s["time_ns"]),
-            "steps": str(s["steps"]),
-            "real_time_factor_target": repr(float(target)),
-            "real_time_factor_achieved": repr(float(achieved)),
-            "steps_per_second": repr(float(s["steps_per_second"])),
-            "dt_s": repr(float(s["dt"])),
-            "particles": str(s.get("particles", self.sim.particle_count)),
-            "density_error_avg": repr(float(s.get("density_error_avg", float("nan")))),
-            "density_error_max": repr(float(s.get("density_error_max", float("nan")))),
-            "kinetic_energy_j": repr(float(s.get("kinetic_energy", float("nan")))),
-            "particles_outside": str(s.get("outside_count", 0)),
-            "particles_spilled": str(s.get("spilled_count", 0)),
-            "nonfinite_values": str(s.get("nonfinite_count", 0)),
-            "rejected_inputs": str(sum(self._rejected.values())),
-            "rejected_gravity": str(self._rejected[layout.GRAVITY_TOPIC]),
-            "rejected_imu": str(self._rejected[layout.IMU_TOPIC]),
-            "paused": str(bool(s["paused"])).lower(),
-            "scene": self.sim.scene.name,
-        }
-        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: simulation",
-                                  message=summary, hardware_id=f"sph_ros/{self.sim.scene.name}",
-                                  values=[KeyValue(key=k, value=val) for k, val in values.items()])
-        recorder_status = self.recording.status(f"{self.get_name()}: recorder",
-                                                f"sph_ros/{self.sim.scene.name}", self._record_rate())
-        with self._output_lock:
-            array = DiagnosticArray(header=Header(stamp=self._stamp()),
-                                    status=[status, recorder_status])
-            self._diagnostics_pub.publish(array)
-            self.recording.diagnostics(array)
+            level, summary = DiagnosticStatus.ERROR, f"solver thread failed: {s['error']}"
+        return level, summary
 
     # ---- recording ------------------------------------------------------------------------------
     def _record_rate(self):
