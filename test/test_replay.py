@@ -1,7 +1,8 @@
 """`replay` against bags it did not write: a reference bag from rosbags' own rosbag2 writer (version
 9, MCAP) is played into a test node, which receives the same messages in order, with the recorded
 QoS and timing; topic selection and remapping; a type that is not installed is named and skipped;
-truncated and corrupt bags play up to the damage and exit 1; bad paths exit 2.
+truncated bags play up to the damage, corrupt chunks are skipped and named, and both exit 1; bad
+paths exit 2.
 
 Timing tolerance (a loaded 2-core machine): the arrival span of a 1.4 s sequence must be within
 0.35 s of 1.4 s / rate, and the median gap within 40 % of 100 ms / rate.
@@ -298,8 +299,8 @@ def test_a_truncated_bag_plays_what_can_be_read_then_says_where_it_stopped(tmp_p
         code, out, err = finish(start_replay(mcap_path.parent, "--rate", "0",
                                              "--wait-for-subscribers"))
         assert code == 1, out + err
-        assert f"stopped: {mcap_path}: stopped at byte" in err and f"of {cut}" in err
-        assert "truncated" in err
+        assert f"stopped: {mcap_path}: stopped at byte" in err
+        assert f"truncated at {cut} bytes" in err
         assert f"played {expected} messages" in out
         wait_for(lambda: len(vectors.messages()) == expected, timeout=30,
                  what="the readable messages")
@@ -308,8 +309,8 @@ def test_a_truncated_bag_plays_what_can_be_read_then_says_where_it_stopped(tmp_p
         probe.node.destroy_subscription(sub)
 
 
-def test_a_corrupt_chunk_stops_replay_with_the_reason(tmp_path, probe):
-    """A corrupt chunk stops replay with the reason, after the messages before it."""
+def test_a_corrupt_chunk_is_skipped_and_named_and_the_rest_plays(tmp_path, probe):
+    """A corrupt chunk is named and skipped; the messages before and after it play."""
     from mcap.reader import make_reader
 
     mcap_path = own_bag(tmp_path, "corrupt")
@@ -326,10 +327,13 @@ def test_a_corrupt_chunk_stops_replay_with_the_reason(tmp_path, probe):
     try:
         code, out, err = finish(start_replay(mcap_path, "--rate", "0", "--wait-for-subscribers"))
         assert code == 1, out + err
-        assert f"stopped: {mcap_path}: stopped after 10 messages" in err
-        assert "a chunk cannot be read" in err
-        wait_for(lambda: len(vectors.messages()) == 10, timeout=30,
-                 what="the first chunk's messages")
+        assert f"skipped: {mcap_path}: chunk at byte {second.chunk_start_offset}" in err
+        assert err.count(f"{mcap_path}: chunk at byte") == 1
+        assert "played 30 messages" in out
+        wait_for(lambda: len(vectors.messages()) == 30, timeout=30,
+                 what="the messages of the three intact chunks")
+        assert [m.vector.x for m in vectors.messages()] == [float(k) for k in range(40)
+                                                            if not 10 <= k < 20]
     finally:
         probe.node.destroy_subscription(sub)
 

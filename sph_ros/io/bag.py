@@ -19,25 +19,43 @@ rosbag2 parses the channels' QoS as version 8 and rejects the version-9 enum nam
 was never closed (killed recorder) still carries it.
 
 Durability: `BagWriter.flush()` ends the chunk in progress and fsyncs, so everything written before
-it survives a crash; a streaming reader (`BagReader` falls back to one) reads such a file up to its
-last complete record.
+it survives a crash; `BagReader` reads such a file (no summary) up to its last complete record.
 
 An existing bag directory is never overwritten: `claim_bag_dir` adds a suffix (`run` -> `run-2`,
 `run-3`, ...) and the writer reports the path it used.
 
 Reading: `BagReader(path)` opens a bag directory (its metadata.yaml, or every `.mcap` in it when
-metadata.yaml is missing) or a bare `.mcap` file. `messages()` yields messages in log-time order
-from the index when the file has a summary, else in file order from a streaming read; a file that
-ends early or holds a corrupt record stops the iteration with `BagReadError`, which names the file,
-the byte offset or log time and the reason, after every readable message was yielded.
+metadata.yaml is missing or unreadable) or a bare `.mcap` file. `messages()` yields messages in
+log-time order from the summary's chunk index when the file has a summary that checks out (footer,
+summary CRC, offsets), else in file order from a walk of the records.
+
+Damaged files (cut short or overwritten anywhere): every record is read within the bounds its
+length field and the file give, chunks are checked against their size and CRC, and a record that
+cannot be read is skipped: with a good summary the next indexed chunk is read, else the walk looks
+for the next record that reads whole (a chunk or attachment with a matching CRC, or another record
+followed by a plausible one) and goes on from there. Every damaged part is a `Damage` (file, byte
+offset, what, reason); `messages()` yields every readable message, then raises `BagReadError`
+listing the damage met, and `BagReader.damage` keeps what was found so far. A header that cannot
+be read is damage, not a refusal; a file in which no record at all can be read is refused
+(`BagError`: not an MCAP file). What cannot be recovered: messages of damaged chunks, and, in a
+file without a readable summary, messages whose channel record sat in a damaged chunk (the writer
+records a channel once, in the chunk of its first message).
 
 Analysis: `load_particles(bag)` -> `ParticleFrames` (frames x particles x fields, with the simulated
-time of every frame).
+time of every frame); on a damaged bag the frames that can be read, the damage in `.damage` and a
+`BagDamageWarning`, or `BagReadError` when no frame can be read.
 """
 import dataclasses
 import errno
+import functools
+import heapq
+import io
+import mmap
 import os
+import struct
 import time
+import warnings
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +71,7 @@ SCHEMA_ENCODING = "ros2msg"
 STORAGE_IDENTIFIER = "mcap"
 ROSBAG2_METADATA = "rosbag2"
 DEFAULT_CHUNK_SIZE = 1024 * 1024
+MAX_DAMAGE_SHOWN = 5
 
 
 class BagError(Exception):
@@ -60,15 +79,22 @@ class BagError(Exception):
 
 
 class BagReadError(BagError):
-    """Reading stopped early: `path`, `where` (byte offset or log time, in words) and `reason`;
-    `messages` is the number of messages read before."""
+    """A bag is damaged: `damage` (the `Damage` entries, each naming the file, the byte offset and
+    what is wrong) and `messages` (how many messages were read: every readable one, since the
+    error comes after them); `path` is the first damaged file."""
 
-    def __init__(self, path, where, reason, messages=0):
-        self.path = str(path)
-        self.where = where
-        self.reason = reason
+    def __init__(self, damage, messages=0, context=""):
+        self.damage = list(damage)
         self.messages = messages
-        super().__init__(f"{path}: stopped {where}: {reason}")
+        self.path = self.damage[0].path if self.damage else ""
+        shown = "; ".join(str(d) for d in self.damage[:MAX_DAMAGE_SHOWN])
+        more = len(self.damage) - MAX_DAMAGE_SHOWN
+        super().__init__(shown + (f"; and {more} more damaged parts" if more > 0 else "")
+                         + (f" ({context})" if context else ""))
+
+
+class BagDamageWarning(UserWarning):
+    """`load_particles` read a damaged bag: the message names the damage and the frames kept."""
 
 
 class _NoAliasDumper(yaml.SafeDumper):
@@ -296,6 +322,169 @@ def write_metadata_yaml(bag_dir, metadata):
 
 
 # ---- reading --------------------------------------------------------------------------------
+MAGIC = b"\x89MCAP0\r\n"
+_FRAME = 9                                   # a record's opcode (1 byte) and length (8 bytes)
+_FOOTER_RECORD = _FRAME + 8 + 8 + 4
+_MAX_RECORD = 4 * 2 ** 30
+_SCAN_WINDOW = 4 * 1024 * 1024
+_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_MESSAGE_INDEX, _ATTACHMENT, _METADATA, _DATA_END = 0x07, 0x09, 0x0C, 0x0F
+# where reading may start again after damage; chunks and attachments carry a CRC
+_RESYNC_OPCODES = (_SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX, _ATTACHMENT, _METADATA,
+                   _DATA_END)
+_CHECKED_OPCODES = (_CHUNK, _ATTACHMENT)
+
+
+@functools.lru_cache(maxsize=None)
+def _record_classes():
+    from mcap import records as r
+
+    return {0x01: r.Header, 0x02: r.Footer, 0x03: r.Schema, 0x04: r.Channel, 0x05: r.Message,
+            0x06: r.Chunk, 0x07: r.MessageIndex, 0x08: r.ChunkIndex, 0x09: r.Attachment,
+            0x0A: r.AttachmentIndex, 0x0B: r.Statistics, 0x0C: r.Metadata,
+            0x0D: r.MetadataIndex, 0x0E: r.SummaryOffset, 0x0F: r.DataEnd}
+
+
+_RECORD_NAMES = {0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel",
+                 0x05: "message", 0x06: "chunk", 0x07: "message index", 0x08: "chunk index",
+                 0x09: "attachment", 0x0A: "attachment index", 0x0B: "statistics",
+                 0x0C: "metadata", 0x0D: "metadata index", 0x0E: "summary offset",
+                 0x0F: "data end"}
+_RECORDS = frozenset(_RECORD_NAMES)
+
+
+def _record_name(opcode):
+    return _RECORD_NAMES.get(opcode, f"0x{opcode:02x}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Damage:
+    """One damaged part of a bag: `path` (the file), `offset` (byte offset of the damaged record,
+    or of where reading stopped; None when it is not one place), `what` ("stopped" when nothing
+    after it could be read, else the record: "chunk record", "summary", "header", "message 3 on
+    /particles", ...) and `reason` (what is wrong and what was lost or skipped)."""
+
+    path: str
+    offset: object
+    what: str
+    reason: str
+
+    def __str__(self):
+        at = f" at byte {self.offset}" if self.offset is not None else ""
+        return f"{self.path}: {self.what}{at}: {self.reason}"
+
+
+class _Corrupt(Exception):
+    """A record that cannot be read: `reason`, `record` (its kind, in words) and `truncated` (the
+    file ends inside it)."""
+
+    def __init__(self, reason, record="record", truncated=False):
+        super().__init__(reason)
+        self.reason = reason
+        self.record = record
+        self.truncated = truncated
+
+
+def _describe(error):
+    return f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
+
+
+def _strict_stream(content):
+    """A ReadDataStream over `content` that fails on a short read (the library's returns fewer
+    bytes when the content ends early)."""
+    from mcap.data_stream import ReadDataStream
+
+    class Strict(ReadDataStream):
+        def read(self, length):
+            data = super().read(length)
+            if len(data) != length:
+                raise EOFError(f"{length} bytes wanted, {len(data)} left")
+            return data
+
+    return Strict(io.BytesIO(content))
+
+
+def _parse_record(opcode, content, exact=False):
+    """The mcap record of `opcode` read from `content` (the bytes after its length field);
+    _Corrupt when its fields do not fit, an attachment's CRC does not match, or (`exact`) bytes
+    are left over."""
+    stream = _strict_stream(content)
+    name = _record_name(opcode)
+    try:
+        cls = _record_classes()[opcode]
+        record = cls.read(stream, len(content)) if opcode == _MESSAGE else cls.read(stream)
+    except Exception as error:  # EOF, struct, UTF-8: whatever the bytes provoke
+        raise _Corrupt(f"its fields do not fit its {len(content)} bytes ({_describe(error)})",
+                       name) from None
+    if exact and stream.count != len(content):
+        raise _Corrupt(f"{len(content) - stream.count} bytes left after its fields", name)
+    if opcode == _ATTACHMENT:
+        (crc,) = struct.unpack_from("<I", content, len(content) - 4)
+        if crc and crc != zlib.crc32(content[:-4]):
+            raise _Corrupt("its CRC does not match its contents", name)
+    return record
+
+
+def _chunk_content(chunk):
+    """The decompressed records of a chunk, checked against its size and CRC (_Corrupt)."""
+    if chunk.uncompressed_size > _MAX_RECORD:
+        raise _Corrupt(f"its uncompressed size {chunk.uncompressed_size} is implausible", "chunk")
+    try:
+        if chunk.compression == "zstd":
+            import zstandard
+
+            reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
+            parts, total = [], 0
+            while total <= chunk.uncompressed_size:
+                part = reader.read(min(1 << 20, chunk.uncompressed_size + 1 - total))
+                if not part:
+                    break
+                parts.append(part)
+                total += len(part)
+            data = b"".join(parts)
+        elif chunk.compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise _Corrupt(f"unknown compression {chunk.compression!r}", "chunk")
+    except _Corrupt:
+        raise
+    except Exception as error:  # zstd/lz4 errors on damaged data
+        raise _Corrupt(f"{chunk.compression} cannot decompress it ({_describe(error)})",
+                       "chunk") from None
+    if len(data) != chunk.uncompressed_size:
+        raise _Corrupt(f"it decompresses to {len(data)} bytes, not the "
+                       f"{chunk.uncompressed_size} it declares", "chunk")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise _Corrupt("its CRC does not match its decompressed contents", "chunk")
+    return data
+
+
+def _chunk_records(data):
+    """([schema, channel and message records], problem or None) of a chunk's content; reading
+    stops at the first record that does not fit."""
+    records, pos = [], 0
+    while pos < len(data):
+        if pos + _FRAME > len(data):
+            return records, f"its contents end inside a record at byte {pos} of {len(data)}"
+        opcode = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if pos + _FRAME + length > len(data):
+            return records, (f"its {_record_name(opcode)} record at byte {pos} of its contents "
+                             f"declares {length} bytes, {len(data) - pos - _FRAME} are left")
+        if opcode in (_SCHEMA, _CHANNEL, _MESSAGE):
+            try:
+                records.append(_parse_record(opcode, data[pos + _FRAME:pos + _FRAME + length]))
+            except _Corrupt as error:
+                return records, (f"its {error.record} record at byte {pos} of its contents: "
+                                 f"{error.reason}")
+        pos += _FRAME + length
+    return records, None
+
+
 @dataclasses.dataclass
 class TopicInfo:
     name: str
@@ -316,6 +505,8 @@ class BagMessage:
     publish_time: int
     data: bytes
     sequence: int = 0
+    file: str = ""
+    offset: object = None     # byte offset of the chunk (or record) that holds it
 
 
 @dataclasses.dataclass
@@ -342,90 +533,270 @@ def _channel_topic(channel, schemas, counts):
 
 
 class _McapFile:
-    """One MCAP file: header check, summary (if the file was closed) and message iteration."""
+    """One MCAP file read defensively: header, summary (used only when its CRC and offsets check
+    out) and messages; every damaged part found is kept in `damage` (see the module docstring)."""
 
     def __init__(self, path):
-        from mcap.reader import SeekingReader
-
         self.path = Path(path)
         try:
             self._handle = open(self.path, "rb")
         except OSError as error:
             raise BagError(f"cannot open {self.path}: {_os_reason(error)}") from None
         self.size = os.fstat(self._handle.fileno()).st_size
-        try:
-            self._reader = SeekingReader(self._handle, validate_crcs=True)
-            self.header = self._reader.get_header()
-        except Exception as error:  # McapError, struct.error, ...: whatever the bytes provoke
-            self.close()
-            raise BagError(f"{self.path} is not an MCAP file ({type(error).__name__}: {error})") \
-                from None
-        self.summary = None
-        self.summary_problem = None
-        try:
-            self.summary = self._reader.get_summary()
-            if self.summary is None:
-                self.summary_problem = "the file has no summary section"
-        except Exception as error:  # a truncated file has no footer: many error kinds
-            self.summary_problem = (f"no readable summary (the file was not closed, or is "
-                                    f"truncated: {type(error).__name__}: {error})")
+        self._data = (mmap.mmap(self._handle.fileno(), 0, access=mmap.ACCESS_READ)
+                      if self.size else b"")
+        self._damage = {}
         self._scanned = None
+        self.header, self._data_start = self._read_header()
+        self.summary, self.summary_start, self.summary_problem = self._read_summary()
+        if self.header is None and self.summary is None and \
+                self._resync(0, self.size) is None:
+            reason = next(iter(self._damage.values())).reason
+            self.close()
+            raise BagError(f"{self.path} is not an MCAP file ({reason}; no readable record in "
+                           f"its {self.size} bytes)")
 
     def close(self):
+        if isinstance(self._data, mmap.mmap):
+            self._data.close()
         self._handle.close()
 
+    @property
+    def damage(self):
+        return list(self._damage.values())
+
+    def _note(self, damage, found):
+        found.append(damage)
+        self._damage.setdefault((damage.offset, damage.what), damage)
+
+    # ---- records ------------------------------------------------------------------------------
+    def _read_at(self, pos, end, exact=False):
+        """(opcode, length, record) of the record at `pos` (a chunk: (chunk, inner records,
+        problem or None)); _Corrupt when it cannot be read or does not end before `end`."""
+        data = self._data
+        if pos + _FRAME > self.size:
+            raise _Corrupt(f"the file ends inside a record's opcode and length "
+                           f"({self.size - pos} of 9 bytes)", "record", truncated=True)
+        opcode = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        name = _record_name(opcode)
+        if opcode not in _RECORDS and opcode < 0x80:
+            raise _Corrupt(f"opcode 0x{opcode:02x} is not an MCAP record", "record")
+        if pos + _FRAME + length > end:
+            if pos + _FRAME + length > self.size:
+                raise _Corrupt(f"the {name} record declares {length} bytes, the file has "
+                               f"{self.size - pos - _FRAME} left", name,
+                               truncated=length <= _MAX_RECORD)
+            raise _Corrupt(f"the {name} record declares {length} bytes, past the data "
+                           f"section's end at byte {end}", name)
+        if opcode >= 0x80:
+            return opcode, length, None       # a private record: skipped
+        record = _parse_record(opcode, data[pos + _FRAME:pos + _FRAME + length], exact)
+        if opcode == _CHUNK:
+            inner, problem = _chunk_records(_chunk_content(record))
+            record = (record, inner, problem)
+        return opcode, length, record
+
+    def _plausible_at(self, pos, end):
+        """Whether a record boundary at `pos` looks right: the end, a known opcode whose declared
+        length fits, or a file that ends there (truncated: the next read says so)."""
+        if pos == end or (pos < self.size < pos + _FRAME):
+            return True
+        if pos + _FRAME > end or self._data[pos] not in _RECORDS:
+            return False
+        (length,) = struct.unpack_from("<Q", self._data, pos + 1)
+        return pos + _FRAME + length <= end or pos + _FRAME + length > self.size
+
+    def _resync(self, start, end):
+        """The offset of the next record at or after `start` that reads whole (a chunk or an
+        attachment with a matching CRC, or another record followed by a plausible one), or None."""
+        import numpy as np
+
+        data = self._data
+        pos = start
+        last = end - _FRAME
+        while pos <= last:
+            stop = min(last + 1, pos + _SCAN_WINDOW)
+            window = np.frombuffer(data, dtype=np.uint8, count=stop - pos, offset=pos)
+            for index in np.flatnonzero(np.isin(window, _RESYNC_OPCODES)):
+                candidate = pos + int(index)
+                (length,) = struct.unpack_from("<Q", data, candidate + 1)
+                if candidate + _FRAME + length > end:
+                    continue
+                try:
+                    opcode, length, _ = self._read_at(candidate, end, exact=True)
+                except _Corrupt:
+                    continue
+                if opcode in _CHECKED_OPCODES or \
+                        self._plausible_at(candidate + _FRAME + length, end):
+                    return candidate
+            pos = stop
+        return None
+
+    def _walk(self, found):
+        """(offset, record) of the data section in file order, chunks opened; the damage met is
+        appended to `found` (and kept in `damage`)."""
+        end = self.summary_start if self.summary is not None else self.size
+        pos = self._data_start
+        if pos is None:
+            pos = self._resync(0, end)
+            if pos is None:
+                return
+        while True:
+            if pos >= end:
+                if self.summary is None:
+                    self._note(Damage(str(self.path), pos, "stopped",
+                                      f"the file ends after {pos} bytes without its data end "
+                                      "record and summary (the writer did not close it)"), found)
+                return
+            try:
+                opcode, length, record = self._read_at(pos, end)
+            except _Corrupt as error:
+                resume = self._resync(pos + 1, end)
+                if resume is None:
+                    if error.truncated:
+                        reason = (f"{error.reason} (truncated at {self.size} bytes: the writer "
+                                  "did not close it)")
+                    else:
+                        reason = (f"{error.reason}; nothing readable after it "
+                                  f"({end - pos} bytes)")
+                    self._note(Damage(str(self.path), pos, "stopped", reason), found)
+                    return
+                self._note(Damage(str(self.path), pos, f"{error.record} record",
+                                  f"{error.reason}; {resume - pos} bytes skipped, reading on "
+                                  f"at byte {resume}"), found)
+                pos = resume
+                continue
+            if opcode == _CHUNK:
+                chunk, inner, problem = record
+                for item in inner:
+                    yield pos, item
+                if problem:
+                    self._note(Damage(str(self.path), pos, "chunk", problem), found)
+            elif opcode in (_DATA_END, _FOOTER):
+                if self.summary is None and self.summary_problem:
+                    self._note(Damage(str(self.path), self._summary_offset(pos), "summary",
+                                      self.summary_problem), found)
+                return
+            elif record is not None:
+                yield pos, record
+            after = pos + _FRAME + length
+            if not self._plausible_at(after, end):
+                # the record read, but its length field does not lead to another record
+                resume = self._resync(pos + 1, end)
+                reason = (f"its declared length {length} leads to byte {after}, where no record "
+                          "starts (the length is corrupt)")
+                if resume is None:
+                    self._note(Damage(str(self.path), pos, "stopped",
+                                      f"{reason}; nothing readable after it"), found)
+                    return
+                self._note(Damage(str(self.path), pos, f"{_record_name(opcode)} record",
+                                  f"{reason}; reading on at byte {resume}"), found)
+                pos = resume
+                continue
+            pos = after
+
+    def _summary_offset(self, data_end):
+        return data_end if self.summary_start is None else self.summary_start
+
+    # ---- header and summary -------------------------------------------------------------------
+    def _read_header(self):
+        """(Header record or None, offset after it or None); damage noted."""
+        data = self._data
+        problems = []
+        if bytes(data[:8]) != MAGIC:
+            problems.append(f"the file does not start with the MCAP magic "
+                            f"(first bytes {bytes(data[:8])!r})")
+        header, after = None, None
+        try:
+            opcode, length, record = self._read_at(8, self.size)
+            if opcode != _HEADER:
+                raise _Corrupt(f"byte 8 holds a {_record_name(opcode)} record, not the header",
+                               "header")
+            header, after = record, 8 + _FRAME + length
+        except _Corrupt as error:
+            problems.append(f"no header record at byte 8 ({error.reason})")
+        if problems:
+            self._note(Damage(str(self.path), 0, "header", "; ".join(problems)), [])
+        return header, after
+
+    def _read_summary(self):
+        """(Summary or None, its start offset or None, why there is none or None). A summary is
+        used only when the footer, the summary's CRC and its offsets check out."""
+        from mcap.summary import Summary
+
+        data, size = self._data, self.size
+        footer_at = size - len(MAGIC) - _FOOTER_RECORD
+        if footer_at < len(MAGIC) or bytes(data[size - len(MAGIC):]) != MAGIC:
+            return None, None, ("no readable summary: the file does not end with the MCAP magic "
+                                "(it was not closed, or it is truncated)")
+        try:
+            opcode, _, footer = self._read_at(footer_at, size - len(MAGIC), exact=True)
+            if opcode != _FOOTER:
+                raise _Corrupt(f"a {_record_name(opcode)} record where the footer belongs",
+                               "footer")
+        except _Corrupt as error:
+            return None, None, f"no readable summary: the footer at byte {footer_at}: {error.reason}"
+        start = footer.summary_start
+        if start == 0:
+            return None, None, "no readable summary: the file has no summary section"
+        lower = self._data_start or len(MAGIC)
+        if not lower <= start <= footer_at:
+            return None, None, (f"no readable summary: the footer's summary start {start} is "
+                                f"outside the file's data (bytes {lower}..{footer_at})")
+        if footer.summary_crc:
+            crc = zlib.crc32(data[start:size - len(MAGIC) - 4])
+            if crc != footer.summary_crc:
+                return None, start, (f"no readable summary: the summary (bytes {start}.."
+                                     f"{footer_at}) does not match its CRC (it is corrupt)")
+        summary = Summary()
+        pos = start
+        try:
+            while pos < footer_at:
+                opcode, length, record = self._read_at(pos, footer_at)
+                name = type(record).__name__
+                if name == "Schema":
+                    summary.schemas[record.id] = record
+                elif name == "Channel":
+                    summary.channels[record.id] = record
+                elif name == "Statistics":
+                    summary.statistics = record
+                elif name == "ChunkIndex":
+                    summary.chunk_indexes.append(record)
+                elif name == "AttachmentIndex":
+                    summary.attachment_indexes.append(record)
+                elif name == "MetadataIndex":
+                    summary.metadata_indexes.append(record)
+                pos += _FRAME + length
+            for index in summary.chunk_indexes:
+                where = index.chunk_start_offset
+                if not lower <= where <= where + index.chunk_length <= start:
+                    raise _Corrupt(f"its chunk index puts a chunk at bytes {where}.."
+                                   f"{where + index.chunk_length}, outside the data section",
+                                   "summary")
+        except _Corrupt as error:
+            return None, start, f"no readable summary: at byte {pos}: {error.reason}"
+        return summary, start, None
+
+    # ---- contents -----------------------------------------------------------------------------
     def _scan(self):
-        """Schemas, channels, counts, attachments and metadata from a streaming read of the whole
-        file (for files without a summary); stops quietly at the first unreadable record."""
+        """Schemas, channels, counts, attachments and metadata from a walk of the whole file."""
         if self._scanned is None:
             schemas, channels, counts, attachments, metadata = {}, {}, {}, [], []
-            try:
-                for record, _ in self._records():
-                    kind = type(record).__name__
-                    if kind == "Schema":
-                        schemas[record.id] = record
-                    elif kind == "Channel":
-                        channels[record.id] = record
-                    elif kind == "Message":
-                        counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-                    elif kind == "Attachment":
-                        attachments.append(record)
-                    elif kind == "Metadata":
-                        metadata.append(record)
-            except BagReadError:
-                pass
+            for _, record in self._walk([]):
+                kind = type(record).__name__
+                if kind == "Schema":
+                    schemas[record.id] = record
+                elif kind == "Channel":
+                    channels[record.id] = record
+                elif kind == "Message":
+                    counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+                elif kind == "Attachment":
+                    attachments.append(record)
+                elif kind == "Metadata":
+                    metadata.append(record)
             self._scanned = (schemas, channels, counts, attachments, metadata)
         return self._scanned
-
-    def _records(self):
-        """(record, offset after it) in file order from a streaming read, chunks opened;
-        BagReadError at the first record that cannot be read."""
-        from mcap.stream_reader import StreamReader
-
-        handle = open(self.path, "rb")
-        try:
-            reader = StreamReader(handle, skip_magic=False, validate_crcs=True)
-            records = reader.records
-            offset = 0
-            while True:
-                try:
-                    record = next(records)
-                except StopIteration:
-                    return
-                except Exception as error:
-                    at = handle.tell()
-                    if at >= self.size:
-                        reason = (f"the file ends inside a record (truncated at {self.size} "
-                                  "bytes: the writer did not close it)")
-                    else:
-                        reason = f"unreadable record ({type(error).__name__}: {error})"
-                    raise BagReadError(self.path, f"at byte {offset} of {self.size}", reason)
-                offset = handle.tell()
-                if type(record).__name__ == "Footer":
-                    return
-                yield record, offset
-        finally:
-            handle.close()
 
     def schemas_channels(self):
         if self.summary is not None:
@@ -438,74 +809,118 @@ class _McapFile:
     def statistics(self):
         return self.summary.statistics if self.summary is not None else None
 
-    def attachments(self):
-        if self.summary is not None and self.summary.attachment_indexes is not None:
+    def _indexed_records(self, indexes, kind):
+        """Records of `kind` at the offsets of the summary's attachment or metadata indexes;
+        None when one cannot be read (the caller then walks the file)."""
+        out = []
+        for index in indexes:
             try:
-                return list(self._reader.iter_attachments())
-            except Exception:
-                pass
+                _, _, record = self._read_at(index.offset, self.summary_start)
+            except _Corrupt as error:
+                self._note(Damage(str(self.path), index.offset, kind.lower() + " record",
+                                  error.reason), [])
+                return None
+            if type(record).__name__ != kind:
+                return None
+            out.append(record)
+        return out
+
+    def attachments(self):
+        if self.summary is not None:
+            found = self._indexed_records(self.summary.attachment_indexes, "Attachment")
+            if found is not None:
+                return found
         return self._scan()[3]
 
     def metadata_records(self):
         if self.summary is not None:
-            try:
-                return list(self._reader.iter_metadata())
-            except Exception:
-                pass
+            found = self._indexed_records(self.summary.metadata_indexes, "Metadata")
+            if found is not None:
+                return found
         return self._scan()[4]
 
-    def messages(self, topics=None, start_ns=None, end_ns=None):
-        """(schema, channel, message) in log-time order (indexed) or file order (streaming)."""
+    def messages(self, found, topics=None, start_ns=None, end_ns=None):
+        """(schema, channel, message, offset of its chunk or record) in log-time order (indexed)
+        or file order (walked); the damage met is appended to `found`."""
+        def wanted(channel, message):
+            return ((topics is None or channel.topic in topics)
+                    and (start_ns is None or message.log_time >= start_ns)
+                    and (end_ns is None or message.log_time <= end_ns))
+
+        topics = None if topics is None else set(topics)
         if self.summary is not None and self.summary.chunk_indexes:
-            yield from self._indexed(topics, start_ns, end_ns)
+            yield from self._indexed(found, wanted, topics, start_ns, end_ns)
         else:
-            yield from self._streamed(topics, start_ns, end_ns)
+            yield from self._walked(found, wanted)
 
-    def _indexed(self, topics, start_ns, end_ns):
-        count, last = 0, None
-        iterator = self._reader.iter_messages(topics=topics, start_time=start_ns,
-                                              end_time=None if end_ns is None else end_ns + 1,
-                                              log_time_order=True)
-        while True:
-            try:
-                item = next(iterator)
-            except StopIteration:
-                return
-            except Exception as error:
-                where = (f"after {count} messages (last log time {last} ns)" if last is not None
-                         else "before the first message")
-                raise BagReadError(self.path, where, f"a chunk cannot be read "
-                                   f"({type(error).__name__}: {error})", count) from None
-            count += 1
-            last = item[2].log_time
-            yield item
+    def _indexed(self, found, wanted, topics, start_ns, end_ns):
+        schemas, channels = dict(self.summary.schemas), dict(self.summary.channels)
+        ids = None if topics is None else {i for i, c in channels.items() if c.topic in topics}
+        chunks = sorted((c for c in self.summary.chunk_indexes
+                         if (start_ns is None or c.message_end_time >= start_ns)
+                         and (end_ns is None or c.message_start_time <= end_ns)
+                         and (ids is None or not c.message_index_offsets
+                              or ids & set(c.message_index_offsets))),
+                        key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        heap, loaded = [], 0
+        while heap or loaded < len(chunks):
+            while loaded < len(chunks) and (not heap or
+                                            chunks[loaded].message_start_time <= heap[0][0]):
+                index = chunks[loaded]
+                loaded += 1
+                offset = index.chunk_start_offset
+                try:
+                    if self._data[offset] != _CHUNK:
+                        raise _Corrupt(f"opcode 0x{self._data[offset]:02x} where the summary's "
+                                       "chunk index puts a chunk record", "chunk")
+                    opcode, length, record = self._read_at(offset, self.summary_start)
+                except _Corrupt as error:
+                    self._note(Damage(str(self.path), offset, "chunk",
+                                      f"{error.reason}; its messages (log times "
+                                      f"{index.message_start_time}..{index.message_end_time} ns)"
+                                      " are lost"), found)
+                    continue
+                _, inner, problem = record
+                if problem:
+                    self._note(Damage(str(self.path), offset, "chunk", problem), found)
+                for position, item in enumerate(inner):
+                    kind = type(item).__name__
+                    if kind == "Schema":
+                        schemas[item.id] = item
+                    elif kind == "Channel":
+                        channels[item.id] = item
+                    elif kind == "Message":
+                        channel = channels.get(item.channel_id)
+                        if channel is not None and wanted(channel, item):
+                            heapq.heappush(heap, (item.log_time, loaded, position, item, offset))
+            if heap:
+                _, _, _, item, offset = heapq.heappop(heap)
+                channel = channels[item.channel_id]
+                yield schemas.get(channel.schema_id), channel, item, offset
 
-    def _streamed(self, topics, start_ns, end_ns):
+    def _walked(self, found, wanted):
         schemas, channels = {}, {}
-        count = 0
-        wanted = None if topics is None else set(topics)
-        try:
-            for record, _ in self._records():
-                kind = type(record).__name__
-                if kind == "Schema":
-                    schemas[record.id] = record
-                elif kind == "Channel":
-                    channels[record.id] = record
-                elif kind == "Message":
-                    channel = channels.get(record.channel_id)
-                    if channel is None:
-                        continue
-                    if wanted is not None and channel.topic not in wanted:
-                        continue
-                    if start_ns is not None and record.log_time < start_ns:
-                        continue
-                    if end_ns is not None and record.log_time > end_ns:
-                        continue
-                    count += 1
-                    yield schemas.get(channel.schema_id), channel, record
-        except BagReadError as error:
-            error.messages = count
-            raise
+        if self.summary is not None:
+            schemas.update(self.summary.schemas)
+            channels.update(self.summary.channels)
+        orphans = {}
+        for offset, record in self._walk(found):
+            kind = type(record).__name__
+            if kind == "Schema":
+                schemas[record.id] = record
+            elif kind == "Channel":
+                channels[record.id] = record
+            elif kind == "Message":
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    orphans[record.channel_id] = orphans.get(record.channel_id, 0) + 1
+                elif wanted(channel, record):
+                    yield schemas.get(channel.schema_id), channel, record, offset
+        if orphans:
+            counts = ", ".join(f"{n} on channel {i}" for i, n in sorted(orphans.items()))
+            self._note(Damage(str(self.path), None, "channels",
+                              f"messages whose channel record was in a damaged part are skipped "
+                              f"({counts})"), found)
 
 
 class BagReader:
@@ -514,30 +929,9 @@ class BagReader:
     def __init__(self, path):
         self.path = Path(path).expanduser()
         self.metadata = None
+        self._open_damage = []
         if self.path.is_dir():
-            meta_path = self.path / "metadata.yaml"
-            if meta_path.is_file():
-                try:
-                    with open(meta_path, "r", encoding="utf-8") as handle:
-                        document = yaml.safe_load(handle)
-                    self.metadata = document["rosbag2_bagfile_information"]
-                    names = list(self.metadata["relative_file_paths"])
-                except (OSError, yaml.YAMLError, KeyError, TypeError) as error:
-                    raise BagError(f"{meta_path}: not a rosbag2 metadata file "
-                                   f"({type(error).__name__}: {error})") from None
-                if self.metadata.get("storage_identifier", "mcap") != STORAGE_IDENTIFIER:
-                    raise BagError(f"{self.path}: storage "
-                                   f"{self.metadata.get('storage_identifier')!r} is not MCAP "
-                                   "(only MCAP bags are read)")
-                files = [self.path / name for name in names]
-                missing = [str(f) for f in files if not f.is_file()]
-                if missing:
-                    raise BagError(f"{self.path}: metadata.yaml lists missing files: "
-                                   f"{', '.join(missing)}")
-            else:
-                files = sorted(self.path.glob("*.mcap"))
-                if not files:
-                    raise BagError(f"{self.path}: neither metadata.yaml nor an .mcap file here")
+            files = self._listed_files()
         elif self.path.is_file():
             files = [self.path]
         else:
@@ -550,9 +944,44 @@ class BagReader:
             self.close()
             raise
         for file in self.files:
-            if file.header.profile != PROFILE:
+            if file.header is not None and file.header.profile != PROFILE:
                 self.close()
                 raise BagError(f"{file.path}: MCAP profile {file.header.profile!r} is not 'ros2'")
+
+    def _listed_files(self):
+        """The .mcap files of a bag directory: those metadata.yaml lists, or every .mcap in it
+        when metadata.yaml is missing or unreadable (a damage entry then says so)."""
+        meta_path = self.path / "metadata.yaml"
+        found = sorted(self.path.glob("*.mcap"))
+        if meta_path.is_file():
+            try:
+                with open(meta_path, "r", encoding="utf-8") as handle:
+                    document = yaml.safe_load(handle)
+                metadata = document["rosbag2_bagfile_information"]
+                names = [str(name) for name in metadata["relative_file_paths"]]
+            except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as error:
+                if not found:
+                    raise BagError(f"{meta_path}: not a rosbag2 metadata file "
+                                   f"({type(error).__name__}: {error})") from None
+                self._open_damage.append(Damage(
+                    str(meta_path), None, "metadata.yaml",
+                    f"not a rosbag2 metadata file ({_describe(error)}); reading the .mcap files "
+                    f"in the folder instead ({', '.join(f.name for f in found)})"))
+                return found
+            self.metadata = metadata
+            if metadata.get("storage_identifier", "mcap") != STORAGE_IDENTIFIER:
+                raise BagError(f"{self.path}: storage "
+                               f"{metadata.get('storage_identifier')!r} is not MCAP "
+                               "(only MCAP bags are read)")
+            files = [self.path / name for name in names]
+            missing = [str(f) for f in files if not f.is_file()]
+            if missing:
+                raise BagError(f"{self.path}: metadata.yaml lists missing files: "
+                               f"{', '.join(missing)}")
+            return files
+        if not found:
+            raise BagError(f"{self.path}: neither metadata.yaml nor an .mcap file here")
+        return found
 
     def close(self):
         for file in self.files:
@@ -568,6 +997,11 @@ class BagReader:
     def complete(self):
         """True when every file has its summary (was closed properly)."""
         return all(f.summary is not None for f in self.files)
+
+    @property
+    def damage(self):
+        """Every damaged part found so far (on opening and by the reads done), as `Damage`."""
+        return self._open_damage + [d for f in self.files for d in f.damage]
 
     def problems(self):
         """Why files lack a summary, per file (empty when complete)."""
@@ -595,26 +1029,28 @@ class BagReader:
                 starts.append(stats.message_start_time)
                 ends.append(stats.message_end_time)
             elif stats is None:
-                times = [m.log_time for _, _, m in _quiet(file.messages())]
+                times = [m.log_time for _, _, m, _ in file.messages([])]
                 if times:
                     starts.append(min(times))
                     ends.append(max(times))
         return (min(starts), max(ends)) if starts else (None, None)
 
     def messages(self, topics=None, start_ns=None, end_ns=None):
-        """BagMessage in log-time order per file (files in order); BagReadError after the readable
-        ones when a file stops early (see the module docstring). `end_ns` is inclusive."""
+        """BagMessage in log-time order per file (files in order). Damaged parts are skipped;
+        after every readable message, BagReadError names them (see the module docstring).
+        `end_ns` is inclusive."""
         count = 0
+        found = list(self._open_damage)
         for file in self.files:
-            try:
-                for schema, channel, message in file.messages(topics, start_ns, end_ns):
-                    count += 1
-                    yield BagMessage(channel.topic, schema.name if schema else "",
-                                     message.log_time, message.publish_time, message.data,
-                                     message.sequence)
-            except BagReadError as error:
-                error.messages = count
-                raise
+            found.extend(d for d in file.damage if d.what == "header")
+            for schema, channel, message, offset in file.messages(found, topics, start_ns,
+                                                                  end_ns):
+                count += 1
+                yield BagMessage(channel.topic, schema.name if schema else "",
+                                 message.log_time, message.publish_time, message.data,
+                                 message.sequence, str(file.path), offset)
+        if found:
+            raise BagReadError(_unique(found), count)
 
     def attachments(self):
         return [BagAttachment(a.name, a.media_type, a.data, a.log_time)
@@ -629,11 +1065,13 @@ class BagReader:
         return out
 
 
-def _quiet(iterator):
-    try:
-        yield from iterator
-    except BagReadError:
-        return
+def _unique(damage):
+    seen, out = set(), []
+    for entry in damage:
+        if entry not in seen:
+            seen.add(entry)
+            out.append(entry)
+    return out
 
 
 # ---- particle frames for analysis -------------------------------------------------------------
@@ -650,6 +1088,12 @@ class ParticleFrames:
     stamp_ns: np.ndarray
     log_time_ns: np.ndarray
     frame_id: list
+    damage: list = dataclasses.field(default_factory=list)
+
+    @property
+    def complete(self):
+        """True when the bag was read without damage."""
+        return not self.damage
 
     @property
     def sim_time(self):
@@ -677,7 +1121,13 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
     `topic` defaults to the bag's `.../particles` PointCloud2 topic; each cloud's simulated time is
     the `time_ref` of the `particles/sim_time` message with the same stamp (clouds without one take
     their stamp, which is the simulated time when the node published /clock). `start`/`end`:
-    simulated seconds (inclusive). A truncated bag gives the frames read before the damage."""
+    simulated seconds (inclusive).
+
+    A damaged bag gives every frame that can be read: the result's `damage` lists what was
+    skipped (damaged parts of the file, and clouds that do not decode or do not hold the particle
+    layout, named by their index on the topic), and a `BagDamageWarning` says the same with the
+    number of frames kept. BagReadError when the bag is damaged and no frame at all can be read;
+    BagError when the bag has no such topic."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import PointCloud2, TimeReference
 
@@ -685,45 +1135,56 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
     from .pointcloud import unpack_particles
 
     reader = bag if isinstance(bag, BagReader) else BagReader(bag)
+    damage = []
     try:
         topics = reader.topics()
         if topic is None:
             candidates = [t.name for t in topics.values() if t.type == "sensor_msgs/msg/PointCloud2"
                           and t.name.rstrip("/").endswith("particles")]
             if not candidates:
-                raise BagError(f"{reader.path}: no particles PointCloud2 topic; topics: "
-                               f"{', '.join(sorted(topics)) or 'none'}")
+                _refuse_damaged(reader, f"no particles PointCloud2 topic; topics: "
+                                f"{', '.join(sorted(topics)) or 'none'}")
             topic = sorted(candidates, key=len)[0]
         elif topic not in topics:
-            raise BagError(f"{reader.path}: no topic {topic!r}; topics: "
-                           f"{', '.join(sorted(topics))}")
+            _refuse_damaged(reader, f"no topic {topic!r}; topics: {', '.join(sorted(topics))}")
         if sim_time_topic is None:
             sim_time_topic = topic.rstrip("/") + "/sim_time"
         wanted = [topic] + ([sim_time_topic] if sim_time_topic in topics else [])
         refs = {}
         clouds = []
+        index = 0
         try:
             for message in reader.messages(topics=wanted):
                 if message.topic == sim_time_topic:
-                    ref = deserialize_message(message.data, TimeReference)
+                    try:
+                        ref = deserialize_message(message.data, TimeReference)
+                    except Exception as error:  # rclpy's deserialiser raises several kinds
+                        damage.append(_message_damage(message, "a sim_time message", error))
+                        continue
                     refs[time_msg_to_ns(ref.header.stamp)] = time_msg_to_ns(ref.time_ref)
+                    continue
+                try:
+                    cloud = deserialize_message(message.data, PointCloud2)
+                    records = unpack_particles(cloud)
+                except Exception as error:
+                    damage.append(_message_damage(message, f"message {index} on {topic}",
+                                                  error))
                 else:
-                    clouds.append((message.log_time,
-                                   deserialize_message(message.data, PointCloud2)))
-        except BagReadError:
-            pass  # the readable part
+                    clouds.append((message.log_time, cloud.header, records))
+                index += 1
+        except BagReadError as error:
+            damage = error.damage + damage
     finally:
         if reader is not bag:
             reader.close()
     frames, times, stamps, logs, frame_ids = [], [], [], [], []
-    for log_time, cloud in clouds:
-        stamp = time_msg_to_ns(cloud.header.stamp)
+    for log_time, header, records in clouds:
+        stamp = time_msg_to_ns(header.stamp)
         sim_ns = refs.get(stamp, stamp)
         if start is not None and sim_ns < round(start * 1e9):
             continue
         if end is not None and sim_ns > round(end * 1e9):
             continue
-        records = unpack_particles(cloud)
         if frames and len(records) != len(frames[0]):
             raise BagError(f"{getattr(reader, 'path', bag)}: topic {topic}: frame at simulated "
                            f"time {sim_ns} ns has {len(records)} particles, earlier frames "
@@ -732,11 +1193,34 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
         times.append(sim_ns)
         stamps.append(stamp)
         logs.append(log_time)
-        frame_ids.append(cloud.header.frame_id)
+        frame_ids.append(header.frame_id)
+    if damage and not clouds:
+        raise BagReadError(damage, 0, f"no frame on {topic} could be read")
+    if damage:
+        shown = "; ".join(str(d) for d in damage[:MAX_DAMAGE_SHOWN])
+        more = len(damage) - MAX_DAMAGE_SHOWN
+        warnings.warn(BagDamageWarning(
+            f"{reader.path}: damaged bag: {len(clouds)} frames on {topic} recovered; {shown}"
+            + (f"; and {more} more damaged parts" if more > 0 else "")), stacklevel=2)
     count = len(frames[0]) if frames else 0
     data = np.empty((len(frames), count, len(PARTICLE_FIELDS)), dtype=np.float32)
     for index, records in enumerate(frames):
         data[index] = records.view("<f4").reshape(count, len(PARTICLE_FIELDS))
     return ParticleFrames(data, tuple(PARTICLE_FIELDS), np.array(times, dtype=np.int64),
                           np.array(stamps, dtype=np.int64), np.array(logs, dtype=np.int64),
-                          frame_ids)
+                          frame_ids, damage)
+
+
+def _message_damage(message, what, error):
+    return Damage(message.file, None, what,
+                  f"log time {message.log_time} ns, in the record at byte {message.offset}: "
+                  f"{_describe(error)}; skipped")
+
+
+def _refuse_damaged(reader, reason):
+    """BagReadError when the bag is damaged (the topic may be in the damaged part), else
+    BagError."""
+    damage = reader.damage
+    if damage:
+        raise BagReadError(damage, 0, reason)
+    raise BagError(f"{reader.path}: {reason}")

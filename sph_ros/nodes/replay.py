@@ -12,8 +12,10 @@ does not deserialise as the installed type is named and skipped; the others play
 
 Bags: a bag directory (rosbag2 layout, any storage split into several .mcap files) or a bare .mcap
 file, written by sim_node or by any rosbag2/MCAP ros2-profile writer. A bag that was not closed
-(no summary) is read sequentially; a truncated or corrupt file plays up to the damage, then replay
-says where (file, byte offset or log time) and why it stopped, and exits with status 1.
+(no summary) is read sequentially. A truncated or corrupt bag plays every message that can be read
+(damaged chunks and records are skipped, reading goes on after them); each damaged part is named
+once (file, byte offset, what is wrong: `replay: stopped: ...` where reading ended, `replay:
+skipped: ...` where it went on), and replay exits with status 1.
 
 Exit status: 0 played to the end; 1 stopped early (damaged bag); 2 bad arguments, the bag cannot be
 opened, or nothing in it can be played; 130 interrupted (Ctrl-C).
@@ -122,6 +124,7 @@ class Player:
         self.checked = set()
         self.counts = {}
         self.bytes = 0
+        self.pass_played = 0
 
     def say(self, text):
         if not self.arguments.quiet:
@@ -215,17 +218,25 @@ class Player:
         return entry[0]
 
     def play_once(self, stop):
-        """One pass over the selected range; raises BagReadError when the bag is damaged."""
+        """One pass over the selected range: (messages played, BagReadError naming the damaged
+        parts skipped, or None)."""
+        self.pass_played = 0
+        try:
+            self._play_range(stop)
+        except BagReadError as error:
+            return self.pass_played, error
+        return self.pass_played, None
+
+    def _play_range(self, stop):
         first, _ = self.reader.time_range()
         if first is None:
-            return 0
+            return
         start_ns = first + int(round(self.arguments.start * 1e9))
         end_ns = (None if self.arguments.end is None
                   else first + int(round(self.arguments.end * 1e9)))
         rate = self.arguments.rate
         t0_bag = None
         t0_wall = None
-        played = 0
         for message in self.reader.messages(topics=list(self.publishers), start_ns=start_ns,
                                             end_ns=end_ns):
             if stop.is_set():
@@ -247,8 +258,7 @@ class Player:
             publisher.publish(bytes(message.data))
             self.counts[message.topic] += 1
             self.bytes += len(message.data)
-            played += 1
-        return played
+            self.pass_played += 1
 
 
 def play(arguments, out=sys.stdout, err=sys.stderr, ros_args=None):
@@ -289,14 +299,20 @@ def _play(reader, arguments, out, err):
         player.say(f"playing {reader.path} ({len(player.publishers)} topics) at rate "
                    f"{arguments.rate:g}{', looping' if arguments.loop else ''}")
         started = time.monotonic()
+        reported = set()
         while rclpy.ok():
-            try:
-                played = player.play_once(stop)
-            except BagReadError as error:
-                print(f"replay: stopped: {error} ({sum(player.counts.values())} messages "
-                      "played)", file=err, flush=True)
+            played, damaged = player.play_once(stop)
+            if damaged is not None:
                 code = 1
-                break
+                fresh = [d for d in damaged.damage if d not in reported]
+                reported.update(fresh)
+                for damage in fresh:
+                    kind = "stopped" if damage.what == "stopped" else "skipped"
+                    print(f"replay: {kind}: {damage}", file=err, flush=True)
+                if fresh:
+                    print(f"replay: damaged bag: {len(reported)} damaged parts; the "
+                          f"{played} readable messages of this pass were played", file=err,
+                          flush=True)
             if not arguments.loop or played == 0 or stop.is_set():
                 break
     except SHUTDOWN_ERRORS as error:

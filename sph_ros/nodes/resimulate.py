@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..io.bag import BagError, BagReader, BagReadError, BagWriter
+from ..io.bag import BagError, BagReader, BagReadError, BagWriter, Damage
 from ..io.recorder import FILE_ATTACHMENT_PREFIX, SCENE_ATTACHMENT, SPH_METADATA
 
 
@@ -117,7 +117,8 @@ class Resimulation:
         self.topics = [t for t in (self.gravity_topic, self.reset_topic, self.particles_topic,
                                    self.sim_time_topic, self.imu_topic) if t in topics]
         self.particles_qos = topics[self.particles_topic].qos_profiles
-        self.stopped = None   # BagReadError if the bag ended early
+        self.stopped = None   # BagReadError naming the damaged parts of the bag, if any
+        self.skipped = []     # Damage: messages that did not decode
 
     def _advance_to(self, time_ns):
         from ..io.messages import seconds_to_ns
@@ -127,11 +128,9 @@ class Resimulation:
 
     def run(self, on_frame=None):
         from rclpy.serialization import deserialize_message
-        from geometry_msgs.msg import Vector3Stamped
-        from sensor_msgs.msg import Imu, PointCloud2, TimeReference
 
         from ..io.messages import seconds_to_ns, time_msg_to_ns
-        from ..io.pointcloud import particle_records, unpack_particles
+        from ..io.pointcloud import particle_records
         from .inputs import InputRejected, parse_imu
 
         refs = {}
@@ -139,23 +138,31 @@ class Resimulation:
         frames = 0
         try:
             for message in self.reader.messages(topics=self.topics):
+                try:
+                    decoded = self._decode(message, deserialize_message)
+                except Exception as error:  # a damaged message: rclpy or the layout check
+                    self.skipped.append(Damage(
+                        message.file, None, f"message on {message.topic}",
+                        f"log time {message.log_time} ns, in the record at byte "
+                        f"{message.offset}: {type(error).__name__}: {error}; skipped"))
+                    continue
                 if message.topic == self.sim_time_topic:
-                    ref = deserialize_message(message.data, TimeReference)
+                    ref = decoded
                     refs[time_msg_to_ns(ref.header.stamp)] = time_msg_to_ns(ref.time_ref)
                 elif message.topic == self.gravity_topic:
-                    applied = deserialize_message(message.data, Vector3Stamped)
+                    applied = decoded
                     self._advance_to(time_msg_to_ns(applied.header.stamp))
                     v = applied.vector
                     self.sim.gravity = (v.x, v.y, v.z)
                 elif message.topic == self.reset_topic:
-                    applied = deserialize_message(message.data, Vector3Stamped)
+                    applied = decoded
                     self.sim.reset()
                     v = applied.vector
                     self.sim.gravity = (v.x, v.y, v.z)
                 elif message.topic == self.imu_topic:
                     try:
                         _, rotation = parse_imu(
-                            deserialize_message(message.data, Imu),
+                            decoded,
                             self.parameters.get("frame_id", "container"),
                             float(self.parameters.get("max_acceleration", 100.0)))
                     except InputRejected:
@@ -163,13 +170,12 @@ class Resimulation:
                     if rotation is not None:
                         orientation = rotation
                 elif message.topic == self.particles_topic:
-                    cloud = deserialize_message(message.data, PointCloud2)
+                    cloud, records = decoded
                     stamp = time_msg_to_ns(cloud.header.stamp)
                     if stamp not in refs:
                         continue      # no exact simulated time for this cloud
                     time_ns = refs[stamp]
                     self._advance_to(time_ns)
-                    records = unpack_particles(cloud)
                     recorded = _positions(records)
                     world = cloud.header.frame_id == self.parameters.get("world_frame", "world") \
                         and self.parameters.get("output_frame") == "world"
@@ -199,6 +205,27 @@ class Resimulation:
                         return
         except BagReadError as error:
             self.stopped = error
+
+    def _decode(self, message, deserialize_message):
+        """The message as a ROS message (a cloud: (cloud, its particle records))."""
+        from geometry_msgs.msg import Vector3Stamped
+        from sensor_msgs.msg import Imu, PointCloud2, TimeReference
+
+        from ..io.pointcloud import unpack_particles
+
+        if message.topic == self.particles_topic:
+            cloud = deserialize_message(message.data, PointCloud2)
+            return cloud, unpack_particles(cloud)
+        if message.topic == self.sim_time_topic:
+            return deserialize_message(message.data, TimeReference)
+        if message.topic == self.imu_topic:
+            return deserialize_message(message.data, Imu)
+        return deserialize_message(message.data, Vector3Stamped)
+
+    @property
+    def damage(self):
+        """Every damaged part met: of the bag (`stopped`) and messages skipped."""
+        return (self.stopped.damage if self.stopped is not None else []) + self.skipped
 
 
 def _format(result):
@@ -270,8 +297,13 @@ def resimulate(arguments, out=sys.stdout, err=sys.stderr):
                 print(f"wrote {writer.path}", file=out, flush=True)
                 writer = None
             code = 0
-            if job.stopped is not None:
-                print(f"replay: stopped: {job.stopped}", file=err, flush=True)
+            if job.damage:
+                for damage in job.damage:
+                    kind = "stopped" if damage.what == "stopped" else "skipped"
+                    print(f"replay: {kind}: {damage}", file=err, flush=True)
+                print(f"replay: damaged bag: {len(job.damage)} damaged parts skipped; inputs "
+                      "recorded in them are missing, so frames after the first one may differ "
+                      "for that reason", file=err, flush=True)
                 code = 1
             if arguments.tolerance is not None and worst > arguments.tolerance:
                 print(f"replay: maximum difference {worst:.3e} m exceeds --tolerance "
