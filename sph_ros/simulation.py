@@ -4,6 +4,7 @@
     sim.gravity = (0.0, 3.36, -9.22)         # body force per mass in the container frame, m/s^2
     sim.advance(2.0)                         # simulated seconds
     sim.state.position, sim.diagnostics
+    sim = Simulation.from_scene("tank", guard=True)   # roll blow-ups back instead of raising
 
 Not thread-safe by itself: a caller that steps in one thread and reads in another holds a lock.
 """
@@ -14,9 +15,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .core.boundary import AkinciBoundary, CollisionBoundary, LatticeBoundary
+from .core.boundary import KEPT, LEAKED, SPILLED, AkinciBoundary, CollisionBoundary, LatticeBoundary
 from .core.diagnostics import state_diagnostics
 from .core.grid import NeighbourGrid
+from .core.guard import (Guard, Snapshot, guard_settings, nonfinite_count, restore_solver_step_state,
+                         scaled_parameters, solver_step_state)
 from .core.kernels import KERNELS, lattice_gradient_norm
 from .core.solvers import SolverParameters
 from .core.solvers.dfsph import DFSPH, DFSPHParameters
@@ -151,34 +154,74 @@ class SimulationUnstable(RuntimeError):
     velocity. The state is left as it was; `Simulation.reset()` starts over."""
 
 
-class Simulation:
-    """A running fluid: `step()`, `advance(seconds)`, `gravity`, `state`, `diagnostics`, `reset()`."""
+class SimulationPaused(SimulationUnstable):
+    """The guard has paused the run after repeated failures (`Simulation.pause_reason`): the state is
+    the last good one, and `step()` raises this until `Simulation.reset()`."""
 
-    def __init__(self, scene):
+
+class Simulation:
+    """A running fluid: `step()`, `advance(seconds)`, `gravity`, `state`, `diagnostics`, `reset()`.
+
+    `guard`: False or None (a blow-up raises `SimulationUnstable`), True (the guard with the default
+    `core.guard.GuardSettings`) or a `GuardSettings`: the guard keeps recent good states and rolls a
+    failed step back (a non-finite value, a particle through a wall, or one faster than the scene's
+    speed_of_sound) to retry it with a smaller step (`step`, `take_guard_events`)."""
+
+    def __init__(self, scene, guard=False):
         self.scene = scene
         config = scene.config
         self.grid = solver_grid(config, scene.distance_field)
         self.solver = make_solver(config, scene.distance_field,
                                   getattr(scene, "boundary_positions", None), self.grid)
         self._gravity_enabled = bool(config["terms"]["gravity"])
+        settings = guard_settings(guard)
+        self._guard = Guard(settings) if settings is not None else None
+        self._base_parameters = self.solver.parameters
         self.reset()
 
     @classmethod
-    def from_scene(cls, source="tank", overrides=None):
-        """Build the scene `source` (preset name or YAML path) with dotted-key `overrides`."""
+    def from_scene(cls, source="tank", overrides=None, guard=False):
+        """Build the scene `source` (preset name or YAML path) with dotted-key `overrides`; `guard`
+        as for `Simulation`."""
         from .scene import build_scene
 
-        return cls(build_scene(source, overrides))
+        return cls(build_scene(source, overrides), guard=guard)
 
     def reset(self):
-        """Back to the scene's initial particles, gravity and time 0."""
+        """Back to the scene's initial particles, gravity and time 0; the guard's kept states, step
+        scale, rollback count and pause are cleared."""
         positions = np.asarray(self.scene.positions, dtype=np.float64)
         self._state = ParticleState(positions, np.zeros_like(positions), self.grid)
         self.spilled_count = 0
+        self.leaked_count = 0
         self.solver.reset()
         self.gravity = self.scene.config["gravity"]
         self.time = 0.0
         self.step_count = 0
+        if self._guard is not None:
+            if self._guard.scale != 1.0:
+                self.solver.parameters = self._base_parameters
+            self._guard.reset()
+            self._guard.keep(self._snapshot())
+
+    @property
+    def guard(self):
+        """The guard's `GuardSettings`, or None when it is off."""
+        return None if self._guard is None else self._guard.settings
+
+    @property
+    def paused(self):
+        """Whether the guard has paused the run (`step` then raises `SimulationPaused`)."""
+        return self._guard is not None and self._guard.paused
+
+    @property
+    def pause_reason(self):
+        """Why the guard paused the run, a sentence ("" when running)."""
+        return "" if self._guard is None else self._guard.pause_reason
+
+    def take_guard_events(self):
+        """The guard's `GuardEvent`s (one per rollback) since the last call; [] with the guard off."""
+        return [] if self._guard is None else self._guard.take_events()
 
     @property
     def gravity(self):
@@ -203,45 +246,109 @@ class Simulation:
         return self._state.count
 
     def step(self):
-        """One solver step; returns its dt (s). Raises `SimulationUnstable` when the step leaves a
-        particle faster than the scene's speed_of_sound (10 x its expected maximum speed by
-        default): such a run has blown up, and its CFL step would shrink towards zero instead of
-        ending (docs/solver_design.md, "Simulation.step: the speed limit").
+        """One solver step; returns its dt (s), or 0.0 when the guard rolled the step back.
 
-        Particles that end the step off the container's interior (over its rim, off the distance
-        field's grid, or through a wall: the guard's `outside`) are removed from the run and counted in
-        `spilled_count`: the field models nothing out there, and spilled fluid that piles up in the
-        field's margin beside the walls blows the run up (docs/solver_design.md, "Simulation.step:
-        spilled particles"). A particle still in wall material stays: the guard's projection can
-        leave one there at a corner, where the trilinear field is inexact, and the next step's guard
-        takes it out."""
+        Particles that end the step off the container's interior leave the run: through an open
+        container's opening (off the interior at or above its rim, or above the distance field's
+        grid) they are counted in `spilled_count`, through a wall in `leaked_count` (a defect). A
+        particle still in wall material stays: the wall rule's projection can leave one there at a
+        corner, where the trilinear field is inexact, and the next step's rule takes it out
+        (docs/solver_design.md, "Simulation.step: spilled particles").
+
+        A step that leaves a non-finite position or velocity, or a particle faster than the scene's
+        speed_of_sound (10 x its expected maximum speed by default), has blown up: its CFL step would
+        shrink towards zero instead of ending (docs/solver_design.md, "Simulation.step: the speed
+        limit"). Without the guard this raises `SimulationUnstable`. With it, such a step and one
+        that leaks are rolled back to the last good state (time goes back to its time) and retried
+        with a smaller step (`take_guard_events`); after repeated failures the run pauses and this
+        raises `SimulationPaused` until `reset()` (docs/stability_design.md)."""
+        if self.paused:
+            raise SimulationPaused(self.pause_reason)
         dt = self.solver.step(self._state, self._body_acceleration)
         self.time += dt
         self.step_count += 1
-        self._remove_spilled()
+        state = self._state
+        bad = nonfinite_count(state.position, state.velocity)
+        escaped = self.solver.boundary.escaped
+        leaked = int(np.count_nonzero(escaped == LEAKED)) if not bad else 0
+        if self._guard is not None and (bad or leaked):
+            if bad:
+                return self._roll_back("nonfinite", f"{bad} particles have a non-finite position "
+                                       f"or velocity after a step of {dt:.3g} s")
+            return self._roll_back("leak", self._leak_detail(escaped, leaked, dt))
+        if not bad:
+            self._remove_escaped(escaped)
         velocity = self._state.velocity
-        speed = max_norm(velocity) if np.isfinite(velocity.sum()) else math.nan
+        speed = max_norm(velocity) if not bad else math.nan
         limit = self.scene.config["speed_of_sound"]
         if not speed <= limit:
+            if self._guard is not None:
+                return self._roll_back("speed", f"a particle moves at {speed:.3g} m/s after a step "
+                                       f"of {dt:.3g} s, above speed_of_sound {limit:.3g} m/s")
             raise SimulationUnstable(
                 f"the simulation became unstable at t = {self.time:.4g} s (step {self.step_count}): "
                 f"a particle moves at {speed:.3g} m/s, above speed_of_sound {limit:.3g} m/s (the "
                 f"scene's bound on fluid speeds); try smaller steps (time_step; time_step_max or "
                 f"cfl_factor when adaptive), a tighter dfsph.density_tolerance, more viscosity, or a "
                 f"larger speed_of_sound if the flow is that fast")
+        if self._guard is not None:
+            self._guarded_good_step()
         return dt
 
-    def _remove_spilled(self):
-        state, outside = self._state, self.solver.boundary.outside
-        spilled = int(outside.sum())
-        if spilled:
-            state.remove(outside)
-            self.solver.particles_removed()
+    def _remove_escaped(self, escaped):
+        gone = escaped != KEPT
+        if gone.any():
+            spilled = int(np.count_nonzero(escaped == SPILLED))
             self.spilled_count += spilled
+            self.leaked_count += int(np.count_nonzero(gone)) - spilled
+            self._state.remove(gone)
+            self.solver.particles_removed()
+
+    def _leak_detail(self, escaped, leaked, dt):
+        first = int(np.argmax(escaped == LEAKED))
+        x, y, z = self._state.position[:, first]
+        return (f"{leaked} particles went through a wall in a step of {dt:.3g} s (one at "
+                f"({x:.3f}, {y:.3f}, {z:.3f}) m)")
+
+    # ---- the guard ------------------------------------------------------------------------------
+    def _snapshot(self):
+        return Snapshot(self._state.arrays(), self.time, self.step_count,
+                        {"spilled_count": self.spilled_count, "leaked_count": self.leaked_count},
+                        solver_step_state(self.solver))
+
+    def _guarded_good_step(self):
+        due, grew = self._guard.good_step()
+        if grew:
+            self._apply_scale()
+        if due:
+            self._guard.keep(self._snapshot())
+
+    def _apply_scale(self):
+        self.solver.parameters = scaled_parameters(self._base_parameters, self._guard.scale)
+
+    def _roll_back(self, cause, detail):
+        """Restore the guard's last good state after a failed step and retry smaller; returns 0.0,
+        or raises `SimulationPaused` when the guard pauses the run."""
+        guard = self._guard
+        if guard.scale == 1.0:
+            self._base_parameters = self.solver.parameters
+        snapshot = guard.failure(self.time, self.step_count, cause, detail)
+        self._state = ParticleState.from_arrays(snapshot.arrays, self.grid)
+        self.time = snapshot.time
+        self.step_count = snapshot.step_count
+        self.spilled_count = snapshot.counters["spilled_count"]
+        self.leaked_count = snapshot.counters["leaked_count"]
+        restore_solver_step_state(self.solver, snapshot.solver_state)
+        # a new state object: the neighbour lists are rebuilt and the solver's arrays reallocated
+        self.solver.particles_removed()
+        self._apply_scale()
+        if guard.paused:
+            raise SimulationPaused(guard.pause_reason)
+        return 0.0
 
     def advance(self, seconds):
         """Step until simulated time has advanced by `seconds` (the last step is not shortened).
-        Returns the number of steps taken."""
+        Returns the number of steps taken (rolled-back ones included)."""
         end = self.time + float(seconds)
         steps = 0
         while self.time < end - 1e-12:
@@ -264,12 +371,20 @@ class Simulation:
     def diagnostics(self):
         """time (s), steps, dt (s: the last step's, or the next fixed one), particles,
         density_error_avg/max (relative), kinetic_energy (J), outside_count, nonfinite_count,
-        spilled_count (particles removed since the start: `step`), and the
-        solver's own figures (dfsph: density_iterations, divergence_iterations,
-        solver_density_error, solver_divergence_error of the last step)."""
+        spilled_count (particles that left through an open container's opening since the start),
+        leaked_count (particles removed through a wall: a defect), the guard's rollbacks (since
+        the start), last_rollback_cause ("" if none), time_step_scale (1.0 normally) and paused
+        (all 0, "", 1.0 and False with the guard off), and the solver's own figures (dfsph:
+        density_iterations, divergence_iterations, solver_density_error,
+        solver_divergence_error of the last step)."""
         config = self.scene.config
         figures = state_diagnostics(self._state, config["particle_mass"], config["rest_density"],
                                     self.scene.distance_field)
+        guard = self._guard
         return {"time": self.time, "steps": self.step_count, "dt": self.time_step,
-                "particles": self.particle_count, "spilled_count": self.spilled_count, **figures,
-                **self.solver.statistics()}
+                "particles": self.particle_count, "spilled_count": self.spilled_count,
+                "leaked_count": self.leaked_count,
+                "rollbacks": 0 if guard is None else guard.rollbacks,
+                "last_rollback_cause": "" if guard is None else guard.last_cause,
+                "time_step_scale": 1.0 if guard is None else guard.scale,
+                "paused": self.paused, **figures, **self.solver.statistics()}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sph_ros.core import kernels
-from sph_ros.core.boundary import WallResponse, akinci_volumes, collide
+from sph_ros.core.boundary import KEPT, WallResponse, akinci_volumes, collide
 from sph_ros.core.geometry import FieldArrays
 from sph_ros.core.grid import CellSorter, NeighbourGrid
 from sph_ros.scene import build_scene
@@ -75,7 +75,7 @@ def test_wall_particles_never_take_a_fluid_particles_place():
 def test_the_wall_rule_skips_only_cells_where_it_cannot_act(scene):
     """`collide` skips particles in the neighbour-grid cells `interior_cells` marks: on particles
     scattered about a running scene (some into the walls, some off the field's grid) it gives the
-    same positions, velocities and outside flags, bit for bit, as with no cell marked, and it does
+    same positions, velocities and escape marks, bit for bit, as with no cell marked, and it does
     skip a good share of them."""
     sim = Simulation.from_scene(scene)
     for _ in range(20):
@@ -88,14 +88,15 @@ def test_the_wall_rule_skips_only_cells_where_it_cannot_act(scene):
     velocity = rng.normal(size=state.velocity.shape)
     results = []
     for interior in (boundary.interior, np.zeros_like(boundary.interior)):
-        p, v, outside = position.copy(), velocity.copy(), np.zeros(state.count, dtype=np.bool_)
-        collide(p, v, field.arrays, WallResponse(0.3, 0.1), grid.geometry, interior, outside)
+        p, v, outside = position.copy(), velocity.copy(), np.zeros(state.count, dtype=np.uint8)
+        collide(p, v, field.arrays, WallResponse(0.3, 0.1), grid.geometry, interior, field.opening,
+                outside)
         results.append((p, v, outside))
     (p, v, outside), (p0, v0, outside0) = results
     np.testing.assert_array_equal(p, p0)
     np.testing.assert_array_equal(v, v0)
     np.testing.assert_array_equal(outside, outside0)
-    assert np.any(p0 != position) and outside0.sum() >= 5  # the rule did act on some
+    assert np.any(p0 != position) and (outside0 != KEPT).sum() >= 5  # the rule did act on some
     cells = np.floor((position - grid.origin[:, None]) / grid.cell_size).astype(np.int64)
     on_grid = np.all((cells >= 0) & (cells < grid.dims[:, None]), axis=0)
     linear = cells[0] + grid.dims[0] * (cells[1] + grid.dims[1] * cells[2])
@@ -103,13 +104,13 @@ def test_the_wall_rule_skips_only_cells_where_it_cannot_act(scene):
     assert skipped.mean() > 0.3
     np.testing.assert_array_equal(p0[:, skipped], position[:, skipped])
     # and it does not sample them: with a field that calls every sampled point exterior, exactly
-    # the particles in marked cells come out not outside
-    outside = np.zeros(state.count, dtype=np.bool_)
+    # the particles in marked cells come out kept
+    outside = np.zeros(state.count, dtype=np.uint8)
     collide(position.copy(), velocity.copy(),
             FieldArrays(np.ones_like(field.phi), np.zeros_like(field.inside), field.origin,
                         field.cell_size), WallResponse(0.3, 0.1), grid.geometry, boundary.interior,
-            outside)
-    np.testing.assert_array_equal(outside, ~skipped)
+            field.opening, outside)
+    np.testing.assert_array_equal(outside != KEPT, ~skipped)
 
 
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])

@@ -1,7 +1,8 @@
 """The seed's wall rule, generalised to any closed container by a signed distance field (SDF).
 
 The field `phi` lives on a grid (node (i,j,k) at origin + (i,j,k) * cell_size, metres): positive on the
-fluid side, negative in wall material; outside the grid counts as wall. A particle with phi(x) < 0 is
+fluid side, negative in wall material; nothing is modelled off the grid (a particle there leaves the
+run: `collide` marks it spilled or leaked). A particle with phi(x) < 0 is
 behind the wall: it is projected back along the wall normal n = grad phi / |grad phi| (the seed's
 x' = x - (n.(x - x_s)) n, with n.(x - x_s) = -phi), and if it moves into the wall its velocity is
 reflected with restitution e_wall and friction mu_fric (the seed's
@@ -118,15 +119,38 @@ def interior_cells(field, grid_origin, grid_cell_size, grid_dims, interior):
         interior[c] = clear
 
 
+# What `collide` finds of each particle (`escaped`, uint8): still in the run, left through the
+# opening of an open container (spilled), or through a wall (leaked: a defect of the step).
+KEPT = 0
+SPILLED = 1
+LEAKED = 2
+# A particle off the interior this many field cells or less below the rim counts as spilled: one that
+# crosses the rim's top sideways within a step lands there, and the field does not resolve the rim
+# more finely.
+RIM_MARGIN_CELLS = 2.0
+
+
+@nb.njit(inline="always", cache=True)
+def escape_kind(z, opening):
+    """SPILLED for a particle off the interior at height z (m) at or above the rim of an open
+    container (`geometry.Opening`, RIM_MARGIN_CELLS), else LEAKED."""
+    rim_height, is_open, cell_size = opening
+    if is_open and z >= rim_height - RIM_MARGIN_CELLS * cell_size:
+        return SPILLED
+    return LEAKED
+
+
 @nb.njit(parallel=True, cache=True, nogil=True)
-def collide(position, velocity, field, response, grid, interior, outside):
+def collide(position, velocity, field, response, grid, interior, opening, escaped):
     """Apply the wall rule of `field` (a `geometry.FieldArrays`) with the `WallResponse` `response`
-    to every particle (position, velocity: (3, N), in place); outside[i] then tells whether particle
-    i lies off the container's interior (as `count_outside` judges it, wall material apart: a
-    projected particle sits on a face). Particles in a cell of the neighbour grid `grid` (a
-    `grid.GridGeometry`) marked in `interior` (`interior_cells`) are skipped, unchanged and not
-    outside, without sampling phi, whose reads miss the cache within a step (figures:
-    docs/speed_notes.md, "The wall rule (`collide`, every solver's last pass) skips")."""
+    to every particle (position, velocity: (3, N), in place); escaped[i] (uint8) then tells whether
+    particle i stays (KEPT) or lies off the container's interior (as `count_outside` judges it, wall
+    material apart: a projected particle sits on a face) or off the field's grid, SPILLED or LEAKED
+    by `escape_kind` with the container's `geometry.Opening` `opening`. The grid's faces are no
+    walls: a particle past one is left where it is, for the caller to remove. Particles in a cell of
+    the neighbour grid `grid` (a `grid.GridGeometry`) marked in `interior` (`interior_cells`) are
+    skipped, unchanged and KEPT, without sampling phi, whose reads miss the cache within a step
+    (figures: docs/speed_notes.md, "The wall rule (`collide`, every solver's last pass) skips")."""
     phi, inside, origin, cell_size = field
     restitution, friction = response
     grid_origin, grid_inverse_cell_size, grid_dims = grid
@@ -145,34 +169,18 @@ def collide(position, velocity, field, response, grid, interior, outside):
         cz = math.floor((z - grid_origin[2]) * grid_inverse_cell_size)
         if 0 <= cx < cells_x and 0 <= cy < cells_y and 0 <= cz < cells_z \
                 and interior[int(cx) + cells_x * (int(cy) + cells_y * int(cz))]:
-            outside[i] = False
+            escaped[i] = KEPT
             continue
-        vx = velocity[0, i]
-        vy = velocity[1, i]
-        vz = velocity[2, i]
-        # the grid's faces are walls too
-        if x < lower_x:
-            x = lower_x
-            vx, vy, vz = reflect(vx, vy, vz, 1.0, 0.0, 0.0, restitution, friction)
-        elif x > upper_x:
-            x = upper_x
-            vx, vy, vz = reflect(vx, vy, vz, -1.0, 0.0, 0.0, restitution, friction)
-        if y < lower_y:
-            y = lower_y
-            vx, vy, vz = reflect(vx, vy, vz, 0.0, 1.0, 0.0, restitution, friction)
-        elif y > upper_y:
-            y = upper_y
-            vx, vy, vz = reflect(vx, vy, vz, 0.0, -1.0, 0.0, restitution, friction)
-        if z < lower_z:
-            z = lower_z
-            vx, vy, vz = reflect(vx, vy, vz, 0.0, 0.0, 1.0, restitution, friction)
-        elif z > upper_z:
-            z = upper_z
-            vx, vy, vz = reflect(vx, vy, vz, 0.0, 0.0, -1.0, restitution, friction)
+        # off the field's grid (or not a number): nothing is modelled there
+        if not (lower_x <= x <= upper_x and lower_y <= y <= upper_y and lower_z <= z <= upper_z):
+            escaped[i] = SPILLED if z > upper_z else escape_kind(z, opening)
+            continue
         d, gx, gy, gz = sample_distance(phi, origin, inverse_cell_size, x, y, z)
-        outside[i] = off_interior(d, inside, (x - lower_x) * inverse_cell_size,
-                                  (y - lower_y) * inverse_cell_size,
-                                  (z - lower_z) * inverse_cell_size, cell_size)
+        escaped[i] = KEPT
+        if off_interior(d, inside, (x - lower_x) * inverse_cell_size,
+                        (y - lower_y) * inverse_cell_size, (z - lower_z) * inverse_cell_size,
+                        cell_size):
+            escaped[i] = escape_kind(z, opening)
         if d < 0.0:
             g = math.sqrt(gx * gx + gy * gy + gz * gz)
             if g > 1e-12:
@@ -180,16 +188,14 @@ def collide(position, velocity, field, response, grid, interior, outside):
                 ny = gy / g
                 nz = gz / g
                 depth = -d / g
-                x += depth * nx
-                y += depth * ny
-                z += depth * nz
-                vx, vy, vz = reflect(vx, vy, vz, nx, ny, nz, restitution, friction)
-        position[0, i] = x
-        position[1, i] = y
-        position[2, i] = z
-        velocity[0, i] = vx
-        velocity[1, i] = vy
-        velocity[2, i] = vz
+                position[0, i] = x + depth * nx
+                position[1, i] = y + depth * ny
+                position[2, i] = z + depth * nz
+                vx, vy, vz = reflect(velocity[0, i], velocity[1, i], velocity[2, i], nx, ny, nz,
+                                     restitution, friction)
+                velocity[0, i] = vx
+                velocity[1, i] = vy
+                velocity[2, i] = vz
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
@@ -259,7 +265,7 @@ class CollisionBoundary:
         self.volume = np.zeros(0)
         self.cell_start = np.zeros(grid.cell_count + 1, dtype=np.int64)
         self.cell = np.zeros(0, dtype=np.int64)
-        self.outside = np.zeros(0, dtype=np.bool_)  # of the fluid, after each `guard`
+        self.escaped = np.zeros(0, dtype=np.uint8)  # of the fluid, after each `guard` (`collide`)
         self.grid = grid
         self.interior = np.zeros(grid.cell_count, dtype=np.uint8)  # `interior_cells`
         interior_cells(distance_field.arrays, grid.origin, grid.cell_size, grid.dims, self.interior)
@@ -270,11 +276,12 @@ class CollisionBoundary:
 
     def guard(self, state):
         """Project particles behind a wall back and reflect their wall-ward velocity (in place);
-        `outside` (N,) then marks those off the container's interior."""
-        if self.outside.shape != (state.count,):
-            self.outside = np.zeros(state.count, dtype=np.bool_)
+        `escaped` (N,) then marks those that left the container's interior, SPILLED through its
+        opening or LEAKED through a wall (`collide`)."""
+        if self.escaped.shape != (state.count,):
+            self.escaped = np.zeros(state.count, dtype=np.uint8)
         collide(state.position, state.velocity, self.distance_field.arrays, self.response,
-                self.grid.geometry, self.interior, self.outside)
+                self.grid.geometry, self.interior, self.distance_field.opening, self.escaped)
 
 
 class LatticeBoundary(CollisionBoundary):

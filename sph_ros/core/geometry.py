@@ -452,6 +452,9 @@ def open_vessel_interior(phi, rim_k):
 # The distance field's arrays as compiled code reads them (`DistanceField.arrays`): phi (m), the
 # inside mask, the position of node (0, 0, 0) (m) and the node spacing (m).
 FieldArrays = namedtuple("FieldArrays", ("phi", "inside", "origin", "cell_size"))
+# The container's opening as compiled code reads it (`DistanceField.opening`): the rim height (m),
+# whether the container is open there, and the field's node spacing (m).
+Opening = namedtuple("Opening", ("rim_height", "is_open", "cell_size"))
 
 
 class DistanceField:
@@ -462,13 +465,16 @@ class DistanceField:
     inside (nx, ny, nz) uint8: 1 where a node counts as inside the container (fluid side and in the
     vessel's cavity or in the column above its opening).
     origin (3,) float64, m: position of node (0, 0, 0); node (i, j, k) is at origin + (i, j, k) * cell_size.
-    cell_size float, m. band float, m. Outside the grid counts as wall.
+    cell_size float, m. band float, m. Nothing is modelled off the grid.
+    rim_height float, m: the top of the container's walls (default: the grid's top row). The
+    container is `closed` unless nodes above its rim are inside (the column over an open vessel's
+    opening): liquid can leave an open one through its opening (spill), a closed one not at all.
 
     Both arrays are stored x fastest (Fortran order), as the neighbour grid numbers its cells, so
     that particles sorted by cell sample nearby nodes from the same cache lines in the wall rule
     (`boundary.collide`; figures: docs/speed_notes.md, "The distance field is stored x fastest")."""
 
-    def __init__(self, phi, inside, origin, cell_size, band):
+    def __init__(self, phi, inside, origin, cell_size, band, rim_height=None):
         self.phi = np.asfortranarray(phi, dtype=np.float64)
         self.inside = np.asfortranarray(inside, dtype=np.uint8)
         self.origin = np.ascontiguousarray(origin, dtype=np.float64).reshape(3)
@@ -476,6 +482,16 @@ class DistanceField:
         self.band = float(band)
         if self.phi.ndim != 3 or self.inside.shape != self.phi.shape:
             raise ValueError("phi and inside must be 3D arrays of the same shape")
+        top = float(self.origin[2] + (self.phi.shape[2] - 1) * self.cell_size)
+        self.rim_height = top if rim_height is None else float(rim_height)
+        # rows a quarter cell or more above the rim: the rim row itself may hold wall-top nodes
+        first_above = int(math.ceil((self.rim_height - self.origin[2]) / self.cell_size + 0.25 - 1e-9))
+        self.closed = not bool(self.inside[:, :, max(first_above, 0):].any())
+
+    @property
+    def opening(self):
+        """The container's `Opening`, the bundle the compiled wall rule takes."""
+        return Opening(self.rim_height, not self.closed, self.cell_size)
 
     @property
     def dims(self):
@@ -495,7 +511,8 @@ class DistanceField:
     def __repr__(self):
         nx, ny, nz = self.dims
         return (f"DistanceField({nx}x{ny}x{nz} nodes, cell {self.cell_size:g} m, "
-                f"origin {self.origin.tolist()}, band {self.band:g} m)")
+                f"origin {self.origin.tolist()}, band {self.band:g} m, "
+                f"{'closed' if self.closed else 'open'}, rim {self.rim_height:g} m)")
 
 
 def container_grid(bounds_min, bounds_max, cell_size, margin_cells=2, headroom=0.0):
@@ -534,7 +551,7 @@ def container_distance_field(vertices, faces, cell_size, fluid_side="outside", h
         inside = (phi > 0.0).astype(np.uint8)
     else:
         raise ValueError(f"fluid_side must be 'outside' or 'inside', got {fluid_side!r}")
-    return DistanceField(phi, inside, origin, cell_size, band)
+    return DistanceField(phi, inside, origin, cell_size, band, rim_height=float(vertices[:, 2].max()))
 
 
 @nb.njit(cache=True)

@@ -50,6 +50,27 @@ class ParticleState:
         self._id_scratch = np.empty(n, dtype=np.int64)
         self._scalar_scratch = np.empty(n)
 
+    def arrays(self):
+        """Copies of every per-particle array (the carried ones included), by name: what
+        `from_arrays` rebuilds the state from."""
+        names = ("position", "velocity", "acceleration", "density", "pressure", "particle_id",
+                 *self._carried)
+        return {name: getattr(self, name).copy() for name in names}
+
+    @classmethod
+    def from_arrays(cls, arrays, grid):
+        """A new state holding copies of `arrays` (as `arrays` gives them: (3, N) vectors in the
+        stored order), sorted later on `grid` like any state; names beyond the fixed ones are
+        carried."""
+        position = np.asarray(arrays["position"])
+        state = cls(np.zeros((position.shape[1], 3)), np.zeros((position.shape[1], 3)), grid)
+        for name, value in arrays.items():
+            if name not in ("position", "velocity", "acceleration", "density", "pressure",
+                            "particle_id"):
+                state.carry(name)
+            setattr(state, name, np.array(value, copy=True, order="C"))
+        return state
+
     @property
     def count(self):
         return self.position.shape[1]

@@ -93,6 +93,8 @@ class DFSPH:
     """Steps a `ParticleState` with DFSPH against a boundary (core/boundary.py)."""
 
     name = "dfsph"
+    # what a step leaves for the next besides the particle arrays: the guard keeps and restores it
+    STEP_STATE = ("last_dt", "step_cap", "_akinci_steps")
 
     def __init__(self, parameters, boundary):
         self.parameters = parameters

@@ -215,6 +215,8 @@ class Muller2003:
     """Steps a `ParticleState` with the seed's model against a container's distance field."""
 
     name = "muller2003"
+    # what a step leaves for the next besides the particle arrays: the guard keeps and restores it
+    STEP_STATE = ("last_dt",)
 
     def __init__(self, parameters, boundary):
         self.parameters = parameters

@@ -27,6 +27,8 @@ class WCSPH:
     """Steps a `ParticleState` with weakly compressible SPH against a boundary (core/boundary.py)."""
 
     name = "wcsph"
+    # what a step leaves for the next besides the particle arrays: the guard keeps and restores it
+    STEP_STATE = ("last_dt",)
 
     def __init__(self, parameters, boundary):
         self.parameters = parameters
