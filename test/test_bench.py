@@ -143,3 +143,31 @@ def test_message_prints_the_build_time_of_each_count(capsys):
     for line in lines:
         plain, rotated = (float(part.split(" ms")[0]) for part in line.split(": ")[1:])
         assert plain > 0.0 and rotated > 0.0
+
+
+def test_stability_json_on_a_tiny_matrix(capsys):
+    """`bench stability --json` on one scene, solver and two cases (one skipped) prints a cell per
+    case with the outcome and figures, and the machine."""
+    assert cli.main(["stability", "--json", "--scenes", "tank", "--solvers", "dfsph", "--cases",
+                     "flip_1g", "long_tilt", "--spacing", "0.03", "--long-steps", "50"]) == 0
+    output = json.loads(capsys.readouterr().out)
+    flip, long_tilt = output["cases"]
+    fields = {"scene", "solver", "case", "outcome", "rollbacks", "leaked", "spilled", "max_speed",
+              "max_density_error", "wall_s"}
+    assert fields <= set(flip) and fields <= set(long_tilt)
+    assert (flip["scene"], flip["solver"], flip["case"]) == ("tank", "dfsph", "flip_1g")
+    assert flip["outcome"] in ("ok", "rolled back") and flip["leaked"] == 0
+    # the open tank flipped: liquid leaves through its opening and is counted as spilled
+    assert flip["spilled"] > 0 and 0.0 < flip["max_speed"] < 20.0 and flip["wall_s"] > 0.0
+    assert long_tilt["figures"]["steps"] == 50 and long_tilt["outcome"] in ("ok", "rolled back")
+    assert output["machine"]["cores"] == os.cpu_count() and output["spacing"] == {"tank": 0.03}
+
+
+def test_stability_lists_cases_that_do_not_apply_and_refuses_unknown_names(capsys):
+    """A case that does not apply to a scene is printed as skipped with the reason; an unknown case
+    name is refused with the allowed ones."""
+    assert cli.main(["stability", "--scenes", "l_tank", "--solvers", "dfsph", "--cases", "slosh"]) == 0
+    out = capsys.readouterr().out
+    assert "| l_tank | dfsph | slosh | skipped |" in out and "no analytic sloshing mode" in out
+    assert cli.main(["stability", "--cases", "flip_2g"]) == 2
+    assert "unknown case 'flip_2g'" in capsys.readouterr().err

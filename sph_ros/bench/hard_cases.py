@@ -154,8 +154,7 @@ class Context:
 
     @property
     def closed(self):
-        container = self.config["container"]
-        return container.get("fluid_side") == "inside" or bool(container.get("closed", False))
+        return getattr(self.scene, "fluid_side", None) == "inside"
 
     def fill_depth(self, area):
         """Still depth (m) of the scene's fluid over a floor of `area` m^2 (its volume / area)."""
@@ -585,13 +584,6 @@ def _caught_warnings(build):
     return result, texts
 
 
-def _simulation(scene, guard):
-    try:
-        return Simulation(scene, guard=guard)
-    except TypeError:  # TEMPORARY until the guard lands
-        return Simulation(scene)
-
-
 def _result(scene, solver, case, **fields):
     out = {"scene": scene, "solver": solver, "case": case, "outcome": "crashed", "rollbacks": 0,
            "leaked": 0, "spilled": 0, "max_speed": 0.0, "max_density_error": 0.0, "wall_s": 0.0,
@@ -634,7 +626,7 @@ def run_hard_case(case, scene, solver, spacing=None, guard=True, overrides=None,
             built = build_scene(scene, {**base, **extra})
             ctx = Context(config=built.config, scene=built, max_acceleration=ctx.max_acceleration)
         case.prepare(ctx)
-        sim = _simulation(built, guard)
+        sim = Simulation(built, guard=guard)
     except Exception as error:  # a cell that cannot even start is reported, the matrix goes on
         return _result(scene, solver, case.name, reason=f"{type(error).__name__}: {error}",
                        wall_s=time.perf_counter() - started)

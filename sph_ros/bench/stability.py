@@ -19,7 +19,7 @@ SCENES = ("tank", "glass", "l_tank", "sealed_tank", "bottle")
 SOLVERS = ("muller2003", "wcsph", "dfsph")
 # particle_spacing (m) of each scene in the matrix: a cell takes seconds. A scene not listed runs
 # at its own spacing.
-SPACINGS = {"tank": 0.02, "glass": 0.008, "l_tank": 0.0125, "sealed_tank": 0.02, "bottle": None}
+SPACINGS = {"tank": 0.02, "glass": 0.008, "l_tank": 0.0125, "sealed_tank": 0.02, "bottle": 0.008}
 OWN = "the scene's own"
 COLUMNS = ("scene", "solver", "case", "outcome", "rollbacks", "leaked", "spilled", "max_speed",
            "max_density_error", "wall_s")
