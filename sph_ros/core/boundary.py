@@ -173,7 +173,7 @@ def collide(position, velocity, field, response, grid, interior, opening, escape
             continue
         # off the field's grid (or not a number): nothing is modelled there
         if not (lower_x <= x <= upper_x and lower_y <= y <= upper_y and lower_z <= z <= upper_z):
-            escaped[i] = SPILLED if z > upper_z else escape_kind(z, opening)
+            escaped[i] = escape_kind(z, opening)
             continue
         d, gx, gy, gz = sample_distance(phi, origin, inverse_cell_size, x, y, z)
         escaped[i] = KEPT
