@@ -426,17 +426,19 @@ def _parse_record(opcode, content, exact=False):
 
 
 def _chunk_content(chunk):
-    """The decompressed records of a chunk, checked against its size and CRC (_Corrupt)."""
-    if chunk.uncompressed_size > _MAX_RECORD:
-        raise _Corrupt(f"its uncompressed size {chunk.uncompressed_size} is implausible", "chunk")
+    """(decompressed records of a chunk, problem or None): _Corrupt unless the contents match the
+    chunk's CRC (or, without one, its size); a size field that is wrong while the CRC matches is
+    the problem returned."""
     try:
         if chunk.compression == "zstd":
             import zstandard
 
+            expected = zstandard.frame_content_size(chunk.data)
+            limit = min(_MAX_RECORD, max(chunk.uncompressed_size, expected))
             reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
             parts, total = [], 0
-            while total <= chunk.uncompressed_size:
-                part = reader.read(min(1 << 20, chunk.uncompressed_size + 1 - total))
+            while total <= limit:
+                part = reader.read(min(1 << 20, limit + 1 - total))
                 if not part:
                     break
                 parts.append(part)
@@ -455,12 +457,17 @@ def _chunk_content(chunk):
     except Exception as error:  # zstd/lz4 errors on damaged data
         raise _Corrupt(f"{chunk.compression} cannot decompress it ({_describe(error)})",
                        "chunk") from None
-    if len(data) != chunk.uncompressed_size:
+    if chunk.uncompressed_crc:
+        if zlib.crc32(data) != chunk.uncompressed_crc:
+            raise _Corrupt("its CRC does not match its decompressed contents", "chunk")
+    elif len(data) != chunk.uncompressed_size:
         raise _Corrupt(f"it decompresses to {len(data)} bytes, not the "
-                       f"{chunk.uncompressed_size} it declares", "chunk")
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise _Corrupt("its CRC does not match its decompressed contents", "chunk")
-    return data
+                       f"{chunk.uncompressed_size} it declares (and it has no CRC)", "chunk")
+    problem = None
+    if len(data) != chunk.uncompressed_size:
+        problem = (f"its uncompressed size field says {chunk.uncompressed_size} bytes, its "
+                   f"contents (which match its CRC) are {len(data)}; read")
+    return data, problem
 
 
 def _chunk_records(data):
@@ -547,6 +554,7 @@ class _McapFile:
                       if self.size else b"")
         self._damage = {}
         self._scanned = None
+        self._summary_damage_at = None
         self.header, self._data_start = self._read_header()
         self.summary, self.summary_start, self.summary_problem = self._read_summary()
         if self.header is None and self.summary is None and \
@@ -593,8 +601,10 @@ class _McapFile:
             return opcode, length, None       # a private record: skipped
         record = _parse_record(opcode, data[pos + _FRAME:pos + _FRAME + length], exact)
         if opcode == _CHUNK:
-            inner, problem = _chunk_records(_chunk_content(record))
-            record = (record, inner, problem)
+            content, size_problem = _chunk_content(record)
+            inner, problem = _chunk_records(content)
+            problems = [p for p in (size_problem, problem) if p]
+            record = (record, inner, "; ".join(problems) or None)
         return opcode, length, record
 
     def _plausible_at(self, pos, end):
@@ -642,6 +652,7 @@ class _McapFile:
             pos = self._resync(0, end)
             if pos is None:
                 return
+        previous = pos        # the last record start read well: a resync starts after it
         while True:
             if pos >= end:
                 if self.summary is None:
@@ -652,7 +663,8 @@ class _McapFile:
             try:
                 opcode, length, record = self._read_at(pos, end)
             except _Corrupt as error:
-                resume = self._resync(pos + 1, end)
+                # from just after the last good record: its length may have been wrong
+                resume = self._resync(min(previous, pos) + 1, end)
                 if resume is None:
                     if error.truncated:
                         reason = (f"{error.reason} (truncated at {self.size} bytes: the writer "
@@ -663,9 +675,8 @@ class _McapFile:
                     self._note(Damage(str(self.path), pos, "stopped", reason), found)
                     return
                 self._note(Damage(str(self.path), pos, f"{error.record} record",
-                                  f"{error.reason}; {resume - pos} bytes skipped, reading on "
-                                  f"at byte {resume}"), found)
-                pos = resume
+                                  f"{error.reason}; reading on at byte {resume}"), found)
+                previous = pos = resume
                 continue
             if opcode == _CHUNK:
                 chunk, inner, problem = record
@@ -674,8 +685,8 @@ class _McapFile:
                 if problem:
                     self._note(Damage(str(self.path), pos, "chunk", problem), found)
             elif opcode in (_DATA_END, _FOOTER):
-                if self.summary is None and self.summary_problem:
-                    self._note(Damage(str(self.path), self._summary_offset(pos), "summary",
+                if self.summary is None and self._summary_damage_at is not None:
+                    self._note(Damage(str(self.path), self._summary_damage_at, "summary",
                                       self.summary_problem), found)
                 return
             elif record is not None:
@@ -692,12 +703,9 @@ class _McapFile:
                     return
                 self._note(Damage(str(self.path), pos, f"{_record_name(opcode)} record",
                                   f"{reason}; reading on at byte {resume}"), found)
-                pos = resume
+                previous = pos = resume
                 continue
-            pos = after
-
-    def _summary_offset(self, data_end):
-        return data_end if self.summary_start is None else self.summary_start
+            previous, pos = pos, after
 
     # ---- header and summary -------------------------------------------------------------------
     def _read_header(self):
@@ -709,7 +717,8 @@ class _McapFile:
                             f"(first bytes {bytes(data[:8])!r})")
         header, after = None, None
         try:
-            opcode, length, record = self._read_at(8, self.size)
+            # exact: a header whose length field is wrong must not move where the data starts
+            opcode, length, record = self._read_at(8, self.size, exact=True)
             if opcode != _HEADER:
                 raise _Corrupt(f"byte 8 holds a {_record_name(opcode)} record, not the header",
                                "header")
@@ -727,6 +736,7 @@ class _McapFile:
 
         data, size = self._data, self.size
         footer_at = size - len(MAGIC) - _FOOTER_RECORD
+        self._summary_damage_at = max(size - len(MAGIC), 0)
         if footer_at < len(MAGIC) or bytes(data[size - len(MAGIC):]) != MAGIC:
             return None, None, ("no readable summary: the file does not end with the MCAP magic "
                                 "(it was not closed, or it is truncated)")
@@ -736,14 +746,18 @@ class _McapFile:
                 raise _Corrupt(f"a {_record_name(opcode)} record where the footer belongs",
                                "footer")
         except _Corrupt as error:
+            self._summary_damage_at = footer_at
             return None, None, f"no readable summary: the footer at byte {footer_at}: {error.reason}"
         start = footer.summary_start
+        self._summary_damage_at = footer_at
         if start == 0:
+            self._summary_damage_at = None      # a file may be written without one
             return None, None, "no readable summary: the file has no summary section"
-        lower = self._data_start or len(MAGIC)
+        lower = len(MAGIC)
         if not lower <= start <= footer_at:
             return None, None, (f"no readable summary: the footer's summary start {start} is "
                                 f"outside the file's data (bytes {lower}..{footer_at})")
+        self._summary_damage_at = start
         if footer.summary_crc:
             crc = zlib.crc32(data[start:size - len(MAGIC) - 4])
             if crc != footer.summary_crc:
@@ -775,6 +789,7 @@ class _McapFile:
                                    f"{where + index.chunk_length}, outside the data section",
                                    "summary")
         except _Corrupt as error:
+            self._summary_damage_at = pos
             return None, start, f"no readable summary: at byte {pos}: {error.reason}"
         return summary, start, None
 
