@@ -181,7 +181,8 @@ def test_particle_state_removes_particles_and_keeps_the_rest():
 
 def test_fluid_that_leaves_the_container_is_removed_and_counted():
     """The tank (2 cm spacing) shaken sideways near its first mode spills over the rim: the
-    particles that leave it are removed and counted, none is left outside, and the run goes on."""
+    particles that leave it are removed and counted as spilled, none as leaked, none is left
+    outside, and the run goes on."""
     sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
     start = sim.particle_count
     checks = 0
@@ -190,7 +191,7 @@ def test_fluid_that_leaves_the_container_is_removed_and_counted():
         sim.step()
         if sim.step_count % 20 == 0:
             d = sim.diagnostics
-            assert d["outside_count"] == 0
+            assert d["outside_count"] == 0 and d["leaked_count"] == 0
             assert d["particles"] + d["spilled_count"] == start
             assert sim.raw_state.kappa_density.shape == (sim.particle_count,)
             checks += 1

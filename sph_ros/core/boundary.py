@@ -128,6 +128,9 @@ LEAKED = 2
 # crosses the rim's top sideways within a step lands there, and the field does not resolve the rim
 # more finely.
 RIM_MARGIN_CELLS = 2.0
+# How far on from a wall face `projected_outward` looks (field cells): past off_interior's
+# near-wall half diagonal (0.87 cells), so that the probe tells cavity from exterior.
+PROBE_CELLS = 1.5
 
 
 @nb.njit(inline="always", cache=True)
@@ -140,13 +143,32 @@ def escape_kind(z, opening):
     return LEAKED
 
 
+@nb.njit(inline="always", cache=True)
+def projected_outward(phi, inside, origin, cell_size, point, normal):
+    """Whether a particle projected out of wall material onto `point` (x, y, z) along the unit
+    `normal` landed on the wall's exterior face: PROBE_CELLS cells on along the normal is then off
+    the interior (or off the grid), where from the wall's inner face it is in the cavity."""
+    inverse_cell_size = 1.0 / cell_size
+    gx = (point[0] + PROBE_CELLS * cell_size * normal[0] - origin[0]) * inverse_cell_size
+    gy = (point[1] + PROBE_CELLS * cell_size * normal[1] - origin[1]) * inverse_cell_size
+    gz = (point[2] + PROBE_CELLS * cell_size * normal[2] - origin[2]) * inverse_cell_size
+    if not (0.0 <= gx <= phi.shape[0] - 1 and 0.0 <= gy <= phi.shape[1] - 1
+            and 0.0 <= gz <= phi.shape[2] - 1):
+        return True
+    d, _, _, _ = sample_distance(phi, origin, inverse_cell_size, origin[0] + gx * cell_size,
+                                 origin[1] + gy * cell_size, origin[2] + gz * cell_size)
+    return off_interior(d, inside, gx, gy, gz, cell_size)
+
+
 @nb.njit(parallel=True, cache=True, nogil=True)
 def collide(position, velocity, field, response, grid, interior, opening, escaped):
     """Apply the wall rule of `field` (a `geometry.FieldArrays`) with the `WallResponse` `response`
     to every particle (position, velocity: (3, N), in place); escaped[i] (uint8) then tells whether
     particle i stays (KEPT) or lies off the container's interior (as `count_outside` judges it, wall
     material apart: a projected particle sits on a face) or off the field's grid, SPILLED or LEAKED
-    by `escape_kind` with the container's `geometry.Opening` `opening`. The grid's faces are no
+    by `escape_kind` with the container's `geometry.Opening` `opening`; below the rim, a particle
+    that the rule projects onto a wall's outer face (`projected_outward`) is LEAKED too, a step
+    before it would be found off the interior. The grid's faces are no
     walls: a particle past one is left where it is, for the caller to remove. Particles in a cell of
     the neighbour grid `grid` (a `grid.GridGeometry`) marked in `interior` (`interior_cells`) are
     skipped, unchanged and KEPT, without sampling phi, whose reads miss the cache within a step
@@ -196,6 +218,11 @@ def collide(position, velocity, field, response, grid, interior, opening, escape
                 velocity[0, i] = vx
                 velocity[1, i] = vy
                 velocity[2, i] = vz
+                # more than half way through a wall below the rim, it lands on the wall's outer face
+                if escape_kind(z, opening) == LEAKED and projected_outward(
+                        phi, inside, origin, cell_size, (x + depth * nx, y + depth * ny,
+                                                         z + depth * nz), (nx, ny, nz)):
+                    escaped[i] = LEAKED
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
