@@ -117,7 +117,8 @@ def test_unknown_keys_suggest_the_closest(tmp_path):
 
 def test_missing_required_key(tmp_path):
     """A missing required key is named with what to give."""
-    _, message = _error(tmp_path, _tank(gas_constant=_DELETE, solver="muller2003"), build=False)
+    _, message = _error(tmp_path, _tank(solvers__muller2003__gas_constant=_DELETE,
+                                        solver="muller2003"), build=False)
     assert "key 'gas_constant': missing" in message and "a number > 0 (m^2/s^2)" in message
     _, message = _error(tmp_path, _tank(container__size=_DELETE), build=False)
     assert "key 'container.size': missing" in message
@@ -130,7 +131,7 @@ def test_bad_yaml_syntax_names_the_line(tmp_path):
     error, message = _error(tmp_path, text, build=False)
     assert "bad YAML syntax" in message and error.line is not None and "(line" in message
     lines = text.splitlines()
-    assert abs(error.line - (lines.index("gas_constant: [50.0") + 1)) <= 2
+    assert abs(error.line - ([line.strip() for line in lines].index("gas_constant: [50.0") + 1)) <= 2
     error, message = _error(tmp_path, "particle_spacing: 0.01\nparticle_spacing: 0.02\n", build=False)
     assert "key 'particle_spacing': given twice" in message and error.line == 2
     _, message = _error(tmp_path, "- just\n- a list\n", build=False)

@@ -5,10 +5,10 @@ from pathlib import Path
 import pytest
 
 from sph_ros.scene import load_scene
-from sph_ros.scene.schema import COMPUTED, GROUPS, SCHEMA, SOLVERS, value_text, markdown
+from sph_ros.scene.schema import COMPUTED, GROUPS, REQUIRED, SCHEMA, SOLVERS, value_text, markdown
 
 REPOSITORY = Path(__file__).resolve().parents[1]
-SEED_KEYS = {"gas_constant": 50.0, "time_step": 0.001}
+SEED_KEYS = {"gas_constant": 50.0, "time_step": 0.001, "viscosity": 0.002}
 
 
 def test_docs_scene_keys_is_the_generated_reference():
@@ -33,11 +33,17 @@ def test_per_solver_defaults_are_the_loaded_values(solver):
     for key in SCHEMA.values():
         if key.per_solver is not None:
             raw.pop(key.name)
-    raw.update(SEED_KEYS, solver=solver)
+    raw.pop("solvers")
+    raw.update({name: value for name, value in SEED_KEYS.items()
+                if SCHEMA[name].per_solver is None or SCHEMA[name].per_solver[solver] is REQUIRED},
+               solver=solver)
     config = load_scene(raw)
     for key in SCHEMA.values():
         if key.per_solver is not None:
             assert set(key.per_solver) == set(SOLVERS) and set(key.fixed_for) <= set(SOLVERS)
+            if key.per_solver[solver] is REQUIRED:  # given by SEED_KEYS
+                assert key.name in SEED_KEYS and f"required for {solver}" in key.default_words()
+                continue
             assert config[key.name] == key.per_solver[solver], key.name
             assert f"{value_text(key.per_solver[solver])} for" in key.default_words()
 

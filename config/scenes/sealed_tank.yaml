@@ -15,7 +15,16 @@ viscosity: 0.0
 gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
+# dfsph as the tank (docs/scene_design.md, "The tank preset"); these per-solver keys are dfsph's.
 solver: dfsph
 dfsph:
   density_tolerance: 0.002
 force_factor: 0.25
+solvers:
+  # The seed's model, as the tank's: C = 50 m^2/s^2 (sound speed 7 m/s), a fixed step under the CFL
+  # limit 0.4 h / sqrt(C) = 1.1 ms, Monaghan's pressure form and an artificially high viscosity.
+  muller2003:
+    gas_constant: 50.0
+    time_step: 0.001
+    pressure_gradient: monaghan
+    viscosity: 0.004

@@ -31,3 +31,17 @@ dfsph:
   min_iterations: 2
   min_divergence_iterations: 1
   max_iterations: 100
+# The per-solver keys above (viscosity, artificial_viscosity, cfl_factor, time_step_max, dfsph) are
+# the SPlisHSPlasH scene's DFSPH settings.
+solvers:
+  # The seed's model (`solver: muller2003`): C = 2000 m^2/s^2, a sound speed of 45 m/s, ten times
+  # the free-fall speed over the column's 0.95 m; a fixed step under the CFL limit 0.4 h / sqrt(C)
+  # = 0.9 ms; Monaghan's pressure form. At this pressure scale the seed's negative pressures at the
+  # free surface tear it apart and blow the run up, so they are clamped, and a viscosity five times
+  # SPlisHSPlasH's calms the start (docs/scene_design.md).
+  muller2003:
+    gas_constant: 2000.0
+    time_step: 0.0005
+    pressure_gradient: monaghan
+    clamp_negative_pressure: true
+    viscosity: 0.05

@@ -18,17 +18,22 @@ gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
 # dfsph keeps the density within 1% (issue 6's bound) at 5 ms steps, faster and more accurate here
-# than the seed's muller2003 at its 1 ms step (solver: muller2003 with the gas_constant, time_step
-# and pressure_gradient below gives that model).
+# than the seed's muller2003 at its 1 ms step (solver: muller2003 takes the settings of
+# solvers.muller2003 below). The per-solver keys at the top level (viscosity, dfsph, force_factor)
+# are dfsph's.
 solver: dfsph
 # A compression of 0.2% on average instead of dfsph's 0.1% default: fewer iterations per step for a
 # larger (still well within 1%) density error, and as calm; longer steps are not calm.
 dfsph:
   density_tolerance: 0.002
 force_factor: 0.25              # 0.25 sqrt(h / g) = 11 ms: the 5 ms cap (time_step_max) binds at rest
-# The seed's model, for `solver: muller2003`: C = 50 m^2/s^2 (sound speed 7 m/s), a fixed 1 ms step
-# (CFL: 0.4 h / sqrt(C) = 1.1 ms), and Monaghan's pressure form (see the README's finding); it also
-# needs `viscosity: 0.002` (an artificially high kinematic viscosity: without it, it blows up).
-gas_constant: 50.0
-time_step: 0.001
-pressure_gradient: monaghan
+solvers:
+  # The seed's model, for `solver: muller2003`: C = 50 m^2/s^2 (sound speed 7 m/s), a fixed 1 ms step
+  # (CFL: 0.4 h / sqrt(C) = 1.1 ms), Monaghan's pressure form (see the README's finding) and an
+  # artificially high kinematic viscosity: without one it blows up, and twice the 0.002 m^2/s that
+  # keeps it whole at this spacing also brings it to rest at coarser ones (docs/scene_design.md).
+  muller2003:
+    gas_constant: 50.0
+    time_step: 0.001
+    pressure_gradient: monaghan
+    viscosity: 0.004

@@ -17,8 +17,8 @@ import yaml
 
 from . import defaults
 from .errors import SceneError
-from .schema import (COMPUTED, FLUID_KINDS, GROUPS, REQUIRED, SCHEMA, SOLVERS, TOP_LEVEL,
-                     Invalid, children, container_keys, value_text)
+from .schema import (COMPUTED, FLUID_KINDS, GROUPS, REQUIRED, SCHEMA, SOLVER_SETTINGS, SOLVERS,
+                     TOP_LEVEL, Invalid, children, container_keys, value_text)
 
 PRESET_FOLDER = "scenes"
 
@@ -173,16 +173,29 @@ def parse_override(text):
 # ---- the checking context --------------------------------------------------------------------------
 
 class Context:
-    """Where a scene came from, to name the file, key and line in every error."""
+    """Where a scene came from, to name the file, key and line in every error. `file_solver`: the
+    scene's own `solver` before overrides (None: the same as the run's). `aliases`: {top-level path:
+    the path of the solvers section it was taken from}, so that an error names the key as written."""
 
-    def __init__(self, label, lines=None, base_dir=None, overridden=()):
+    def __init__(self, label, lines=None, base_dir=None, overridden=(), file_solver=None):
         self.label = label
         self.lines = lines or {}
         self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
         self.overridden = set(overridden)
+        self.file_solver = file_solver
+        self.aliases = {}
+
+    def is_overridden(self, path):
+        """True where an override set `path` or a mapping holding it."""
+        path = tuple(path)
+        return any(path[:len(changed)] == changed for changed in self.overridden)
 
     def fail(self, path, reason):
         path = tuple(path)
+        for n in range(len(path), 0, -1):
+            if path[:n] in self.aliases:
+                path = self.aliases[path[:n]] + path[n:]
+                break
         # a key set by an override, inside one, or holding one (a region whose min was overridden)
         from_override = bool(path) and any(path[:len(changed)] == changed or changed[:len(path)] == path
                                            for changed in self.overridden)
@@ -195,9 +208,10 @@ class Context:
                 break
         raise SceneError(self.label, _shown_key(path) or None, reason, line=line)
 
-    def check(self, path, value):
+    def check(self, path, value, name=None):
+        """`value` checked against the schema key `name` (default: the key at `path`)."""
         try:
-            return SCHEMA[_schema_name(path)].check(value)
+            return SCHEMA[name or _schema_name(path)].check(value)
         except Invalid as error:
             self.fail(path, str(error))
 
@@ -302,15 +316,103 @@ def _fluid(ctx, raw):
     return out
 
 
+# ---- per-solver settings --------------------------------------------------------------------------
+
+def _section(ctx, path, body):
+    """The checked per-solver keys of one solvers section (or of the top level's): {key: value},
+    groups as {key: {child: value}}; keys left out or null are absent."""
+    out = {}
+    for key, value in body.items():
+        if key not in SOLVER_SETTINGS:
+            if key in TOP_LEVEL:
+                ctx.fail(path + (key,), "is not a per-solver setting: give it at the top level of the "
+                                        f"scene; per-solver keys: {', '.join(SOLVER_SETTINGS)}")
+            ctx.known_keys(path, {key: value}, SOLVER_SETTINGS)
+        if value is None:
+            continue
+        if SCHEMA[key].type == "mapping":
+            group = ctx.check(path + (key,), value, key)
+            ctx.known_keys(path + (key,), group, children(key))
+            checked = {child: ctx.check(path + (key, child), item, f"{key}.{child}")
+                       for child, item in group.items() if item is not None}
+            if checked:
+                out[key] = checked
+        else:
+            out[key] = ctx.check(path + (key,), value, key)
+    return out
+
+
+def _top_level_settings(raw):
+    """The per-solver keys given at the top level of `raw`, as a mapping like a solvers section."""
+    return {key: raw[key] for key in SOLVER_SETTINGS if key in raw}
+
+
+def _follow_solver(ctx, raw):
+    """(raw with the run's per-solver settings at its top level, {solver: settings} of the others).
+
+    The top level's per-solver keys are the scene's own solver's (its `solver` before overrides). A
+    run of another solver drops those that no override set, and takes its own from
+    `solvers.<run>`; a section for the scene's own solver wins over the top level. Overrides win
+    over both. The settings not used by this run are kept (checked) for the resolved scene."""
+    run = _value(ctx, raw, ("solver",))
+    own = run if ctx.file_solver is None else ctx.file_solver
+    if own != run:
+        try:
+            own = SCHEMA["solver"].check(own)
+        except Invalid as error:
+            raise SceneError(ctx.label, "solver", f"the scene file's own solver {error}",
+                             line=ctx.lines.get(("solver",))) from None
+    given = raw.get("solvers")
+    sections = ctx.check(("solvers",), {} if given is None else given)
+    ctx.known_keys(("solvers",), sections, SOLVERS)
+    sections = {name: _section(ctx, ("solvers", name),
+                               ctx.check(("solvers", name), body, f"solvers.{name}"))
+                for name, body in sections.items() if body is not None}
+    merged = {key: value for key, value in raw.items() if key != "solvers"}
+    kept = {name: dict(body) for name, body in sections.items() if name != run}
+    if own != run:
+        top = _section(ctx, (), _top_level_settings(raw))
+        dropped = {}
+        for key, value in top.items():
+            if isinstance(value, dict):
+                left = {child: item for child, item in value.items()
+                        if not ctx.is_overridden((key, child))}
+                if left:
+                    dropped[key] = left
+                    merged[key] = {child: item for child, item in merged[key].items()
+                                   if child not in left}
+            elif not ctx.is_overridden((key,)):
+                dropped[key] = value
+                del merged[key]
+        if dropped:
+            kept[own] = {**dropped, **kept.get(own, {})}
+    for key, value in sections.get(run, {}).items():
+        if isinstance(value, dict):
+            group = dict(merged.get(key) or {}) if isinstance(merged.get(key), dict) else {}
+            for child, item in value.items():
+                if not ctx.is_overridden((key, child)):
+                    group[child] = item
+                    ctx.aliases[(key, child)] = ("solvers", run, key, child)
+            merged[key] = group
+        elif not ctx.is_overridden((key,)):
+            merged[key] = value
+            ctx.aliases[(key,)] = ("solvers", run, key)
+    ctx.file_solver = own
+    return merged, {name: kept[name] for name in SOLVERS if kept.get(name)}
+
+
 def validate(raw, ctx, stem="scene"):
     """The fully checked scene with defaults filled (except those that need the container's mesh)."""
     if not isinstance(raw, dict):
         ctx.fail((), "a scene must be a mapping of keys (particle_spacing: 0.01, ...), got "
                      f"{type(raw).__name__}")
     ctx.known_keys((), raw, TOP_LEVEL)
+    raw, other_solvers = _follow_solver(ctx, raw)
     config = {}
     for name in TOP_LEVEL:
-        if name == "container":
+        if name == "solvers":
+            config[name] = other_solvers
+        elif name == "container":
             config[name] = _container(ctx, raw.get(name) if raw.get(name) is not None else
                                       ctx.missing((name,)))
         elif name == "fluid":
@@ -345,15 +447,20 @@ def _solver_defaults(ctx, config):
     requires, and the rules between keys."""
     solver = config["solver"]
     per_solver = [key for key in SCHEMA.values() if key.per_solver is not None]
+    needed = []  # (key, the setting that needs it)
     for key in per_solver:
         if config[key.name] is None:
             config[key.name] = key.per_solver[solver]
+        if config[key.name] is REQUIRED:
+            config[key.name] = None
+            needed.append((key, f"solver {solver}"))
     for key in SCHEMA.values():
         if key.required_when and config.get(key.name) is None:
             other, value = key.required_when
             if config[other] == value:
-                ctx.fail((key.name,), f"missing; {other} {value_text(value)} needs it: give "
-                                      f"{key.rule_text()}: {key.description}")
+                needed.append((key, f"{other} {value_text(value)}"))
+    if needed:
+        _refuse_missing(ctx, solver, needed)
     for key in per_solver:
         if solver in key.fixed_for and config[key.name] != key.per_solver[solver]:
             others = " and ".join(s for s in SOLVERS if s not in key.fixed_for)
@@ -371,6 +478,22 @@ def _solver_defaults(ctx, config):
     if config["density_diffusion"] > 0.0 and solver != "wcsph":
         ctx.fail(("density_diffusion",), f"applies to solver wcsph only (this scene's solver is "
                                          f"{solver}); use 0")
+
+
+def _refuse_missing(ctx, solver, needed):
+    """The error for keys the run's settings need and nothing gives, naming all of them; where the
+    scene was written for another solver, it says where that solver's settings go."""
+    key, why = needed[0]
+    others = [other.name for other, _ in needed[1:]]
+    also = f" (and {', '.join(others)})" if others else ""
+    reason = f"missing; {why} needs it{also}: give {key.rule_text()}: {key.description}"
+    if ctx.file_solver is not None and ctx.file_solver != solver:
+        keys = ", ".join([key.name] + others)
+        reason += (f" This scene's per-solver keys are for its own solver {ctx.file_solver}: give "
+                   f"{solver}'s ({keys}) under solvers.{solver} in the scene, or as overrides.")
+        if not ctx.is_overridden((key.name,)):  # no line: the file's line holds the other solver's
+            raise SceneError(ctx.label, key.name, reason)
+    ctx.fail((key.name,), reason)
 
 
 def _cell_size(ctx, config):
@@ -467,8 +590,11 @@ def resolve(source, overrides=None):
         raw, lines = read_yaml(path, label)
         base_dir = path.resolve().parent
         stem = path.stem
+    file_solver = raw.get("solver") if isinstance(raw, dict) else None
+    if file_solver is None:
+        file_solver = SCHEMA["solver"].default
     overridden = apply_overrides(raw, overrides, label) if isinstance(raw, dict) else set()
-    ctx = Context(label, lines, base_dir, overridden)
+    ctx = Context(label, lines, base_dir, overridden, file_solver)
     return Loaded(validate(raw, ctx, stem), path, ctx)
 
 

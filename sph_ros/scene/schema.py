@@ -109,7 +109,9 @@ class Key:
     `required_when`: (top-level key, value) for which a key without default must be given.
     `shapes`: the container shapes the key belongs to (container keys only), and `required_for`: the
     shapes for which it has no default. `frame_name`: the string must be a ROS frame id;
-    `empty_ok`: a string may be empty."""
+    `empty_ok`: a string may be empty. `follows_solver`: a per-solver setting (the numerical
+    method's, not the fluid's or the container's): a scene's top-level value of it is for the
+    scene's own `solver`, and `solvers.<name>` gives it for another solver (loader.py)."""
 
     name: str
     type: str
@@ -129,6 +131,7 @@ class Key:
     required_for: tuple = ()
     frame_name: bool = False
     empty_ok: bool = False
+    follows_solver: bool = False
 
     def range_text(self):
         """The allowed values in words, e.g. '> 0', 'in [0, 1]', "one of 'box', 'glass'"."""
@@ -179,8 +182,12 @@ class Key:
     def _per_solver_words(self):
         solvers_of = {}  # value's words -> the solvers with that value, in SOLVERS order
         for solver in SOLVERS:
-            solvers_of.setdefault(value_text(self.per_solver[solver]), []).append(solver)
+            if self.per_solver[solver] is not REQUIRED:
+                solvers_of.setdefault(value_text(self.per_solver[solver]), []).append(solver)
         text = ", ".join(f"{value} for {' and '.join(solvers)}" for value, solvers in solvers_of.items())
+        required = [solver for solver in SOLVERS if self.per_solver[solver] is REQUIRED]
+        if required:
+            text += f"; required for {' and '.join(required)}"
         if self.fixed_for:
             text += f" ({' and '.join(self.fixed_for)} takes no other value)"
         return text
@@ -347,9 +354,13 @@ _ALL = (
         description="Rest density rho_0 of the fluid."),
     Key("gas_constant", "float", None, minimum=0.0, exclusive_minimum=True, unit="m^2/s^2",
         required_when=("solver", "muller2003"),
-        description="The seed's C in p = C (rho - rho_0) (solver muller2003)."),
-    Key("viscosity", "float", minimum=0.0, unit="m^2/s",
-        description="Kinematic viscosity nu of the viscosity term."),
+        follows_solver=True, description="The seed's C in p = C (rho - rho_0) (solver muller2003)."),
+    Key("viscosity", "float", COMPUTED, minimum=0.0, unit="m^2/s",
+        per_solver={"muller2003": REQUIRED, "wcsph": 0.0, "dfsph": 0.0},
+        follows_solver=True,
+        description="Kinematic viscosity nu of the viscosity term. wcsph and dfsph need none to be "
+                    "calm (their artificial viscosity damps them); the seed's model has no other "
+                    "damping, so a muller2003 scene gives one."),
     Key("effective_radius", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
         formula=defaults.effective_radius,
         description="Kernel support radius h (the seed's R_eff); must exceed particle_spacing."),
@@ -358,7 +369,7 @@ _ALL = (
         description="Mass of one particle."),
     Key("time_step", "float", None, minimum=0.0, exclusive_minimum=True, unit="s",
         required_when=("adaptive_time_step", False),
-        description="Fixed time step dt of the symplectic Euler integration (when "
+        follows_solver=True, description="Fixed time step dt of the symplectic Euler integration (when "
                     "adaptive_time_step is false)."),
     Key("gravity", "vec3", [0.0, 0.0, -9.81], unit="m/s^2",
         description="Initial gravity vector [gx, gy, gz] in the container frame."),
@@ -367,9 +378,9 @@ _ALL = (
     Key("friction", "float", 0.0, minimum=0.0, maximum=1.0,
         description="Wall friction mu_fric of the seed's wall rule (0: free slip)."),
     Key("clamp_negative_pressure", "bool", False,
-        description="Clamp negative pressure to 0 (off by default, so the seed's model is reproduced)."),
+        follows_solver=True, description="Clamp negative pressure to 0 (off by default, so the seed's model is reproduced)."),
     Key("pressure_gradient", "str", "muller2003", choices=("muller2003", "monaghan"),
-        description="Pressure force form: 'muller2003' is the seed's (p_i+p_j)/(2 rho_i rho_j) grad W "
+        follows_solver=True, description="Pressure force form: 'muller2003' is the seed's (p_i+p_j)/(2 rho_i rho_j) grad W "
                     "(Müller 2003 eq. 10), which is grad p/(2 rho) in the bulk, so a resting column "
                     "holds twice rho g H; 'monaghan' is (p_i/rho_i^2 + p_j/rho_j^2) grad W "
                     "(Monaghan 1992), which is grad p/rho."),
@@ -389,14 +400,14 @@ _ALL = (
     Key("kernel", "str", COMPUTED, choices=KERNELS,
         per_solver={"muller2003": "muller2003", "wcsph": "cubic_spline", "dfsph": "cubic_spline"},
         fixed_for=("muller2003",),
-        description="Smoothing kernels, support radius effective_radius: muller2003 (poly6 for "
+        follows_solver=True, description="Smoothing kernels, support radius effective_radius: muller2003 (poly6 for "
                     "density, spiky for gradients; the seed's), cubic_spline (Monaghan's M4), "
                     "wendland_c2 (Wendland 1995). muller2003's viscosity always uses the viscosity "
                     "kernel's Laplacian."),
     Key("boundary", "str", COMPUTED, choices=BOUNDARY_METHODS,
         per_solver={"muller2003": "collision", "wcsph": "particles", "dfsph": "particles"},
         fixed_for=("muller2003",),
-        description="Wall model (wcsph, dfsph): collision (the seed's wall rule only: no wall "
+        follows_solver=True, description="Wall model (wcsph, dfsph): collision (the seed's wall rule only: no wall "
                     "contribution to density, so the fluid near walls is under-dense; wcsph only, "
                     "since dfsph's pressure solve must see the walls); particles "
                     "(the fluid's lattice continued into the walls to the kernel support, each wall "
@@ -419,70 +430,88 @@ _ALL = (
                     "(SimulationUnstable)."),
     Key("artificial_viscosity", "float", COMPUTED, minimum=0.0, maximum=10.0,
         per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.1}, fixed_for=("muller2003",),
-        description="alpha of Monaghan's artificial viscosity (Monaghan 1992; c = speed_of_sound, "
+        follows_solver=True, description="alpha of Monaghan's artificial viscosity (Monaghan 1992; c = speed_of_sound, "
                     "smoothing length effective_radius / 2), wcsph and dfsph; 0 switches the term "
                     "off (not computed)."),
     Key("density_diffusion", "float", 0.0, minimum=0.0, maximum=1.0,
-        description="delta of the delta-SPH density diffusion (Molteni & Colagrossi 2009), wcsph "
+        follows_solver=True, description="delta of the delta-SPH density diffusion (Molteni & Colagrossi 2009), wcsph "
                     "only: the density is then integrated by the continuity equation with this "
                     "diffusive term (typical 0.1); 0: density by summation, term off."),
     Key("adaptive_time_step", "bool", COMPUTED,
         per_solver={"muller2003": False, "wcsph": True, "dfsph": True},
-        description="Choose each step's dt as the largest that the CFL condition "
+        follows_solver=True, description="Choose each step's dt as the largest that the CFL condition "
                     "cfl_factor h / (c0 + v_max) (dfsph: velocity only, cfl_factor h / v_max), the "
                     "force condition force_factor sqrt(h / a_max) and the viscous condition 0.125 h^2 / nu "
                     "allow (h = effective_radius; muller2003's c0 = sqrt(gas_constant)), within "
                     "[time_step_min, time_step_max]."),
     Key("cfl_factor", "float", 0.2, minimum=0.0, maximum=1.0, exclusive_minimum=True,
-        description="lambda of the CFL condition of the adaptive time step (with h the support "
+        follows_solver=True, description="lambda of the CFL condition of the adaptive time step (with h the support "
                     "radius; 0.2 h is 0.4 particle spacings, SPlisHSPlasH's default)."),
     Key("force_factor", "float", COMPUTED, minimum=0.0, maximum=1.0, exclusive_minimum=True,
         per_solver={"muller2003": 0.25, "wcsph": 0.25, "dfsph": 0.1},
-        description="lambda_F of the force condition dt <= lambda_F sqrt(h / a_max) of the adaptive "
+        follows_solver=True, description="lambda_F of the force condition dt <= lambda_F sqrt(h / a_max) of the adaptive "
                     "time step (a_max: the largest acceleration, gravity included). Lower it when "
                     "the pressure solve stalls or the flow rattles at large steps; dfsph's default "
                     "is lower for that reason (figures: docs/scene_design.md, force_factor)."),
     Key("neighbour_skin", "float", COMPUTED, minimum=0.0, maximum=1.0,
         per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.0},
-        description="Verlet skin of the neighbour lists, as a fraction of the support radius: lists "
+        follows_solver=True, description="Verlet skin of the neighbour lists, as a fraction of the support radius: lists "
                     "reach (1 + skin) h and are rebuilt only when a particle has moved skin h / 2; "
                     "0 searches every step. It trades longer lists for fewer searches, so it pays "
                     "where particles move little per step (wcsph's short acoustic steps), not where "
                     "the fastest particle crosses skin h / 2 within a step or two (dfsph, "
                     "muller2003) (figures: docs/scene_design.md, neighbour_skin)."),
     Key("time_step_min", "float", 1e-6, minimum=0.0, exclusive_minimum=True, unit="s",
-        description="Smallest adaptive time step."),
+        follows_solver=True, description="Smallest adaptive time step."),
     Key("time_step_max", "float", 0.005, minimum=0.0, exclusive_minimum=True, unit="s",
-        description="Largest adaptive time step."),
+        follows_solver=True, description="Largest adaptive time step."),
     Key("dfsph", "mapping", COMPUTED,
-        description="Settings of the dfsph solver's two pressure solves (Bender & Koschier 2017)."),
+        follows_solver=True, description="Settings of the dfsph solver's two pressure solves (Bender & Koschier 2017)."),
     Key("dfsph.density_tolerance", "float", 0.001, minimum=0.0, exclusive_minimum=True,
-        description="Constant-density solve: iterate until the average predicted compression "
+        follows_solver=True, description="Constant-density solve: iterate until the average predicted compression "
                     "(rho - rho_0) / rho_0 is at most this (relative)."),
     Key("dfsph.divergence_tolerance", "float", 0.01, minimum=0.0, exclusive_minimum=True,
-        description="Divergence-free solve: iterate until the average compression rate times dt, "
+        follows_solver=True, description="Divergence-free solve: iterate until the average compression rate times dt, "
                     "dt (D rho / D t) / rho_0, is at most this (relative, per step)."),
     Key("dfsph.min_iterations", "int", 2, minimum=1,
-        description="Fewest iterations of the constant-density solve."),
+        follows_solver=True, description="Fewest iterations of the constant-density solve."),
     Key("dfsph.min_divergence_iterations", "int", 2, minimum=1,
-        description="Fewest iterations of the divergence-free solve (SPlisHSPlasH 2.19: 1)."),
-    Key("dfsph.max_iterations", "int", 100, minimum=1, description="Most iterations of each solve."),
+        follows_solver=True, description="Fewest iterations of the divergence-free solve (SPlisHSPlasH 2.19: 1)."),
+    Key("dfsph.max_iterations", "int", 100, minimum=1, follows_solver=True, description="Most iterations of each solve."),
     Key("dfsph.divergence_solver", "bool", True,
-        description="Run the divergence-free solve (off: constant-density solve only)."),
+        follows_solver=True, description="Run the divergence-free solve (off: constant-density solve only)."),
     Key("dfsph.warm_start", "bool", True,
-        description="Start each solve from half the previous step's pressure (fewer iterations), "
+        follows_solver=True, description="Start each solve from half the previous step's pressure (fewer iterations), "
                     "at the particles that move less than 0.05 h in the step."),
     Key("dfsph.relaxation", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, maximum=1.0,
         formula=defaults.relaxation,
-        description="Relaxation omega of both solves' Jacobi updates. The default is the largest "
+        follows_solver=True, description="Relaxation omega of both solves' Jacobi updates. The default is the largest "
                     "that keeps the update as stable on the rest lattice as the plain one (omega = "
                     "1) is for the cubic spline at effective_radius = 2 spacings; a wider support "
                     "with omega = 1 lets the fluid expand. Smaller values take more iterations."),
+    # --- per-solver settings ---------------------------------------------------------------------
+    Key("solvers", "mapping", {},
+        description="Settings for solvers other than the scene's own: a mapping of solver names, "
+                    "each a mapping of per-solver keys (those marked 'per solver' here, the dfsph "
+                    "group included), used only when that solver runs (an override of solver). "
+                    "A scene's top-level per-solver keys are its own solver's: a run of another "
+                    "solver takes that solver's values from here, else its defaults, and is refused "
+                    "naming the keys it needs that have none. A section for the scene's own solver "
+                    "wins over the top level."),
+    Key("solvers.muller2003", "mapping", {},
+        description="The per-solver keys for solver muller2003 (see solvers)."),
+    Key("solvers.wcsph", "mapping", {},
+        description="The per-solver keys for solver wcsph (see solvers)."),
+    Key("solvers.dfsph", "mapping", {},
+        description="The per-solver keys for solver dfsph (see solvers)."),
 )
 
 SCHEMA = {key.name: key for key in _ALL}
 
 TOP_LEVEL = tuple(name for name in SCHEMA if "." not in name)
+
+# The top-level keys that follow the solver (groups: their children follow too), in table order.
+SOLVER_SETTINGS = tuple(name for name in TOP_LEVEL if SCHEMA[name].follows_solver)
 
 
 def children(prefix):
@@ -525,6 +554,8 @@ def markdown():
     ]
     for name, key in SCHEMA.items():
         shapes = f" Container shapes: {', '.join(key.shapes)}." if key.shapes else ""
+        if key.follows_solver:
+            shapes += " Per solver (see `solvers`)."
         cells = (key.rule_text(), key.default_words(), key.description + shapes)
         lines.append(f"| `{name}` | " + " | ".join(markdown_cell(cell) for cell in cells) + " |")
     return "\n".join(lines) + "\n"
