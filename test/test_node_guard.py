@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 import pytest
+import yaml
+from mcap.reader import make_reader
 
 from geometry_msgs.msg import Vector3, Vector3Stamped
 from rcl_interfaces.srv import GetParameters
@@ -117,7 +119,6 @@ def stop(node):
 def bag_messages(bag):
     """{topic: [(log time ns, message)]} of the bag's MCAP file, in log-time order, read with the
     mcap library and decoded with rosbags' typestore."""
-    from mcap.reader import make_reader
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -255,12 +256,16 @@ def test_an_imu_stream_and_a_guard_pause_keep_the_node_serving_until_a_reset(sta
     assert stop(node) == 0, node.output()
 
 
-def test_without_the_guard_a_blow_up_halts_but_does_not_end_the_node(started, tmp_path):
-    """guard false: the shock's blow-up halts the simulation with the reason (status ERROR), the
-    node keeps publishing the last good cloud and serving, and a reset starts it over."""
+def test_without_the_guard_a_blow_up_halts_and_a_new_scene_override_brings_it_back(started,
+                                                                                tmp_path):
+    """guard false: the shock's blow-up halts the simulation with the reason (status ERROR); the
+    node keeps publishing the last good cloud and serving, and setting a scene override rebuilds
+    the simulation (status OK, stepping), the recording going on in a new bag that holds the new
+    scene."""
+    bag = tmp_path / "unguarded"
     node, probe = started(tmp_path, UNGUARDED_DOMAIN, *COARSE_TANK, "-p", "guard:=false",
                           "-p", "real_time_factor:=0.0", "-p", "publish_rate:=20",
-                          "-p", "max_acceleration:=10000.0")
+                          "-p", "max_acceleration:=10000.0", "-p", f"record:={bag}")
     gravity = gravity_publisher(probe)
     gravity.publish(gravity_msg(SHOCK))
     level, message, values = wait_status(probe, lambda lv, m, v: v["halted"] == "true",
@@ -269,11 +274,26 @@ def test_without_the_guard_a_blow_up_halts_but_does_not_end_the_node(started, tm
     start = probe.clouds.count()
     held = probe.clouds.wait_count(start + 5, what="clouds while halted")[-5:]
     assert all(bytes(c.data) == bytes(held[0].data) for c in held) and finite(held[0])
+    assert probe.call(SetBool, "/sim_node/pause", SetBool.Request(data=False)).success
     gravity.publish(gravity_msg((0.0, 0.0, -G)))
-    time.sleep(0.3)
-    assert probe.call(Trigger, "/sim_node/reset", Trigger.Request()).success
-    wait_status(probe, lambda lv, m, v: lv == OK and v["halted"] == "false", "status OK")
-    probe.wait_cloud(lambda t, c: t > 0 and finite(c), what="a stepping cloud after the reset")
+    time.sleep(0.3)  # the input is applied between two iterations of the halted solver loop
+    assert probe.set_parameters("sim_node", **{"scene_overrides.time_step": 0.002}) == \
+        [(True, "")]
+    level, message, values = wait_status(
+        probe, lambda lv, m, v: lv == OK and v["halted"] == "false" and int(v["steps"]) > 50,
+        "status OK after the rebuild")
+    probe.wait_cloud(lambda t, c: t > 0 and finite(c), what="a stepping cloud after the rebuild")
     output = node.output()
     assert node.alive() and "FATAL" not in output and "simulation halted" in output
+    assert "scene 'tank' rebuilt" in output
     assert stop(node) == 0, node.output()
+    second = tmp_path / "unguarded-2"
+    for path, step in ((bag, 0.001), (second, 0.002)):
+        with open(path / f"{path.name}_0.mcap", "rb") as handle:
+            reader = make_reader(handle)
+            scene = yaml.safe_load(next(a for a in reader.iter_attachments()
+                                        if a.name == "sph_ros/scene.yaml").data)
+        assert scene["time_step"] == step, path
+    halts = [s for _, a in bag_messages(bag)["/diagnostics"] if (s := status_of(a))
+             and s[2]["event"] == "halt"]
+    assert halts and halts[0][0] == ERROR and "SimulationUnstable" in halts[0][1]

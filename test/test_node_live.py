@@ -341,7 +341,10 @@ def test_run_time_parameters_are_validated_with_the_reason(probe):
                           ({"frame_id": "world"}, "frame_id and world_frame"),
                           ({"max_acceleration": 0.0}, "max_acceleration"),
                           ({"scene": "glass"}, "read-only"),
-                          ({"scene_overrides.particle_spacing": 0.01}, "read-only")]:
+                          ({"scene_overrides.particle_spacing": -0.01}, "must be > 0"),
+                          ({"scene_overrides.solver": "sph"}, "scene_overrides.solver"),
+                          ({"scene_overrides.container.shape": "mesh"},
+                           "does not apply to shape 'mesh'")]:
         [(ok, reason)] = probe.set_parameters("sim_node", **values)
         assert not ok and words in reason, (values, reason)
     assert probe.get_parameters("sim_node", "publish_rate", "output_frame") == [20, "container"]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import wait_for
-from sph_ros.nodes.runner import SolverRunner
+from sph_ros.nodes.runner import RunnerCallbacks, SolverRunner
 from sph_ros.simulation import Simulation, SimulationUnstable
 
 
@@ -29,14 +29,17 @@ class Recorder:
     def error(self, e):
         self.errors.append(e)
 
+    def callbacks(self, **more):
+        return RunnerCallbacks(on_snapshot=self.snapshot, on_applied=self.event,
+                               on_error=self.error, **more)
+
 
 @pytest.fixture
 def run():
     sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001})
     initial = sim.state
     rec = Recorder()
-    runner = SolverRunner(sim, real_time_factor=0.0, on_snapshot=rec.snapshot,
-                          on_applied=rec.event, on_error=rec.error)
+    runner = SolverRunner(sim, real_time_factor=0.0, callbacks=rec.callbacks())
     runner.start()
     yield runner, rec, initial
     assert runner.stop(5.0)
@@ -111,7 +114,7 @@ def test_snapshots_are_paced_by_the_snapshot_period_and_follow_its_changes():
     sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "time_step": 0.001,
                                          "adaptive_time_step": False})
     rec = Recorder()
-    runner = SolverRunner(sim, real_time_factor=0.0, on_snapshot=rec.snapshot, on_error=rec.error,
+    runner = SolverRunner(sim, real_time_factor=0.0, callbacks=rec.callbacks(),
                           clock=lambda: sim.time, snapshot_period=0.0105)
     runner.start()
     try:
@@ -165,9 +168,8 @@ def test_a_blown_up_run_halts_keeps_the_last_snapshot_and_a_reset_resumes_it():
                                          "time_step": 0.001, "viscosity": 0.0})
     rec = Recorder()
     halts = []
-    runner = SolverRunner(sim, real_time_factor=0.0, on_snapshot=rec.snapshot, on_error=rec.error,
-                          on_halted=lambda reason, error: halts.append((reason, error)),
-                          snapshot_period=0.01)
+    callbacks = rec.callbacks(on_halted=lambda reason, error: halts.append((reason, error)))
+    runner = SolverRunner(sim, real_time_factor=0.0, callbacks=callbacks, snapshot_period=0.01)
     runner.start()
     try:
         wait_for(lambda: halts, what="the halt")
@@ -187,6 +189,41 @@ def test_a_blown_up_run_halts_keeps_the_last_snapshot_and_a_reset_resumes_it():
         wait_for(lambda: runner.statistics()["halted"] is None
                  and 0 < runner.statistics()["steps"] < steps, what="steps after the reset")
         assert len(halts) == 1 and not rec.errors
+    finally:
+        assert runner.stop(5.0)
+
+
+def test_a_rebuild_replaces_a_halted_simulation_and_a_failed_one_changes_nothing():
+    """request_rebuild builds a new simulation in the solver thread, which then runs from time 0
+    in place of the halted one (reported, with a reset applied); a build that fails is reported
+    and the current simulation goes on."""
+    blowing_up = {"solver": "muller2003", "particle_spacing": 0.02, "time_step": 0.001,
+                  "viscosity": 0.0}
+    sim = Simulation.from_scene("tank", blowing_up)
+    rec = Recorder()
+    halts, rebuilt = [], []
+    callbacks = rec.callbacks(on_halted=lambda reason, error: halts.append(reason),
+                              on_rebuilt=lambda new, error: rebuilt.append((new, error)))
+    runner = SolverRunner(sim, real_time_factor=0.0, callbacks=callbacks)
+    runner.start()
+    try:
+        wait_for(lambda: halts, what="the halt")
+        runner.request_rebuild(lambda: Simulation.from_scene(
+            "tank", dict(blowing_up, viscosity=0.002, particle_spacing=0.025)))
+        wait_for(lambda: rebuilt, what="the rebuild")
+        [(new, error)] = rebuilt
+        assert error is None and new is not sim and runner.sim is new
+        assert runner.statistics()["halted"] is None
+        assert any(e.kind == "reset" for e in rec.applied)
+        shot = wait_for(lambda: (s := snapshot(runner, rec)).step_count > 20 and s,
+                        what="steps of the new simulation")
+        assert shot.position.shape == (new.particle_count, 3) != (sim.particle_count, 3)
+        runner.request_rebuild(lambda: Simulation.from_scene("tank", {"particle_spacing": -1.0}))
+        wait_for(lambda: len(rebuilt) == 2, what="the failed rebuild")
+        assert rebuilt[1][0] is None and "particle_spacing" in str(rebuilt[1][1])
+        steps = runner.statistics()["steps"]
+        wait_for(lambda: runner.statistics()["steps"] > steps, what="steps after the failure")
+        assert runner.sim is new and len(halts) == 1 and not rec.errors
     finally:
         assert runner.stop(5.0)
 

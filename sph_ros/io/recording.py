@@ -161,6 +161,14 @@ class RunRecording:
         self._log("info", message)
         return True, message
 
+    def set_scene(self, scene):
+        """The simulation was rebuilt with `scene`: later recordings hold it, and the inputs
+        applied before start again with the new simulation's reset. The current recording, if
+        any, is left to the caller to restart (a bag holds one scene)."""
+        with self._lock:
+            self._scene = scene
+            self._applied_history = []
+
     def set_record_rate(self, rate):
         with self._lock:
             if self._recorder is not None:

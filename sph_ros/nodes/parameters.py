@@ -13,7 +13,9 @@ parameter, the value and what is allowed. The descriptors still carry the descri
 (`FloatingPointRange`/`IntegerRange`) and read-only flags, so `ros2 param describe` shows them.
 
 Scene keys are exposed as `scene_overrides.<dotted key>` (not set = the scene file's value), for the
-scalar keys of the scene schema; their description and range come from the schema itself.
+scalar keys of the scene schema; their description and range come from the schema itself. Set at
+run time they rebuild the simulation (sim_node checks the whole scene first and refuses a set that
+does not load).
 """
 import argparse
 import dataclasses
@@ -26,6 +28,9 @@ from ..scene.schema import Invalid, Key, markdown_cell
 OVERRIDE_PREFIX = "scene_overrides."
 # What leaving a scene override unset means, in the words of its rule.
 NOT_SET_TEXT = "not set: the scene file's value"
+# What setting a scene override at run time does.
+REBUILD_TEXT = ("Set at run time, the simulation is rebuilt with the new overrides and starts "
+                "over (also after a blow-up)")
 
 # ROS parameter types of the Key types a parameter may have.
 _ROS_TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
@@ -163,9 +168,9 @@ def scene_override_specs():
 
 def _override_spec(name, key):
     text = key.description.rstrip(".") + f". Scene key {name}: {key.rule_text()}, " \
-        f"{key.default_words()}; {NOT_SET_TEXT}. Read at start."
+        f"{key.default_words()}; {NOT_SET_TEXT}. {REBUILD_TEXT}."
     return NodeParameter(dataclasses.replace(key, name=OVERRIDE_PREFIX + name, default=None,
-                                             description=text), read_only=True, optional=True)
+                                             description=text), optional=True)
 
 
 # ---- the README's parameter table ------------------------------------------------------------------
@@ -190,7 +195,7 @@ def markdown():
         rows.append(f"| `{spec.name}` | {_ROS_TYPE_NAMES[key.type]} | {_default_text(key.default)} | "
                     f"{markdown_cell(rule.strip())} | {markdown_cell(description)} |")
     rows.append(f"| `{OVERRIDE_PREFIX}<key>` | the key's | not set | the key's | A scalar scene key "
-                f"(docs/scene_keys.md) on top of the scene file; {NOT_SET_TEXT}. Read at start. |")
+                f"(docs/scene_keys.md) on top of the scene file; {NOT_SET_TEXT}. {REBUILD_TEXT}. |")
     return "\n".join(rows) + "\n"
 
 

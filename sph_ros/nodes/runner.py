@@ -29,6 +29,10 @@ off, or any other error of the step) the runner *halts*: it stops stepping, repo
 (`statistics()["halted"]`, `on_halted`), keeps serving requests, and answers every due snapshot
 with the last one it handed out, the last good state. A reset ends the halt.
 
+A rebuild (`request_rebuild(factory)`, sim_node's run-time scene overrides) builds and warms up a
+new simulation in this thread between two steps and runs it from its time 0 in place of the current
+one, as a reset would; a build that fails leaves the current one running.
+
 Snapshot times never go backwards between resets: after a rollback the simulated time falls back a
 little, and a snapshot that comes due then waits until the simulated time is back at or past the last
 one handed out, so that published stamps, `/clock` and a recording's frames stay monotonic.
@@ -88,6 +92,25 @@ class Snapshot:
 
 
 @dataclass
+class RunnerCallbacks:
+    """What the solver thread calls (each may be None):
+    `on_snapshot(Snapshot)`; `on_applied(Applied)` (for recorders: the exact simulated time and
+    step at which each input took effect); `on_guard_event(GuardEvent)` (each rollback or pause of
+    the guard, after the step that made it); `on_halted(reason, exception)` (the step raised, or
+    the guard paused the run (exception None): the runner stops stepping until a reset);
+    `on_rebuilt(sim, exception)` (a requested rebuild: the new simulation, which runs from then
+    on, or None and what the build raised); `on_error(exception)` (the thread itself failed and
+    ends)."""
+
+    on_snapshot: object = None
+    on_applied: object = None
+    on_guard_event: object = None
+    on_halted: object = None
+    on_rebuilt: object = None
+    on_error: object = None
+
+
+@dataclass
 class GuardTally:
     """What the guard did since the last reset: `rollbacks`, the latest event (`last`, a
     `sph_ros.core.guard.GuardEvent`, or None) and the wall-clock time it was taken (`last_wall`,
@@ -109,18 +132,13 @@ class GuardTally:
 class SolverRunner:
     """Runs `sim` in a thread: `start()`, `stop()`, `set_gravity()`, `request_reset()`,
     `set_paused()`, `set_real_time_factor()`, `set_snapshot_period()`, `request_snapshot()`,
-    `statistics()`."""
+    `request_rebuild()`, `statistics()`."""
 
-    def __init__(self, sim, real_time_factor=1.0, on_snapshot=None, on_error=None, on_applied=None,
-                 clock=time.monotonic, snapshot_period=0.0, on_guard_event=None, on_halted=None):
-        """`on_snapshot(Snapshot)`, `on_applied(Applied)` (for recorders: the exact simulated time
-        and step at which each input took effect), `on_guard_event(GuardEvent)` (each rollback or
-        pause of the guard, after the step that made it), `on_halted(reason, exception)` (the
-        step raised, or the guard paused the run (exception None): the runner stops stepping until
-        a reset) and `on_error(exception)` (the thread itself
-        failed and ends) are called from the solver thread. `snapshot_period` (wall s; 0: only on
-        request) paces the snapshots. `sim` None: `building` passes the simulation its thread
-        builds."""
+    def __init__(self, sim, real_time_factor=1.0, callbacks=None, clock=time.monotonic,
+                 snapshot_period=0.0):
+        """`callbacks` (`RunnerCallbacks`) are called from the solver thread. `snapshot_period`
+        (wall s; 0: only on request) paces the snapshots. `sim` None: `building` passes the
+        simulation its thread builds."""
         self._sim = sim
         self._factory = None
         self._built = threading.Event()
@@ -128,11 +146,7 @@ class SolverRunner:
         self._build_error = None
         self.warm_up_s = 0.0
         self._clock = clock
-        self._on_snapshot = on_snapshot
-        self._on_applied = on_applied
-        self._on_error = on_error
-        self._on_guard_event = on_guard_event
-        self._on_halted = on_halted
+        self._callbacks = callbacks or RunnerCallbacks()
         self._last_snapshot = None     # the last one handed out, re-sent while halted
         self._tally = GuardTally()
         self._lock = threading.Lock()
@@ -142,6 +156,7 @@ class SolverRunner:
         # Posted by other threads, taken by the solver thread (all under _lock).
         self._pending_gravity = None
         self._pending_reset = False
+        self._pending_factory = None
         self._paused = False
         self._factor = float(real_time_factor)
         self._factor_changed = True
@@ -155,12 +170,12 @@ class SolverRunner:
         self._figures = {}
 
     @classmethod
-    def building(cls, factory, real_time_factor=1.0, **callbacks):
+    def building(cls, factory, real_time_factor=1.0, **options):
         """A runner whose thread first builds its simulation, `factory()`, and warms it up
         (`warm_up`); returns once that is done (`sim`, `warm_up_s`: seconds of the warm-up), and
         raises what the build or the warm-up raised. The thread then waits for `start()`. Every
         numba parallel loop of the run thus starts in this one thread (see the module docstring)."""
-        runner = cls(None, real_time_factor, **callbacks)
+        runner = cls(None, real_time_factor, **options)
         runner._factory = factory
         runner._thread = threading.Thread(target=runner._run, name="sph-solver", daemon=True)
         runner._thread.start()
@@ -209,6 +224,14 @@ class SolverRunner:
         gravity input stays in force; the pause state is kept)."""
         with self._lock:
             self._pending_reset = True
+        self._wake.set()
+
+    def request_rebuild(self, factory):
+        """Build `factory()` (a new simulation) in the solver thread between two steps, warm it up
+        and run it from its time 0 in place of the current one (the latest gravity input stays in
+        force, the pause state is kept); `on_rebuilt` reports the outcome."""
+        with self._lock:
+            self._pending_factory = factory
         self._wake.set()
 
     def set_paused(self, paused):
@@ -277,17 +300,18 @@ class SolverRunner:
         except Exception as error:  # report, never die silently
             with self._lock:
                 self._stats["error"] = f"{type(error).__name__}: {error}"
-            if self._on_error is not None:
-                self._on_error(error)
+            if self._callbacks.on_error is not None:
+                self._callbacks.on_error(error)
 
     def _take_commands(self):
         with self._lock:
             gravity, self._pending_gravity = self._pending_gravity, None
             reset, self._pending_reset = self._pending_reset, False
+            factory, self._pending_factory = self._pending_factory, None
             snapshot, self._snapshot_requested = self._snapshot_requested, False
             factor_changed, self._factor_changed = self._factor_changed, False
             self._wake.clear()
-            return (gravity, reset, snapshot, factor_changed, self._paused, self._factor,
+            return (gravity, reset, factory, snapshot, factor_changed, self._paused, self._factor,
                     self._snapshot_period)
 
     def _loop(self):
@@ -301,7 +325,12 @@ class SolverRunner:
         snapshot_due = self._clock()   # wall time of the next paced snapshot
         self._update_figures(sim)
         while not self._stop.is_set():
-            gravity, reset, snapshot, factor_changed, paused, factor, period = self._take_commands()
+            (gravity, reset, factory, snapshot, factor_changed, paused, factor,
+             period) = self._take_commands()
+            if factory is not None:
+                rebuilt = self._rebuild(factory)
+                if rebuilt is not None:
+                    sim, reset = rebuilt, True
             if reset:
                 sim.reset()
                 if applied_gravity is not None:
@@ -362,13 +391,27 @@ class SolverRunner:
                 self._stats.update(time=sim.time, time_ns=seconds_to_ns(sim.time),
                                    steps=sim.step_count)
 
+    def _rebuild(self, factory):
+        """The new simulation, built and warmed up, or None if that failed (reported)."""
+        try:
+            sim = factory()
+            warm_up(sim)
+        except Exception as error:
+            if self._callbacks.on_rebuilt is not None:
+                self._callbacks.on_rebuilt(None, error)
+            return None
+        self._sim = sim
+        if self._callbacks.on_rebuilt is not None:
+            self._callbacks.on_rebuilt(sim, None)
+        return sim
+
     def _hand_out_snapshot(self, sim, paused, halted):
         """Hand out a snapshot (the last one again while halted); False if the simulated time is
         behind the last one handed out (after a rollback), so it is owed until the time is back."""
         last = self._last_snapshot
         if halted:
-            if last is not None and self._on_snapshot is not None:
-                self._on_snapshot(last)
+            if last is not None and self._callbacks.on_snapshot is not None:
+                self._callbacks.on_snapshot(last)
             return True
         if last is not None and seconds_to_ns(sim.time) < last.time_ns:
             return False
@@ -389,8 +432,8 @@ class SolverRunner:
         self._set_tally(tally)
         self._update_figures(sim)
         for event in events:
-            if self._on_guard_event is not None:
-                self._on_guard_event(event)
+            if self._callbacks.on_guard_event is not None:
+                self._callbacks.on_guard_event(event)
         paused = any(event.paused for event in events)
         if paused:
             self._halt(sim, None)
@@ -408,8 +451,8 @@ class SolverRunner:
             self._update_figures(sim)
         except Exception:  # figures of a blown-up state: the ones from before the step stay
             pass
-        if self._on_halted is not None:
-            self._on_halted(reason, error)
+        if self._callbacks.on_halted is not None:
+            self._callbacks.on_halted(reason, error)
 
     def _set_tally(self, tally, **extra):
         with self._lock:
@@ -417,8 +460,8 @@ class SolverRunner:
             self._stats.update(tally.figures(), **extra)
 
     def _applied(self, kind, sim):
-        if self._on_applied is not None:
-            self._on_applied(Applied(kind, seconds_to_ns(sim.time), sim.step_count, sim.gravity))
+        if self._callbacks.on_applied is not None:
+            self._callbacks.on_applied(Applied(kind, seconds_to_ns(sim.time), sim.step_count, sim.gravity))
 
     def _snapshot(self, sim, paused):
         state = sim.state
@@ -427,8 +470,8 @@ class SolverRunner:
                             velocity=state.velocity, density=state.density,
                             pressure=state.pressure, gravity=sim.gravity, paused=paused)
         self._last_snapshot = snapshot
-        if self._on_snapshot is not None:
-            self._on_snapshot(snapshot)
+        if self._callbacks.on_snapshot is not None:
+            self._callbacks.on_snapshot(snapshot)
 
     def _update_stats(self, sim, achieved, steps_per_second, paused):
         with self._lock:

@@ -24,8 +24,12 @@ status stays WARN while the step is reduced and for `ROLLBACK_WARN_S` after the 
 the step itself fails (the guard paused the run after repeated failures, or with the guard off the
 first blow-up), the node does not end: the solver halts, /diagnostics says ERROR with the reason
 (published at once and at 1 Hz), the last good cloud is published again at `publish_rate`, every
-service and input keeps working, and `~/reset` starts the simulation over. A recording holds these
-/diagnostics messages, so a reader of the bag sees when and why each rollback and halt came.
+service and input keeps working, and `~/reset` starts the simulation over, as does setting a
+`scene_overrides.<key>` (a smaller time_step, another solver): that rebuilds the simulation from the
+scene with the new overrides in the solver thread, checked first (a set whose scene does not load is
+refused with the reason), and a recording in progress goes on in a new bag, since a bag holds one
+scene. A recording holds the /diagnostics messages of each event, so a reader of the bag sees when
+and why each rollback and halt came.
 
 Recording (`record`, `record_rate`, `record_flush_s`): the node hands every message it publishes or
 receives to a `sph_ros.io.recording.RunRecording` (what a bag holds: `sph_ros.io.recorder`), whose
@@ -89,9 +93,10 @@ from ..io import messages as layout
 from ..io.pointcloud import pack_particles
 from ..io.recording import RecordedTopics, RecordingSettings, RunRecording
 from .inputs import InputRejected, parse_gravity, parse_imu
-from .parameters import NODE_PARAMETERS, check_value, cross_check, descriptor, scene_override_specs
+from .parameters import (NODE_PARAMETERS, OVERRIDE_PREFIX, check_value, cross_check, descriptor,
+                         scene_override_specs)
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
-from .runner import SolverRunner
+from .runner import RunnerCallbacks, SolverRunner
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
@@ -132,6 +137,7 @@ class SimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
+        self._live = False
         self._specs = {spec.name: spec for spec in NODE_PARAMETERS}
         self._override_specs = {spec.name: spec for spec in scene_override_specs()}
         self._values = {}
@@ -140,9 +146,7 @@ class SimNode(Node):
         self._warn_unknown_overrides()
         v = self._values
 
-        from ..simulation import Simulation
-        overrides = {name[len("scene_overrides."):]: value for name, value in v.items()
-                     if name in self._override_specs and value is not None}
+        overrides = self._overrides(v)
         # Built and warmed up (numba's compilation: seconds on a cold cache, holding the GIL) in the
         # solver's own thread before the node serves ROS, so that a live node answers signals and
         # callbacks promptly, and so that the main thread never starts an OpenMP pool of its own
@@ -150,10 +154,11 @@ class SimNode(Node):
         self._output_lock = threading.RLock()  # see the rule of the locks, module docstring
         try:
             self.runner = SolverRunner.building(
-                lambda: Simulation.from_scene(v["scene"], overrides or None, guard=v["guard"]),
-                v["real_time_factor"], on_snapshot=self._on_snapshot,
-                on_error=self._on_solver_error, on_applied=self._on_applied,
-                on_guard_event=self._on_guard_event, on_halted=self._on_halted,
+                self._simulation_factory(v), v["real_time_factor"],
+                callbacks=RunnerCallbacks(
+                    on_snapshot=self._on_snapshot, on_applied=self._on_applied,
+                    on_guard_event=self._on_guard_event, on_halted=self._on_halted,
+                    on_rebuilt=self._on_rebuilt, on_error=self._on_solver_error),
                 snapshot_period=1.0 / v["publish_rate"])
         except (ValueError, OSError) as error:
             raise StartupError(f"parameter scene {v['scene']!r}: {error}") from error
@@ -204,15 +209,30 @@ class SimNode(Node):
         self.create_service(SetBool, layout.PAUSE_SERVICE, self._on_pause)
         self.create_service(SetBool, RECORD_SERVICE, self._on_record)
 
-        self._marker_points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-                               for p in self.sim.scene.container_vertices[
-                                   self.sim.scene.container_faces.reshape(-1)]]
+        self._marker_points = self._container_points(self.sim.scene)
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self._publish_container()
         if v["record"]:
             self._start_recording(v["record"])
+        self._live = True   # from now on, parameter sets are run-time changes
+
+    @staticmethod
+    def _container_points(scene):
+        return [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                for p in scene.container_vertices[scene.container_faces.reshape(-1)]]
+
+    def _overrides(self, values):
+        """{dotted scene key: value} of the scene overrides set in `values`."""
+        return {name[len(OVERRIDE_PREFIX):]: value for name, value in values.items()
+                if name in self._override_specs and value is not None}
+
+    def _simulation_factory(self, values):
+        """What builds the simulation of the parameter set `values` (in the solver thread)."""
+        from ..simulation import Simulation
+        scene, overrides, guard = values["scene"], self._overrides(values) or None, values["guard"]
+        return lambda: Simulation.from_scene(scene, overrides, guard=guard)
 
     # ---- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self):
@@ -249,14 +269,26 @@ class SimNode(Node):
                 return SetParametersResult(successful=False, reason=str(error))
         try:
             cross_check(values)
+            if self._live and any(p.name in self._override_specs for p in parameters):
+                self._check_scene(values)
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
         self._values = values
         return SetParametersResult(successful=True)
 
+    def _check_scene(self, values):
+        """Load (without building) the scene with the overrides of `values`: SceneError (a
+        ValueError naming the key and what is allowed) if it does not load."""
+        from ..scene.loader import load_scene
+        load_scene(values["scene"], self._overrides(values) or None)
+
     def _apply_parameters(self, parameters):
         """post-set callback: make accepted run-time changes take effect."""
         names = {p.name for p in parameters}
+        if names & set(self._override_specs):
+            overrides = self._overrides(self._values)
+            self.get_logger().info(f"rebuilding the simulation with overrides {overrides}")
+            self.runner.request_rebuild(self._simulation_factory(self._values))
         if "publish_rate" in names:
             self.runner.set_snapshot_period(1.0 / self._values["publish_rate"])
         if "real_time_factor" in names:
@@ -305,6 +337,23 @@ class SimNode(Node):
             f"{event.detail}; time step x{event.scale:.3g}; {s['rollbacks']} rollbacks since the "
             "reset")
         self._publish_diagnostics(event=event)
+
+    def _on_rebuilt(self, sim, error):  # solver thread, before the new simulation's first step
+        if sim is None:
+            self.get_logger().error(f"could not rebuild the simulation ({type(error).__name__}: "
+                                    f"{error}); the current one goes on")
+            return
+        with self._output_lock:
+            self.sim = sim
+            self._marker_points = self._container_points(sim.scene)
+            self._marker_orientation = None
+            self._publish_container()
+        self.recording.set_scene(sim.scene)
+        self.get_logger().info(f"scene {sim.scene.name!r} rebuilt: {sim.particle_count} particles"
+                               f", overrides {self._overrides(self._values)}; simulated time "
+                               "starts over")
+        if self.recording.active:  # a bag holds one scene: the new one goes into a new bag
+            self._start_recording(self._values["record"] or self.recording.path)
 
     def _on_halted(self, reason, error):  # solver thread: it stops stepping until a reset
         from ..simulation import SimulationUnstable
