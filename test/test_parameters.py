@@ -39,7 +39,7 @@ def test_every_parameter_is_a_schema_key_with_a_valid_default():
         assert isinstance(spec.key, Key) and spec.key.description
         assert check_value(spec, spec.default) == spec.default
     for spec in OVERRIDES.values():
-        assert spec.optional and spec.read_only and spec.default is None
+        assert spec.optional and not spec.read_only and spec.default is None
 
 
 @pytest.mark.parametrize("name, value, words", [
