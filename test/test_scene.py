@@ -1,5 +1,6 @@
 """Scene presets, the schema, the fill and the resolved YAML (sph_ros/scene)."""
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -8,7 +9,8 @@ import yaml
 
 from sph_ros.core import geometry
 from sph_ros.core.boundary import count_outside
-from sph_ros.scene import SCHEMA, Scene, build_scene, describe, list_presets, load_scene, presets_dir
+from sph_ros.scene import (SCHEMA, Scene, SceneWarning, build_scene, describe, list_presets,
+                           load_scene, presets_dir)
 from sph_ros.scene.fill import sample_inside, sample_phi
 from sph_ros.scene.schema import COMPUTED, REQUIRED, SOLVERS, TOP_LEVEL, container_keys
 
@@ -214,15 +216,46 @@ def test_overrides():
 
 
 def test_overlapping_regions_fill_once(tmp_path):
-    """Overlapping fluid regions fill their union once."""
+    """Overlapping fluid regions fill their union once, with a warning that names the region, the
+    one it overlaps and the particles they share."""
     config = load_scene("tank")
     config["fluid"] = [{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.0, 0.1, 0.1]}},
                        {"box": {"min": [-0.1, -0.1, 0.0], "max": [0.2, 0.1, 0.05]}}]
-    scene = build_scene(config)
+    with pytest.warns(SceneWarning, match=r"key 'fluid\[1\]': overlaps fluid\[0\]: their 1,000 "
+                                          "common particles are filled once"):
+        scene = build_scene(config)
+    assert len(scene.warnings) == 1 and scene.warnings[0].key == "fluid[1]"
     # union: 20 x 20 x 10 plus the 20 x 20 x 5 part of the second box right of x = 0
     assert scene.positions.shape == (20 * 20 * 10 + 20 * 20 * 5, 3)
     assert len(np.unique(np.round(scene.positions, 9), axis=0)) == len(scene.positions)
     assert scene.region_counts == (4000, 30 * 20 * 5)
+
+
+def test_a_region_through_a_wall_is_clipped_with_a_warning():
+    """A region that reaches through the tank's side wall into the air beside it keeps the points in
+    the cavity (each once, at least half a spacing from the wall) and warns with the counts of those
+    dropped in the wall and outside; one drawn up to a wall's surface (the presets') warns of
+    nothing."""
+    through = {"box": {"min": [0.1, -0.1, 0.0], "max": [0.3, 0.1, 0.05]}}
+    with pytest.warns(SceneWarning) as caught:
+        scene = build_scene("tank", {"particle_spacing": 0.02, "fluid": [through]})
+    [warning] = scene.warnings
+    assert [str(w.message) for w in caught] == [str(warning)]
+    assert warning.key == "fluid[0]" and "crosses the container's walls" in warning.reason
+    # x lattice 0.11 .. 0.29: 0.11-0.19 in the cavity, 0.21 within the wall by 0.01 (half a
+    # spacing: dropped, no repair), 0.23 outside on the field's grid, the rest beyond it;
+    # 5 x 10 x 3 points in the cavity
+    assert "30 of its lattice points lie outside the container" in warning.reason
+    assert "reaches beyond the container's distance field" in warning.reason
+    assert "keeps 150" in warning.reason and scene.particle_count == 150
+    assert scene.positions[:, 0].max() == pytest.approx(0.19)
+    thick = {"box": {"min": [-0.05, -0.05, -0.1], "max": [0.05, 0.05, 0.05]}}  # through the floor
+    with pytest.warns(SceneWarning, match="lie more than particle_spacing/2 inside wall material"):
+        build_scene("sealed_tank", {"particle_spacing": 0.02, "fluid": [thick]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in list_presets():
+            assert build_scene(name).warnings == (), name
 
 
 def test_cylinder_and_mesh_regions(tmp_path):
@@ -253,11 +286,13 @@ def test_mesh_container_with_fluid_inside(tmp_path):
     box = trimesh.creation.box(extents=[0.2, 0.1, 0.2])
     box.apply_translation([0.0, 0.0, 0.1])
     box.export(str(tmp_path / "domain.obj"))
-    scene = build_scene({
-        "container": {"shape": "mesh", "file": str(tmp_path / "domain.obj"), "fluid_side": "inside"},
-        "fluid": [{"box": {"min": [-0.2, -0.2, 0.0], "max": [0.2, 0.2, 0.1]}}],
-        "particle_spacing": 0.01, "gas_constant": 50.0, "viscosity": 0.001, "time_step": 0.0005,
-    })
+    with pytest.warns(SceneWarning, match="crosses the container's walls"):  # y beyond +-0.05
+        scene = build_scene({
+            "container": {"shape": "mesh", "file": str(tmp_path / "domain.obj"),
+                          "fluid_side": "inside"},
+            "fluid": [{"box": {"min": [-0.2, -0.2, 0.0], "max": [0.2, 0.2, 0.1]}}],
+            "particle_spacing": 0.01, "gas_constant": 50.0, "viscosity": 0.001, "time_step": 0.0005,
+        })
     field = scene.distance_field
     assert np.array_equal(field.inside == 1, field.phi > 0)
     assert scene.config["container"]["headroom"] == 0.0

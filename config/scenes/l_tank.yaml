@@ -7,8 +7,9 @@ container:
   fluid_side: outside
   wall_thickness: 0.015625       # the mesh's thinnest wall (sizes the default sdf_cell_size)
 fluid:
-  # the square over both arms; only its L-shaped part inside the cavity is filled
-  - box: {min: [-0.125, -0.125, 0.0], max: [0.125, 0.125, 0.0625]}
+  # both arms of the L: the arm along x, then the rest of the arm along y
+  - box: {min: [-0.125, -0.125, 0.0], max: [0.125, 0.0, 0.0625]}
+  - box: {min: [-0.125, 0.0, 0.0], max: [0.0, 0.125, 0.0625]}
 particle_spacing: 0.0125         # -> 300 per layer x 5 layers = 1500 particles
 rest_density: 1000.0
 gas_constant: 50.0

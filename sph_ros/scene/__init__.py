@@ -9,7 +9,7 @@ import importlib
 # only the schema (the node's parameter table, imported before rclpy starts) does not pull in
 # numba and trimesh.
 _PUBLIC = {"Scene": "builder", "build_scene": "builder", "SceneError": "errors",
-           "config_dir": "loader", "list_presets": "loader", "load_scene": "loader",
+           "SceneWarning": "errors", "config_dir": "loader", "list_presets": "loader", "load_scene": "loader",
            "parse_override": "loader", "presets_dir": "loader", "SCHEMA": "schema",
            "SOLVERS": "schema", "Key": "schema", "describe": "schema"}
 

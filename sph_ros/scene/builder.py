@@ -9,6 +9,7 @@
 """
 import dataclasses
 import math
+import warnings
 from typing import Optional
 
 import numpy as np
@@ -16,6 +17,7 @@ import yaml
 
 from ..core.geometry import DistanceField, container_distance_field, container_grid
 from . import defaults
+from .errors import SceneWarning
 from .containers import MeshProblem, container_mesh, fluid_side as container_fluid_side, load_mesh
 from .fill import Lattice, Region, estimate_count, fill
 from .loader import resolve
@@ -45,6 +47,7 @@ class Scene:
     positions: np.ndarray
     region_counts: tuple = ()
     boundary_positions: np.ndarray = dataclasses.field(default_factory=lambda: np.empty((0, 3)))
+    warnings: tuple = ()  # SceneWarning: what the build repaired (regions that overlap, cross walls)
 
     @property
     def fluid_side(self):
@@ -140,17 +143,22 @@ def build_scene(source, overrides=None):
                                  "that is closed at the sides and bottom (are the walls thinner than "
                                  "container.sdf_cell_size, or is fluid_side wrong?)")
 
-    positions, kept, total = fill(regions, lattice, field, (vertices, faces, fluid_side), limit)
+    filled = fill(regions, lattice, field, (vertices, faces, fluid_side), limit)
+    positions, kept = filled.positions, filled.kept
     if positions is None:
         ctx.fail(("max_particles",),
-                 f"the scene makes {total:,} particles, more than max_particles = {limit:,}; use a "
-                 "larger particle_spacing, smaller regions or a larger max_particles")
+                 f"the scene makes {filled.total:,} particles, more than max_particles = {limit:,}; "
+                 "use a larger particle_spacing, smaller regions or a larger max_particles")
     for index, count in enumerate(kept):
         if count == 0:
             ctx.fail(("fluid", index),
-                     "the region keeps no particle: it lies outside the container (or in its walls) "
-                     f"or is smaller than particle_spacing ({spacing:g} m); lattice points are kept "
-                     "inside the container at least particle_spacing/2 from every wall")
+                     f"the region keeps no particle: {_dropped_words(filled, index)}; lattice points "
+                     "(pitch particle_spacing = " f"{spacing:g} m) are kept inside the container at "
+                     "least particle_spacing/2 from every wall: move the region into the cavity or "
+                     "make it larger than particle_spacing")
+    found = _repairs(filled, loaded.ctx.label)
+    for warning in found:
+        warnings.warn(warning, stacklevel=2)
     boundary = np.empty((0, 3))
     if config["boundary"] in ("particles", "akinci"):
         boundary = sample_walls(field, (vertices, faces, fluid_side), lattice,
@@ -166,7 +174,42 @@ def build_scene(source, overrides=None):
         positions=positions,
         region_counts=tuple(kept),
         boundary_positions=boundary,
+        warnings=tuple(found),
     )
+
+
+def _dropped_words(filled, r):
+    """Why region r's lattice points were dropped, in words ('12 in wall material, ...')."""
+    parts = [f"{count:,} {words}" for count, words in (
+        (filled.in_wall[r], "lie more than particle_spacing/2 inside wall material"),
+        (filled.outside[r], "lie outside the container (beside it, or off its distance field)"),
+        (filled.near_wall[r], "lie in the cavity closer than particle_spacing/2 to a wall"))
+        if count]
+    return "; ".join(parts) if parts else "it holds no lattice point within the container's " \
+                                          "distance field: it lies outside the container, or is " \
+                                          "smaller than particle_spacing"
+
+
+def _repairs(filled, source):
+    """SceneWarnings for the repairs of the fill: regions that overlap an earlier one (shared
+    points kept once) and regions that cross a wall or reach out of the container (those points
+    dropped). A region drawn up to a wall's surface, whose points within half a spacing of it are
+    dropped by design, is no repair."""
+    found = []
+    for r in range(len(filled.kept)):
+        crossed = [f"{count:,} of its lattice points {words}" for count, words in (
+            (filled.in_wall[r], "lie more than particle_spacing/2 inside wall material"),
+            (filled.outside[r], "lie outside the container")) if count]
+        if filled.beyond[r]:
+            crossed.append("it reaches beyond the container's distance field")
+        if crossed:
+            found.append(SceneWarning(source, f"fluid[{r}]", "the region crosses the container's "
+                                      f"walls: {' and '.join(crossed)}; dropped (it keeps "
+                                      f"{filled.kept[r]:,})"))
+    for (r, e), count in sorted(filled.shared.items()):
+        found.append(SceneWarning(source, f"fluid[{r}]", f"overlaps fluid[{e}]: their {count:,} "
+                                  "common particles are filled once"))
+    return found
 
 
 def _margin_cells(config, fluid_side):

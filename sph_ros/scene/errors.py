@@ -1,4 +1,4 @@
-"""The one exception of the scene room."""
+"""The exception of the scene room, and its warning."""
 
 
 class SceneError(ValueError):
@@ -16,3 +16,15 @@ class SceneError(ValueError):
         if line is not None:
             text += f" (line {line})"
         super().__init__(text)
+
+
+class SceneWarning(UserWarning):
+    """A scene that was built after a repair the user should know of (fluid regions that overlap,
+    or that cross a wall or leave the container: their extra lattice points dropped, with counts).
+    Attributes as SceneError's: `source`, `key` (the region, 'fluid[1]'), `reason`."""
+
+    def __init__(self, source, key, reason):
+        self.source = str(source)
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{self.source}: key '{key}': {reason}")

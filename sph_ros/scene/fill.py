@@ -220,21 +220,53 @@ def holds_fluid(field, container, points, spacing):
     return ok
 
 
-def fill(regions, lattice, field, container, max_particles):
-    """(positions or None, kept per region, total): the lattice points kept, counted before storing.
+class Filled:
+    """What `fill` made: `positions` (P, 3) m, or None when `total` exceeds max_particles; per region
+    (lists in region order) the lattice points it `kept`, those dropped `in_wall` (deeper than half a
+    spacing in wall material: the region crosses a wall), `outside` (not in the container: beside
+    it, or off the field's grid) and `near_wall` (in the cavity, closer than half a spacing to a
+    wall: a region drawn up to a wall's surface), and `beyond`, whether it reaches past the field's
+    grid (its points there are not counted: nothing is modelled there); `shared`: {(r, e): points
+    of region r that an earlier region e already holds, kept once}; `total`: particles (each point
+    once)."""
 
-    `container` = (vertices, faces, fluid_side) of the container mesh. `positions` is None when
-    `total` exceeds `max_particles` (nothing large is allocated then)."""
+    def __init__(self, count):
+        self.positions = None
+        self.kept = [0] * count
+        self.in_wall = [0] * count
+        self.outside = [0] * count
+        self.near_wall = [0] * count
+        self.beyond = [False] * count
+        self.shared = {}
+        self.total = 0
+
+
+def _classify(filled, r, field, points, spacing):
+    """Count why the lattice points `points` of region r that cannot hold fluid are dropped."""
+    phi = sample_phi(field, points)
+    in_wall = np.isfinite(phi) & (phi < -0.5 * spacing)
+    outside = ~in_wall & ~sample_inside(field, points)
+    filled.in_wall[r] += int(in_wall.sum())
+    filled.outside[r] += int(outside.sum())
+    filled.near_wall[r] += int(len(points) - in_wall.sum() - outside.sum())
+
+
+def fill(regions, lattice, field, container, max_particles):
+    """The `Filled` lattice points of the regions, counted before storing.
+
+    `container` = (vertices, faces, fluid_side) of the container mesh. Nothing large is allocated
+    when the total exceeds `max_particles`."""
     spacing = lattice.spacing
     for region in regions:
         if region.kind == "mesh" and block_size(region) > 0:
             lo, hi = region.block
             vertices, faces, _ = region.mesh
             region.mask = mesh_inside_grid(vertices, faces, lattice.points(lo), spacing, hi - lo)
-    kept = [0] * len(regions)
-    total = 0
+    filled = Filled(len(regions))
     parts = []
     for r, region in enumerate(regions):
+        filled.beyond[r] = bool(np.any(region.lower < lattice.grid_lower)
+                                or np.any(region.upper > lattice.grid_upper))
         if block_size(region) == 0:
             continue
         lo, hi = region.block
@@ -245,13 +277,18 @@ def fill(regions, lattice, field, container, max_particles):
                 continue
             index, points = index[member], points[member]
             ok = holds_fluid(field, container, points, spacing)
-            kept[r] += int(ok.sum())
-            for earlier in regions[:r]:  # a point of an earlier region is already kept there
-                ok &= ~earlier.contains(points, index)
-            total += int(ok.sum())
-            if total <= max_particles:
+            filled.kept[r] += int(ok.sum())
+            if not ok.all():
+                _classify(filled, r, field, points[~ok], spacing)
+            for e, earlier in enumerate(regions[:r]):  # a point of an earlier region is kept there
+                again = ok & earlier.contains(points, index)
+                if again.any():
+                    filled.shared[(r, e)] = filled.shared.get((r, e), 0) + int(again.sum())
+                    ok &= ~again
+            filled.total += int(ok.sum())
+            if filled.total <= max_particles:
                 parts.append(points[ok])
-    if total > max_particles:
-        return None, kept, total
-    positions = np.concatenate(parts) if parts else np.empty((0, 3))
-    return np.ascontiguousarray(positions, dtype=np.float64), kept, total
+    if filled.total <= max_particles:
+        positions = np.concatenate(parts) if parts else np.empty((0, 3))
+        filled.positions = np.ascontiguousarray(positions, dtype=np.float64)
+    return filled

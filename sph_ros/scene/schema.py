@@ -330,7 +330,9 @@ _ALL = (
     Key("fluid", "list",
         description="Non-empty list of fluid regions, each {box: ...}, {cylinder: ...} or "
                     "{mesh: ...}, filled with a cubic lattice of pitch particle_spacing, clipped "
-                    "to the container's interior; overlaps are filled once."),
+                    "to the container's interior (points within particle_spacing/2 of a wall "
+                    "dropped); overlaps are filled once, and a region that overlaps another or "
+                    "crosses a wall is built with a SceneWarning giving the counts."),
     Key("fluid.box", "mapping", description="An axis-aligned box region."),
     Key("fluid.box.min", "vec3", unit="m", description="Lower corner [x, y, z] of the box."),
     Key("fluid.box.max", "vec3", unit="m", description="Upper corner [x, y, z] of the box."),
