@@ -106,7 +106,10 @@ def read_yaml(path, label):
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
         raise SceneError(label, None, f"cannot read the scene file ({error})") from None
-    loader = _Loader(text)
+    try:
+        loader = _Loader(text)
+    except yaml.YAMLError as error:  # a character YAML does not allow
+        raise SceneError(label, None, f"bad YAML: {error}") from None
     try:
         node = loader.get_single_node()
         if node is None:
@@ -146,7 +149,8 @@ def _schema_name(path):
 def _parse_dotted(dotted):
     """'fluid[0].box.max' or 'fluid.0.box.max' -> ('fluid', 0, 'box', 'max')."""
     parts = re.findall(r"[^.\[\]]+", str(dotted))
-    return tuple(int(part) if part.isdigit() else part for part in parts)
+    # ASCII digits only: str.isdigit also accepts '¹', which int() refuses
+    return tuple(int(part) if re.fullmatch("[0-9]+", part) else part for part in parts)
 
 
 def _plain(value):
@@ -564,8 +568,9 @@ class Loaded:
 
 
 def resolve(source, overrides=None):
-    """`Loaded` for a preset name, a YAML path or a mapping (a scene already parsed)."""
-    if isinstance(source, dict):
+    """`Loaded` for a preset name, a YAML path or a mapping (a scene already parsed; any other
+    object is taken as a parsed document too, and refused as one that is not a mapping)."""
+    if not isinstance(source, (str, os.PathLike)):
         raw = copy.deepcopy(_plain(source))
         path = None
         label = "<scene>"

@@ -1,0 +1,125 @@
+"""Scene documents fuzzed (hypothesis, derandomized): any mapping, YAML text or override either
+loads (and builds) or fails with a SceneError that names the file and, for a bad key, the key;
+never another exception."""
+import math
+import warnings
+
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sph_ros.scene import SceneError, SceneWarning, build_scene, load_scene
+from sph_ros.scene.schema import SCHEMA
+
+# a small valid scene to mutate: the tank's box at 2 cm, dfsph, and a seed-model section
+BASE = {
+    "container": {"shape": "box", "size": [0.2, 0.1, 0.1], "wall_thickness": 0.01},
+    "fluid": [{"box": {"min": [-0.1, -0.05, 0.0], "max": [0.1, 0.05, 0.04]}}],
+    "particle_spacing": 0.02,
+    "solver": "dfsph",
+    "solvers": {"muller2003": {"gas_constant": 50.0, "time_step": 0.001, "viscosity": 0.002}},
+}
+def fuzz(examples):
+    """Deterministic settings (fixed seed, no example database) with `examples` examples."""
+    return settings(derandomize=True, database=None, deadline=None, max_examples=examples,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+
+scalars = (st.none() | st.booleans() | st.integers(-10**6, 10**6)
+           | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12)
+           | st.sampled_from(["box", "glass", "mesh", "inside", "dfsph", "muller2003", "wcsph",
+                              "particles", "collision", "/no/such/file.stl", "../meshes/bottle.stl",
+                              "", "1e-3", "nan"]))
+values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=4)
+                      | st.dictionaries(st.text(max_size=8) | st.sampled_from(list(SCHEMA)),
+                                        inner, max_size=4), max_leaves=12)
+# dotted keys the schema knows (with region indices), the solvers sections, and unknown ones
+known = [name.replace("fluid.", "fluid[0].", 1) for name in SCHEMA]
+keys = st.sampled_from(known + ["solvers.wcsph.time_step_max", "solvers.muller2003.viscosity",
+                                "solvers.dfsph.dfsph.density_tolerance", "solvers.pcisph",
+                                "fluid[1]", "fluid[0].sphere", "container.lid", "nonsense"]) \
+    | st.text(min_size=1, max_size=10)
+
+
+def _set(doc, dotted, value):
+    """Set a dotted key in the document the way a hand-edited file would hold it (lists kept)."""
+    from sph_ros.scene.loader import set_dotted
+
+    try:
+        set_dotted(doc, dotted, value)
+    except SceneError:
+        pass  # a path that does not fit this document: the mutation is a no-op
+
+
+def _expect_scene_error(call):
+    try:
+        return call()
+    except SceneError as error:
+        assert str(error).strip() and error.reason
+        return error
+
+
+@fuzz(400)
+@given(st.lists(st.tuples(keys, values), min_size=1, max_size=4))
+def test_any_mutated_scene_loads_or_names_its_fault(changes):
+    """A valid scene with keys set to anything (wrong types, out of range, unknown keys, nested
+    junk, bad mesh paths) loads or raises SceneError."""
+    doc = yaml.safe_load(yaml.safe_dump(BASE))
+    for dotted, value in changes:
+        _set(doc, dotted, value)
+    _expect_scene_error(lambda: load_scene(doc))
+
+
+@fuzz(300)
+@given(values)
+def test_any_document_loads_or_names_its_fault(doc):
+    """Any YAML-like document at all (a mapping of junk, a list, a number) raises SceneError."""
+    _expect_scene_error(lambda: load_scene(doc))
+
+
+@fuzz(200)
+@given(st.text(max_size=200))
+def test_any_text_loads_or_names_its_fault(tmp_path_factory, text):
+    """Any text in a scene file (bad YAML included) raises SceneError naming the file."""
+    path = tmp_path_factory.mktemp("fuzz") / "fuzzed.yaml"
+    path.write_text(text, encoding="utf-8")
+    result = _expect_scene_error(lambda: load_scene(str(path)))
+    if isinstance(result, SceneError):
+        assert "fuzzed.yaml" in str(result)
+
+
+@fuzz(200)
+@given(st.dictionaries(keys, values, max_size=3))
+def test_any_overrides_load_or_name_their_fault(overrides):
+    """Overrides of any key to any value (as `-p scene_overrides.<key>:=...` or --set give them)
+    load or raise SceneError."""
+    _expect_scene_error(lambda: load_scene(BASE, overrides))
+
+
+numbers = st.floats(-0.3, 0.3) | st.sampled_from([0.0, 1e-9, -1e-9, 0.1, 1e3, -1e3])
+
+
+@fuzz(60)
+@given(st.lists(st.tuples(st.sampled_from(["min", "max"]), st.integers(0, 2), numbers),
+                max_size=4),
+       st.sampled_from([0.02, 0.03, 0.05]), st.booleans(), st.sampled_from(["box", "cylinder"]))
+def test_built_scenes_with_odd_regions_build_or_name_their_fault(corners, spacing, closed, kind):
+    """Scenes built with regions moved anywhere (inside walls, outside, inverted, tiny, huge),
+    open or closed, build (at most warning) or raise SceneError; a built one has particles and
+    finite positions."""
+    doc = yaml.safe_load(yaml.safe_dump(BASE))
+    doc["particle_spacing"] = spacing
+    doc["container"]["closed"] = closed
+    box = doc["fluid"][0]["box"]
+    for corner, axis, value in corners:
+        box[corner][axis] = value
+    if kind == "cylinder":
+        low, high = box["min"], box["max"]
+        doc["fluid"] = [{"cylinder": {"center": low[:2], "radius": abs(high[0] - low[0]) / 2,
+                                      "z_min": low[2], "z_max": high[2]}}]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)  # regions that cross walls warn, by design
+        result = _expect_scene_error(lambda: build_scene(doc))
+    if not isinstance(result, SceneError):
+        assert result.particle_count > 0
+        assert all(math.isfinite(x) for x in result.positions.ravel())
+
