@@ -34,6 +34,8 @@ from sph_ros.io.recorder import Recorder, describe_run
 
 DOMAIN = 10
 FRAMES = 12
+T0 = 1_790_000_000_000_000_000
+CHUNK_SIZE = 30_000        # bytes: below one cloud of the recording, so each cloud ends a chunk
 SEED = 26
 RANDOM_CUTS = 14
 RANDOM_OVERWRITES = 14
@@ -43,16 +45,24 @@ CHUNK, FOOTER, DATA_END = 0x06, 0x02, 0x0F
 PARTICLES = "/particles"
 
 
-def record(path, frames=FRAMES, flush_s=0.05, close=True):
+def record(path, frames=FRAMES, flush_s=None, close=True):
     """A recording as sim_node makes one: the scene attached, then clouds of a stepped tank with
-    their sim_time and /clock, handed to the recorder one frame per flush period. Returns the
-    recorder (stopped when `close`) and the bag directory."""
+    their sim_time and /clock. By default the file is the same on every run (log times from a
+    counter, a chunk ended by size at each cloud, no timed flush); with `flush_s` the recorder
+    flushes by time and one frame is handed over per flush period. Returns the recorder (stopped
+    when `close`) and the bag directory."""
+    import itertools
+
     from sph_ros.nodes.runner import warm_up
     from sph_ros.simulation import Simulation
 
     sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
     warm_up(sim)
-    recorder = Recorder(path, flush_s=flush_s, record_rate=0.0)
+    if flush_s is None:
+        recorder = Recorder(path, flush_s=3600.0, chunk_s=3600.0, chunk_size=CHUNK_SIZE,
+                            record_rate=0.0, clock=itertools.count(T0, 1_000_000).__next__)
+    else:
+        recorder = Recorder(path, flush_s=flush_s, record_rate=0.0)
     bag = recorder.start()
     qos = [QoSProfile(depth=10)]
     for name, type_name in ((PARTICLES, "sensor_msgs/msg/PointCloud2"),
@@ -71,7 +81,8 @@ def record(path, frames=FRAMES, flush_s=0.05, close=True):
             ("/particles/sim_time", TimeReference(header=header, time_ref=ns_to_time_msg(sim_ns))),
             (PARTICLES, pack_particles(state.position, state.velocity, state.density,
                                        state.pressure, header))])
-        time.sleep(flush_s * 1.6)
+        if flush_s is not None:
+            time.sleep(flush_s * 1.6)
     if close:
         assert recorder.stop()
     return recorder, bag
@@ -191,7 +202,8 @@ def check_load(recording, damaged, tmp_path, expected, damage_range):
             assert str(path) in str(error)
             return None
     original = recording["frames"]
-    assert len(frames) >= expected, f"{len(frames)} frames, {expected} readable: {frames.damage}"
+    assert len(frames) >= expected, \
+        f"{path}: {len(frames)} frames, {expected} readable: {[str(d) for d in frames.damage]}"
     for index, sim_ns in enumerate(frames.sim_time_ns):
         [at] = np.flatnonzero(original.sim_time_ns == sim_ns)
         np.testing.assert_array_equal(frames.data[index], original.data[at])
@@ -301,7 +313,7 @@ def test_an_unreadable_metadata_yaml_falls_back_to_the_mcap_files(recording, tmp
 def test_an_abandoned_recorder_leaves_every_flushed_frame_readable(tmp_path):
     """A recorder abandoned mid-run (as a killed node leaves it): the file as it stands on disk
     gives every frame flushed so far, and says that the writer did not close it."""
-    recorder, bag = record(tmp_path / "abandoned", frames=5, close=False)
+    recorder, bag = record(tmp_path / "abandoned", frames=5, flush_s=0.05, close=False)
     try:
         wait_for(lambda: recorder.status()["on_disk_messages"] >= 15, timeout=30,
                  what="the frames on disk")

@@ -470,6 +470,47 @@ def _chunk_content(chunk):
     return data, problem
 
 
+def _read_chunk(content, exact=False):
+    """(Chunk, its schema/channel/message records, problem or None) from a chunk record's bytes.
+    The data length field repeats what the record's length says: when the two disagree, both are
+    tried and the one whose contents match the CRC is taken (the other named)."""
+    from mcap.records import Chunk
+
+    try:
+        chunk = _parse_record(_CHUNK, content, exact)
+        candidates = [(chunk, None)]
+    except _Corrupt as error:
+        candidates, first_error = [], error.with_traceback(None)
+    head = 8 + 8 + 8 + 4
+    if len(content) >= head + 4:
+        start, end, size, crc = struct.unpack_from("<QQQI", content, 0)
+        (name_length,) = struct.unpack_from("<I", content, head)
+        data_at = head + 4 + name_length + 8
+        if data_at <= len(content):
+            (field,) = struct.unpack_from("<Q", content, data_at - 8)
+            data = content[data_at:]
+            if field != len(data):
+                candidates.append((Chunk(
+                    compression=content[head + 4:data_at - 8].decode("utf-8", "replace"),
+                    data=data, message_start_time=start, message_end_time=end,
+                    uncompressed_crc=crc, uncompressed_size=size),
+                    f"its data length field says {field} bytes, its record holds {len(data)}; "
+                    "read by the record's length"))
+    if not candidates:
+        raise first_error
+    errors = []
+    for chunk, length_problem in candidates:
+        try:
+            contents, size_problem = _chunk_content(chunk)
+        except _Corrupt as error:
+            errors.append(error.with_traceback(None))
+            continue
+        inner, problem = _chunk_records(contents)
+        problems = [p for p in (length_problem, size_problem, problem) if p]
+        return chunk, inner, "; ".join(problems) or None
+    raise errors[0]
+
+
 def _chunk_records(data):
     """([schema, channel and message records], problem or None) of a chunk's content; reading
     stops at the first record that does not fit."""
@@ -566,7 +607,11 @@ class _McapFile:
 
     def close(self):
         if isinstance(self._data, mmap.mmap):
-            self._data.close()
+            try:
+                self._data.close()
+            except BufferError:  # a view still held (a traceback's frame): the GC closes it
+                pass
+            self._data = b""
         self._handle.close()
 
     @property
@@ -587,6 +632,22 @@ class _McapFile:
                            f"({self.size - pos} of 9 bytes)", "record", truncated=True)
         opcode = data[pos]
         (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if opcode == _CHUNK:
+            try:
+                return opcode, length, self._chunk_at(pos, length, end, exact)
+            except _Corrupt as error:
+                # the record's length field may be the damaged part: a chunk's own fields say
+                # where it ends too, and its CRC tells which is right
+                inferred = self._chunk_length_from_fields(pos, end)
+                if inferred is None or inferred == length:
+                    raise
+                try:
+                    chunk, inner, problem = self._chunk_at(pos, inferred, end, exact)
+                except _Corrupt:
+                    raise error.with_traceback(None) from None
+                note = (f"its record length field says {length} bytes, its own fields "
+                        f"{inferred}; read by its fields")
+                return opcode, inferred, (chunk, inner, "; ".join(filter(None, (note, problem))))
         name = _record_name(opcode)
         if opcode not in _RECORDS and opcode < 0x80:
             raise _Corrupt(f"opcode 0x{opcode:02x} is not an MCAP record", "record")
@@ -599,13 +660,33 @@ class _McapFile:
                            f"section's end at byte {end}", name)
         if opcode >= 0x80:
             return opcode, length, None       # a private record: skipped
-        record = _parse_record(opcode, data[pos + _FRAME:pos + _FRAME + length], exact)
-        if opcode == _CHUNK:
-            content, size_problem = _chunk_content(record)
-            inner, problem = _chunk_records(content)
-            problems = [p for p in (size_problem, problem) if p]
-            record = (record, inner, "; ".join(problems) or None)
-        return opcode, length, record
+        return opcode, length, _parse_record(opcode, data[pos + _FRAME:pos + _FRAME + length],
+                                             exact)
+
+    def _chunk_at(self, pos, length, end, exact):
+        """The chunk record at `pos` taken as `length` bytes long (see `_read_chunk`)."""
+        if pos + _FRAME + length > end:
+            if pos + _FRAME + length > self.size:
+                raise _Corrupt(f"the chunk record declares {length} bytes, the file has "
+                               f"{self.size - pos - _FRAME} left", "chunk",
+                               truncated=length <= _MAX_RECORD)
+            raise _Corrupt(f"the chunk record declares {length} bytes, past the data "
+                           f"section's end at byte {end}", "chunk")
+        return _read_chunk(self._data[pos + _FRAME:pos + _FRAME + length], exact)
+
+    def _chunk_length_from_fields(self, pos, end):
+        """The length of the chunk record at `pos` from its own fields (compression name and data
+        length), or None when they do not fit before `end`."""
+        data, head = self._data, pos + _FRAME
+        fixed = 8 + 8 + 8 + 4 + 4
+        if head + fixed > end:
+            return None
+        (name_length,) = struct.unpack_from("<I", data, head + fixed - 4)
+        if name_length > 64 or head + fixed + name_length + 8 > end:
+            return None
+        (data_length,) = struct.unpack_from("<Q", data, head + fixed + name_length)
+        total = fixed + name_length + 8 + data_length
+        return total if head + total <= end else None
 
     def _plausible_at(self, pos, end):
         """Whether a record boundary at `pos` looks right: the end, a known opcode whose declared
@@ -627,7 +708,7 @@ class _McapFile:
         last = end - _FRAME
         while pos <= last:
             stop = min(last + 1, pos + _SCAN_WINDOW)
-            window = np.frombuffer(data, dtype=np.uint8, count=stop - pos, offset=pos)
+            window = np.frombuffer(data[pos:stop], dtype=np.uint8)     # a copy: no export
             for index in np.flatnonzero(np.isin(window, _RESYNC_OPCODES)):
                 candidate = pos + int(index)
                 (length,) = struct.unpack_from("<Q", data, candidate + 1)

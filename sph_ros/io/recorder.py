@@ -27,8 +27,11 @@ simulated time and its size per simulated second does not depend on the machine'
 Every message gets a strictly increasing log time (the system clock at hand-over, nanoseconds), so
 reading in log-time order is reading in the order the node handed the messages over.
 
-Durability and errors: the writer thread flushes (ends the chunk, fsync) every `flush_s` seconds;
-`stop()` writes the summary and metadata.yaml. An OSError (disk full, file size limit, I/O error)
+Durability and errors: the writer thread ends the chunk in progress (hands it to the operating
+system) at least every `chunk_s` seconds while messages come, and flushes (ends the chunk, fsync)
+every `flush_s` seconds; a killed process thus loses at most about `chunk_s` of messages, a power
+loss at most `flush_s`, and `sph_ros.io.bag` reads what is left. `stop()` writes the summary and
+metadata.yaml. An OSError (disk full, file size limit, I/O error)
 stops the recording: what reached the disk stays readable, the error (naming the file) is kept in
 `status()` and passed to `on_error`, and later messages are ignored. If the writer falls behind, up
 to `max_queue_bytes` of messages wait; beyond that, particle frames are dropped (counted in
@@ -42,7 +45,7 @@ import time
 from pathlib import Path
 
 from . import msgdefs
-from .bag import BagError, BagWriter
+from .bag import DEFAULT_CHUNK_SIZE, BagError, BagWriter
 
 SCENE_ATTACHMENT = "sph_ros/scene.yaml"
 FILE_ATTACHMENT_PREFIX = "sph_ros/files/"
@@ -50,6 +53,7 @@ SPH_METADATA = "sph_ros"
 APPLIED_GRAVITY_TOPIC = "~/applied/gravity"
 APPLIED_RESET_TOPIC = "~/applied/reset"
 DEFAULT_MAX_QUEUE_BYTES = 256 * 1024 * 1024
+DEFAULT_CHUNK_S = 0.25
 
 
 class RecordError(Exception):
@@ -101,13 +105,18 @@ class FrameThinner:
 
 class Recorder:
     """One recording. `start()`, then `topic()`/`message()`/`frame()`/`attach()`/`metadata()` from
-    any thread (in the order given, they reach the file), `status()`, `stop()`."""
+    any thread (in the order given, they reach the file), `status()`, `stop()`. `flush_s` and
+    `chunk_s` (seconds) and `chunk_size` (bytes of uncompressed records per chunk): see the module
+    docstring; `clock` gives the log times (ns)."""
 
     def __init__(self, path, flush_s=1.0, record_rate=30.0, max_queue_bytes=DEFAULT_MAX_QUEUE_BYTES,
-                 on_error=None, custom_data=None, clock=time.time_ns, frame_topics=()):
+                 on_error=None, custom_data=None, clock=time.time_ns, frame_topics=(),
+                 chunk_s=DEFAULT_CHUNK_S, chunk_size=DEFAULT_CHUNK_SIZE):
         self.requested_path = str(path)
         self.path = None
         self._flush_s = float(flush_s)
+        self._chunk_s = float(chunk_s)
+        self._chunk_size = int(chunk_size)
         self._thinner = FrameThinner(record_rate)
         self._max_queue_bytes = int(max_queue_bytes)
         self._on_error = on_error
@@ -131,7 +140,8 @@ class Recorder:
         """Create the bag (RecordError naming the path if impossible) and start the writer thread;
         returns the bag directory actually used."""
         try:
-            self._writer = BagWriter(self.requested_path, custom_data=self._custom_data)
+            self._writer = BagWriter(self.requested_path, chunk_size=self._chunk_size,
+                                     custom_data=self._custom_data)
         except BagError as error:
             raise RecordError(str(error)) from None
         self.path = self._writer.path
@@ -227,7 +237,7 @@ class Recorder:
         from rclpy.serialization import serialize_message
 
         writer = self._writer
-        last_flush = time.monotonic()
+        last_flush = last_chunk = time.monotonic()
         try:
             while True:
                 with self._cond:
@@ -269,12 +279,18 @@ class Recorder:
                         self._stats["on_disk_messages"] = writer.message_count
                         self._stats["closed"] = True
                     return
-                if time.monotonic() - last_flush >= self._flush_s:
+                now = time.monotonic()
+                if now - last_flush >= self._flush_s:
                     writer.flush()
-                    last_flush = time.monotonic()
+                    last_flush = last_chunk = time.monotonic()
                     with self._lock:
                         self._stats["on_disk_messages"] = writer.message_count
                         self._stats["flushes"] += 1
+                elif now - last_chunk >= self._chunk_s:
+                    # the chunk in progress lives in this process: hand it to the OS, so that a
+                    # killed process loses at most chunk_s (fsync, for power loss, stays at flush_s)
+                    writer.flush(fsync=False)
+                    last_chunk = now
                 with self._lock:
                     self._stats["writer_cpu_s"] += time.thread_time() - cpu_start
         except Exception as error:  # never die silently: report, keep what is on disk
