@@ -195,24 +195,31 @@ def resting_imu(roll, pitch, stamp_ns):
 
 
 def stream_imu(publisher, seconds, seed=7):
-    """A 1 kHz IMU stream of a slowly rocking container for `seconds`: 1 ms nominal period with a
-    random jitter, gaps of 50-200 ms and bursts of 20 messages at once. Returns the count sent."""
+    """A 1 kHz IMU stream of a slowly rocking container for `seconds`: messages due every 1 ms
+    with a random jitter, gaps of 50-200 ms (those messages never come) and bursts of 20 messages
+    at once. Returns the counts of messages, gaps and bursts."""
     rng = random.Random(seed)
     start = time.monotonic()
-    sent = 0
-    while (now := time.monotonic()) - start < seconds:
-        t = now - start
-        roll, pitch = 0.15 * np.sin(2.0 * t), 0.1 * np.sin(3.1 * t)
+    due = 0.0    # s after start
+    counts = {"sent": 0, "gaps": 0, "bursts": 0}
+    while due < seconds:
+        wait = start + due + rng.gauss(0.0, 0.0003) - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
         draw = rng.random()
-        if draw < 0.004:
-            time.sleep(rng.uniform(0.05, 0.2))       # a dropout
+        if draw < 0.001:
+            due += rng.uniform(0.05, 0.2)
+            counts["gaps"] += 1
             continue
-        count = 20 if draw < 0.01 else 1             # a burst
-        for _ in range(count):
+        burst = 20 if draw < 0.006 else 1
+        counts["bursts"] += burst > 1
+        t = time.monotonic() - start
+        roll, pitch = 0.15 * np.sin(2.0 * t), 0.1 * np.sin(3.1 * t)
+        for _ in range(burst):
             publisher.publish(resting_imu(roll, pitch, time.time_ns()))
-            sent += 1
-        time.sleep(max(0.0, rng.gauss(0.001, 0.0005)))
-    return sent
+        counts["sent"] += burst
+        due += burst * 0.001
+    return counts
 
 
 def test_an_imu_stream_and_a_guard_pause_keep_the_node_serving_until_a_reset(started, tmp_path):
@@ -224,10 +231,11 @@ def test_an_imu_stream_and_a_guard_pause_keep_the_node_serving_until_a_reset(sta
     imu_pub = probe.publisher(Imu, "imu", qos_profile_sensor_data)
     first = probe.clouds.count()
     sent = stream_imu(imu_pub, 3.0)
-    assert sent > 1000
+    assert sent["sent"] > 1500 and sent["gaps"] >= 1 and sent["bursts"] >= 5, sent
     during = probe.clouds.since(first)
     assert len(during) >= 20 and all(finite(c) for c in during), len(during)
-    wait_status(probe, lambda lv, m, v: True, "diagnostics after the IMU stream")
+    _, _, values = wait_status(probe, lambda lv, m, v: True, "diagnostics after the IMU stream")
+    assert values["rejected_imu"] == "0" and values["halted"] == "false"
     assert node.alive() and "FATAL" not in node.output()
 
     gravity = gravity_publisher(probe)
