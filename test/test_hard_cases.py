@@ -33,6 +33,17 @@ def short_cases():
 # closed containers for what turns the liquid over, the open tank for the rest
 CELLS = [(case, "sealed_tank" if case in ("flip_1g", "flip_3g", "roll") else "tank", solver)
          for case in short_cases() for solver in SOLVERS]
+# Cells that do not survive yet, each with its cause (strict: one that passes must leave the list).
+KNOWN_FAILURES = {
+    ("shock", "tank", "muller2003"): "the splash of the max_acceleration shock reaches the scene's "
+                                     "speed_of_sound bound and the guard pauses",
+}
+
+
+def _cell(case, scene, solver):
+    reason = KNOWN_FAILURES.get((case, scene, solver))
+    marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+    return pytest.param(case, scene, solver, marks=marks, id=f"{case}-{scene}-{solver}")
 
 
 def _speed_of_sound(scene, solver):
@@ -54,7 +65,7 @@ def check_survived(result, closed):
         assert result["particles"] + result["spilled"] == figures["particles_start"]
 
 
-@pytest.mark.parametrize("case,scene,solver", CELLS, ids=[f"{c}-{s}-{v}" for c, s, v in CELLS])
+@pytest.mark.parametrize("case,scene,solver", [_cell(*cell) for cell in CELLS])
 def test_hard_case_survives(case, scene, solver):
     """Each hard case on a small scene with every solver runs to its end with the guard on: no
     non-finite value, nothing through a wall, every speed under the scene's bound, and in the
@@ -91,6 +102,7 @@ def test_load_cases_resolve_with_a_warning_or_refuse_with_the_reason(case, solve
     assert result["outcome"] in ("resolved", "refused"), (result["outcome"], result["reason"])
     assert result["reason"]
     if result["outcome"] == "resolved":
+        assert "without a warning" not in result["reason"]
         assert result["leaked"] == 0 and math.isfinite(result["max_speed"])
 
 

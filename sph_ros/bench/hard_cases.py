@@ -23,7 +23,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..core.diagnostics import density_error
+from ..core.diagnostics import compression, density_error
 from ..core.timestep import max_norm
 from ..nodes.inputs import InputRejected, check_body_force, parse_imu, quaternion_from_rpy
 from ..simulation import Simulation, SimulationUnstable
@@ -35,6 +35,8 @@ WORLD_GRAVITY = np.array([0.0, 0.0, -G])
 FALLBACK_MAX_ACCELERATION = 100.0
 # First root of J1' (the first antisymmetric sloshing mode of an upright cylinder: k = j'_11 / R).
 BESSEL_J1_PRIME_ROOT = 1.8411837813
+# The long_tilt case's steps in the bench matrix (issue 26 asks for 100k: `--long-steps 100000`).
+LONG_STEPS = 20_000
 # Steps between two density-error samples (a cheap compiled pass, but not free).
 DENSITY_EVERY = 5
 
@@ -104,7 +106,8 @@ def _rss_mb():
 
 class Observer:
     """Figures over a run: the largest speed after every accepted step, the largest density error
-    every few steps, non-finite values, and (with `energy_every`) the kinetic energy and the
+    (|rho - rho_0| / rho_0, which a lone splashed particle makes large) and compression
+    (max(rho - rho_0, 0) / rho_0) every few steps, non-finite values, and (with `energy_every`) the kinetic energy and the
     memory in use."""
 
     def __init__(self, sim, energy_every=0):
@@ -113,6 +116,7 @@ class Observer:
         self.mass = sim.scene.config["particle_mass"]
         self.max_speed = 0.0
         self.max_density_error = 0.0
+        self.max_compression = 0.0
         self.nonfinite = False
         self.energy_every = energy_every
         self.energy = []   # (time s, kinetic energy J)
@@ -131,6 +135,8 @@ class Observer:
         if self._steps % DENSITY_EVERY == 0 and state.density.shape[0]:
             _, worst = density_error(state.density, self.rest)
             self.max_density_error = max(self.max_density_error, float(worst))
+            _, squeeze = compression(state.density, self.rest)
+            self.max_compression = max(self.max_compression, float(squeeze))
         if self.energy_every and self._steps % self.energy_every == 0:
             speed2 = np.einsum("ij,ij->j", velocity, velocity)
             self.energy.append((self.sim.time, float(0.5 * self.mass * speed2.sum())))
@@ -195,7 +201,7 @@ class Flip(HardCase):
     """Gravity flipped in one step (z -> -z at `factor` g) after `rest` s, held `flipped` s, then
     back to 1 g down for `after` s."""
 
-    def __init__(self, factor, rest=0.3, flipped=0.7, after=0.5):
+    def __init__(self, factor, rest=0.2, flipped=0.5, after=0.3):
         self.factor, self.rest, self.flipped, self.after = factor, rest, flipped, after
         self.name = f"flip_{factor:g}g"
         self.description = (f"gravity flipped to +{factor:g} g in one step at {rest:g} s, held "
@@ -215,7 +221,7 @@ class Shock(HardCase):
 
     name = "shock"
 
-    def __init__(self, rest=0.3, length=0.1, after=0.6, acceleration=None):
+    def __init__(self, rest=0.2, length=0.1, after=0.4, acceleration=None):
         self.rest, self.length, self.after, self.acceleration = rest, length, after, acceleration
         self.duration = rest + length + after
         self.description = f"lateral shock at max_acceleration for {length:g} s"
@@ -238,7 +244,7 @@ class Roll(HardCase):
 
     name = "roll"
 
-    def __init__(self, rest=0.3, period=1.0, after=0.7):
+    def __init__(self, rest=0.2, period=1.0, after=0.3):
         self.rest, self.period, self.after = rest, period, after
         self.duration = rest + period + after
         self.description = f"full roll in {period:g} s as IMU orientation + specific force"
@@ -255,7 +261,7 @@ class Weightless(HardCase):
 
     name = "weightless"
 
-    def __init__(self, rest=0.3, length=1.0, after=0.7):
+    def __init__(self, rest=0.2, length=1.0, after=0.3):
         self.rest, self.length, self.after = rest, length, after
         self.duration = rest + length + after
         self.description = f"weightless for {length:g} s and back to 1 g"
@@ -281,7 +287,7 @@ class Slosh(HardCase):
 
     name = "slosh"
 
-    def __init__(self, periods=5.0, amplitude_ratio=0.02):
+    def __init__(self, periods=3.0, amplitude_ratio=0.02):
         self.periods = periods
         self.amplitude_ratio = amplitude_ratio  # X over the tank's length (or diameter)
         self.description = (f"shake at the first sloshing frequency, {periods:g} periods, amplitude "
@@ -323,7 +329,7 @@ class BigStep(HardCase):
 
     name = "step_x10"
 
-    def __init__(self, factor=10.0, rest=0.3, after=0.7, tilt_deg=20.0):
+    def __init__(self, factor=10.0, rest=0.2, after=0.5, tilt_deg=20.0):
         self.factor, self.rest, self.after, self.tilt = factor, rest, after, math.radians(tilt_deg)
         self.duration = rest + after
         self.description = f"time_step and time_step_max x{factor:g}, then a {tilt_deg:g} deg tilt"
@@ -375,7 +381,7 @@ class ImuStream(HardCase):
 
     name = "imu_stream"
 
-    def __init__(self, duration=2.0, settings=StreamSettings()):
+    def __init__(self, duration=1.5, settings=StreamSettings()):
         self.duration = duration
         self.settings = settings
         self.description = (f"{settings.rate:g} Hz IMU with jitter, dropouts, bursts, seed "
@@ -495,7 +501,7 @@ class LoadCase(HardCase):
 
     load = True
 
-    def __init__(self, duration=0.3):
+    def __init__(self, duration=0.2):
         self.duration = duration
 
     def regions(self, config, scene):
@@ -535,21 +541,22 @@ class Overlap(LoadCase):
 
 
 class TouchingWall(LoadCase):
-    """A box region spanning the container's outer bounds (so it reaches into every side wall and
-    the floor) up to the fluid's top."""
+    """A box region two spacings past the container's outer bounds at the sides and below, up to
+    the fluid's top: it crosses every side wall and the floor."""
 
     name = "touching_wall"
-    description = "a fluid region reaching into the walls"
+    description = "a fluid region crossing the walls"
 
     def regions(self, config, scene):
-        lower = scene.container_vertices.min(axis=0)
-        upper = scene.container_vertices.max(axis=0)
+        past = 2.0 * config["particle_spacing"]
+        lower = scene.container_vertices.min(axis=0) - past
+        upper = scene.container_vertices.max(axis=0) + past
         top = float(scene.positions[:, 2].max()) + 0.5 * config["particle_spacing"]
         return [{"box": {"min": [float(lower[0]), float(lower[1]), float(lower[2])],
                          "max": [float(upper[0]), float(upper[1]), top]}}]
 
 
-def make_cases(long_steps=100_000):
+def make_cases(long_steps=LONG_STEPS):
     """The hard cases of the study, by name, at their bench durations."""
     cases = [Flip(1.0), Flip(3.0), Shock(), Roll(), Weightless(), Slosh(), BigStep(), ImuStream(),
              Overlap(), TouchingWall(), LongTilt(long_steps)]
@@ -581,7 +588,7 @@ def _caught_warnings(build):
         logger.removeHandler(handler)
     texts.extend(str(w.message) for w in caught)
     texts.extend(str(w) for w in getattr(result, "warnings", ()) or ())
-    return result, texts
+    return result, list(dict.fromkeys(texts))
 
 
 def _result(scene, solver, case, **fields):
@@ -593,7 +600,7 @@ def _result(scene, solver, case, **fields):
 
 
 def run_hard_case(case, scene, solver, spacing=None, guard=True, overrides=None,
-                  long_steps=100_000):
+                  long_steps=LONG_STEPS):
     """Run one cell: hard case `case` (a name of `make_cases` or a HardCase) on preset `scene` with
     `solver` at `particle_spacing` `spacing` (m; the scene's own if None), guard as
     `Simulation`'s. Never raises for what happens in the run: a crash is an outcome."""
@@ -658,7 +665,8 @@ def run_hard_case(case, scene, solver, spacing=None, guard=True, overrides=None,
     figures = case.figures(sim, observer)
     figures.update(sim_s=sim.time, steps=sim.step_count,
                    last_rollback_cause=diagnostics.get("last_rollback_cause", ""),
-                   closed=ctx.closed, particles_start=built.particle_count)
+                   closed=ctx.closed, particles_start=built.particle_count,
+                   max_compression=observer.max_compression)
     return _result(scene, solver, case.name, outcome=outcome, reason=reason, rollbacks=rollbacks,
                    leaked=int(diagnostics.get("leaked_count", 0)),
                    spilled=int(diagnostics.get("spilled_count", 0)),

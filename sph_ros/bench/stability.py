@@ -13,7 +13,7 @@ import sys
 import time
 
 from . import machine
-from .hard_cases import CASE_NAMES, make_cases, run_hard_case
+from .hard_cases import CASE_NAMES, LONG_STEPS, make_cases, run_hard_case
 
 SCENES = ("tank", "glass", "l_tank", "sealed_tank", "bottle")
 SOLVERS = ("muller2003", "wcsph", "dfsph")
@@ -85,7 +85,7 @@ def table_row(result, reason_width=120):
     return "| " + " | ".join(_cell(result[c], c) for c in COLUMNS) + f" | {reason} |"
 
 
-def run_matrix(scenes, solvers, cases, spacing_table, long_steps=100_000, guard=True, log=None):
+def run_matrix(scenes, solvers, cases, spacing_table, long_steps=LONG_STEPS, guard=True, log=None):
     """Every cell's result (hard_cases.run_hard_case), `log(result)` after each."""
     results = []
     for scene, solver, case in cells(scenes, solvers, cases):
@@ -161,8 +161,9 @@ def add_parser(commands):
                      help="particle_spacing for every scene, or SCENE=METRES for one (repeatable)")
     sub.add_argument("--scale", type=float, default=1.0,
                      help="factor on the matrix's spacings (default 1; 0.5: 8x the particles)")
-    sub.add_argument("--long-steps", type=int, default=100_000,
-                     help="solver steps of the long_tilt case (default 100000)")
+    sub.add_argument("--long-steps", type=int, default=LONG_STEPS,
+                     help=f"solver steps of the long_tilt case (default {LONG_STEPS}; issue 26's "
+                          "long run: 100000)")
     sub.add_argument("--no-guard", dest="guard", action="store_false",
                      help="run with the guard off (a blow-up is then a crash)")
     sub.set_defaults(run=main)
