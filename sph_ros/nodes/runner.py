@@ -27,15 +27,15 @@ inside `Simulation.step()`; the runner drains `take_guard_events()` after every 
 step raises instead (`SimulationPaused` after repeated failures, `SimulationUnstable` with the guard
 off, or any other error of the step) the runner *halts*: it stops stepping, reports the reason
 (`statistics()["halted"]`, `on_halted`), keeps serving requests, and answers every due snapshot
-with the last one it handed out, the last good state. A reset ends the halt.
+with the last one it handed out, the last good state. A reset or a rebuild ends the halt.
 
 A rebuild (`request_rebuild(factory)`, sim_node's run-time scene overrides) builds and warms up a
 new simulation in this thread between two steps and runs it from its time 0 in place of the current
 one, as a reset would; a build that fails leaves the current one running.
 
-Snapshot times never go backwards between resets: after a rollback the simulated time falls back a
-little, and a snapshot that comes due then waits until the simulated time is back at or past the last
-one handed out, so that published stamps, `/clock` and a recording's frames stay monotonic.
+Snapshot times never go backwards between resets: after a rollback the simulated time falls back
+a little, and a snapshot that comes due then waits until the simulated time is back at or past the
+last one handed out, so that published stamps, `/clock` and a recording's frames stay monotonic.
 
 Pacing: simulated time follows `anchor_sim + factor * (wall - anchor_wall)`. When the solver is ahead
 it sleeps (waking at once for requests and stop); when it falls behind by more than `MAX_LAG_S` of
@@ -461,7 +461,8 @@ class SolverRunner:
 
     def _applied(self, kind, sim):
         if self._callbacks.on_applied is not None:
-            self._callbacks.on_applied(Applied(kind, seconds_to_ns(sim.time), sim.step_count, sim.gravity))
+            self._callbacks.on_applied(Applied(kind, seconds_to_ns(sim.time), sim.step_count,
+                                               sim.gravity))
 
     def _snapshot(self, sim, paused):
         state = sim.state

@@ -18,8 +18,8 @@ true starts recording into the `record` parameter's path, or `sph_ros_<date>-<ti
 empty; false closes the bag).
 
 The guard (`guard`, on by default; `sph_ros.core.guard`): a step that blows up is rolled back inside
-the simulation and retried with a smaller step. Every rollback is logged (WARN: cause, detail, count)
-and published at once on /diagnostics (status WARN, message and keys naming the cause); the 1 Hz
+the simulation and retried with a smaller step. Every rollback is logged (WARN: cause, detail,
+count) and published at once on /diagnostics (status WARN, message and keys naming the cause); the 1 Hz
 status stays WARN while the step is reduced and for `ROLLBACK_WARN_S` after the last rollback. When
 the step itself fails (the guard paused the run after repeated failures, or with the guard off the
 first blow-up), the node does not end: the solver halts, /diagnostics says ERROR with the reason
@@ -63,9 +63,9 @@ Stamps: with `publish_clock` false every output is stamped with the node clock a
 true, with the simulated time (the ROS simulator convention for `use_sim_time` graphs), and `/clock`
 carries the same value just before each cloud. Between two resets these never go backwards: after a
 rollback the solver publishes no cloud until its simulated time is back past the last one
-(`sph_ros.nodes.runner`), and other outputs are stamped no earlier than the latest stamp given out; a
-reset starts the simulated time, and the stamps, again at 0. Either way `particles/sim_time` gives the exact
-simulated time of each cloud (see `sph_ros.io.messages`).
+(`sph_ros.nodes.runner`), and other outputs are stamped no earlier than the latest stamp given
+out; a reset starts the simulated time, and the stamps, again at 0. Either way
+`particles/sim_time` gives the exact simulated time of each cloud (see `sph_ros.io.messages`).
 """
 import sys
 import threading
@@ -173,6 +173,7 @@ class SimNode(Node):
         self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0}
         self._solver_error = None
         self._stamp_floor_ns = 0   # the latest simulated-time stamp given out since the reset
+        self._rebuild_error = ""   # why the last requested rebuild failed ("" if it did not)
 
         reliability = (ReliabilityPolicy.RELIABLE if v["reliability"] == "reliable"
                        else ReliabilityPolicy.BEST_EFFORT)
@@ -340,9 +341,11 @@ class SimNode(Node):
 
     def _on_rebuilt(self, sim, error):  # solver thread, before the new simulation's first step
         if sim is None:
-            self.get_logger().error(f"could not rebuild the simulation ({type(error).__name__}: "
-                                    f"{error}); the current one goes on")
+            self._rebuild_error = f"{type(error).__name__}: {error}"
+            self.get_logger().error(f"could not rebuild the simulation ({self._rebuild_error}); "
+                                    "the current one goes on")
             return
+        self._rebuild_error = ""
         with self._output_lock:
             self.sim = sim
             self._marker_points = self._container_points(sim.scene)
@@ -360,7 +363,7 @@ class SimNode(Node):
         if error is not None and not isinstance(error, SimulationUnstable):
             self.get_logger().error(f"the solver step failed: {traceback_text(error)}")
         self.get_logger().error(f"simulation halted: {reason}; still publishing the last good "
-                                "cloud; ~/reset starts over")
+                                "cloud; ~/reset or a new scene override starts over")
         self._publish_diagnostics(halted=True)
 
     # ---- inputs -------------------------------------------------------------------------------
@@ -519,6 +522,7 @@ class SimNode(Node):
             "time_step_scale": repr(float(s.get("time_step_scale", 1.0))),
             "halted": str(s["halted"] is not None).lower(),
             "halted_reason": s["halted"] or "",
+            "rebuild_error": self._rebuild_error,
             "rejected_inputs": str(sum(self._rejected.values())),
             "rejected_gravity": str(self._rejected[layout.GRAVITY_TOPIC]),
             "rejected_imu": str(self._rejected[layout.IMU_TOPIC]),
@@ -564,8 +568,9 @@ class SimNode(Node):
                 f"rollback {s['rollbacks']} at t = {event.time:.6g} s (step {event.step}): "
                 f"{event.cause}: {event.detail}; time step x{event.scale:.3g}")
         if s["halted"]:
-            level, summary = DiagnosticStatus.ERROR, (f"simulation halted: {s['halted']}; the last "
-                                                      "good cloud is published; ~/reset starts over")
+            level, summary = DiagnosticStatus.ERROR, (
+                f"simulation halted: {s['halted']}; the last good cloud is published; ~/reset or "
+                "a new scene override starts over")
         if s["error"]:
             level, summary = DiagnosticStatus.ERROR, f"solver thread failed: {s['error']}"
         return level, summary
