@@ -262,3 +262,16 @@ def test_vessel_without_cavity(tmp_path):
     trimesh.creation.box(extents=[0.5, 0.3, 0.3]).export(str(tmp_path / "solid.stl"))
     _, message = _error(tmp_path, _mesh_scene("solid.stl"))
     assert "key 'container': has no interior" in message and "fluid_side" in message
+
+
+def test_odd_keys_are_named_as_written(tmp_path):
+    """A YAML key that is not a string (0:, null:) is named as a key, not as a list index; an
+    override that starts with an index, or overrides that are not a mapping, are refused."""
+    _, message = _error(tmp_path, "0: 1\n", build=False)
+    assert "key '0': unknown key" in message
+    with pytest.raises(SceneError, match="key '0': must start with a scene key"):
+        load_scene("tank", {"0": 1})
+    with pytest.raises(SceneError, match="overrides must be a mapping"):
+        load_scene("tank", [("particle_spacing", 0.02)])
+    with pytest.raises(SceneError, match="a scene must be a mapping"):
+        load_scene(None)

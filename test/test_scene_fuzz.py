@@ -2,6 +2,7 @@
 loads (and builds) or fails with a SceneError that names the file and, for a bad key, the key;
 never another exception."""
 import math
+import re
 import warnings
 
 import yaml
@@ -9,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sph_ros.scene import SceneError, SceneWarning, build_scene, load_scene
-from sph_ros.scene.schema import SCHEMA
+from sph_ros.scene.schema import SCHEMA, TOP_LEVEL
 
 # a small valid scene to mutate: the tank's box at 2 cm, dfsph, and a seed-model section
 BASE = {
@@ -50,11 +51,22 @@ def _set(doc, dotted, value):
         pass  # a path that does not fit this document: the mutation is a no-op
 
 
-def _expect_scene_error(call):
+def _root(dotted):
+    """The top-level part of a dotted key, as the loader parses it ('fluid[0].box' -> 'fluid')."""
+    parts = re.findall(r"[^.\[\]]+", dotted)
+    return parts[0] if parts else dotted
+
+
+def _expect_scene_error(call, doc=None):
+    """call()'s result, or the SceneError it raised: with a reason, and naming a key that is the
+    schema's or one the document (or overrides) holds."""
     try:
         return call()
     except SceneError as error:
         assert str(error).strip() and error.reason
+        if error.key is not None:
+            names = list(TOP_LEVEL) + (list(map(str, doc)) if isinstance(doc, dict) else [])
+            assert error.key in names or _root(error.key) in map(_root, names), error
         return error
 
 
@@ -66,14 +78,14 @@ def test_any_mutated_scene_loads_or_names_its_fault(changes):
     doc = yaml.safe_load(yaml.safe_dump(BASE))
     for dotted, value in changes:
         _set(doc, dotted, value)
-    _expect_scene_error(lambda: load_scene(doc))
+    _expect_scene_error(lambda: load_scene(doc), doc)
 
 
 @fuzz(300)
 @given(values)
 def test_any_document_loads_or_names_its_fault(doc):
     """Any YAML-like document at all (a mapping of junk, a list, a number) raises SceneError."""
-    _expect_scene_error(lambda: load_scene(doc))
+    _expect_scene_error(lambda: load_scene(doc), doc)
 
 
 @fuzz(200)
@@ -82,7 +94,11 @@ def test_any_text_loads_or_names_its_fault(tmp_path_factory, text):
     """Any text in a scene file (bad YAML included) raises SceneError naming the file."""
     path = tmp_path_factory.mktemp("fuzz") / "fuzzed.yaml"
     path.write_text(text, encoding="utf-8")
-    result = _expect_scene_error(lambda: load_scene(str(path)))
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError:
+        doc = None
+    result = _expect_scene_error(lambda: load_scene(str(path)), doc)
     if isinstance(result, SceneError):
         assert "fuzzed.yaml" in str(result)
 
@@ -92,7 +108,7 @@ def test_any_text_loads_or_names_its_fault(tmp_path_factory, text):
 def test_any_overrides_load_or_name_their_fault(overrides):
     """Overrides of any key to any value (as `-p scene_overrides.<key>:=...` or --set give them)
     load or raise SceneError."""
-    _expect_scene_error(lambda: load_scene(BASE, overrides))
+    _expect_scene_error(lambda: load_scene(BASE, overrides), {**BASE, **overrides})
 
 
 numbers = st.floats(-0.3, 0.3) | st.sampled_from([0.0, 1e-9, -1e-9, 0.1, 1e3, -1e3])

@@ -47,7 +47,7 @@ def test_switching_the_solver_alone_runs_at_rest(scene, solver):
         fastest = max(fastest, float(np.sqrt(np.einsum("ij,ij->j", velocity, velocity)).max()))
     state = sim.state
     assert np.isfinite(state.position).all() and np.isfinite(state.velocity).all()
-    assert sim.particle_count == count and sim.spilled_count == 0
+    assert sim.particle_count == count and sim.spilled_count == 0 and sim.leaked_count == 0
     speed = np.linalg.norm(state.velocity, axis=1)
     free_fall = config["expected_max_speed"]
     bulk = np.percentile(speed, 99)

@@ -224,7 +224,8 @@ class Context:
             if key not in allowed:
                 close = difflib.get_close_matches(str(key), [str(a) for a in allowed], n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else ""
-                self.fail(path + (key,), f"unknown key{hint}; allowed here: {', '.join(allowed)}")
+                # str: a YAML key such as 0 or null is a mapping key, not a list index
+                self.fail(path + (str(key),), f"unknown key{hint}; allowed here: {', '.join(allowed)}")
 
     def missing(self, path):
         key = SCHEMA[_schema_name(path)]
@@ -527,17 +528,20 @@ def set_dotted(mapping, dotted, value, source="<overrides>"):
     path = _parse_dotted(dotted)
     if not path:
         raise SceneError(source, str(dotted), "empty key")
+    if isinstance(path[0], int):
+        raise SceneError(source, str(dotted), "must start with a scene key (particle_spacing, "
+                                              "fluid[0].box.max, ...), not a list index")
     node = mapping
     for depth, part in enumerate(path[:-1]):
         shown = _shown_key(path[:depth + 1])
         if isinstance(part, int):
             if not isinstance(node, list) or part >= len(node):
-                raise SceneError(source, _shown_key(path),
+                raise SceneError(source, str(dotted),
                                  f"'{shown}' is not an item of a list in this scene")
             node = node[part]
         else:
             if not isinstance(node, dict):
-                raise SceneError(source, _shown_key(path),
+                raise SceneError(source, str(dotted),
                                  f"'{shown}' lies inside a value that is not a mapping")
             if not isinstance(node.get(part), (dict, list)):
                 node[part] = {}
@@ -545,15 +549,18 @@ def set_dotted(mapping, dotted, value, source="<overrides>"):
     last = path[-1]
     if isinstance(last, int):
         if not isinstance(node, list) or last >= len(node):
-            raise SceneError(source, _shown_key(path), "no such list item")
+            raise SceneError(source, str(dotted), "no such list item")
     elif not isinstance(node, dict):
-        raise SceneError(source, _shown_key(path), "lies inside a value that is not a mapping")
+        raise SceneError(source, str(dotted), "lies inside a value that is not a mapping")
     node[last] = _plain(value)
     return path
 
 
 def apply_overrides(raw, overrides, label):
     """Set dotted keys (`{'container.headroom': 0.1}`) in `raw` (changed in place); their paths."""
+    if overrides is not None and not isinstance(overrides, dict):
+        raise SceneError(f"{label} (overrides)", None, "overrides must be a mapping of dotted keys "
+                                                       f"to values, got {type(overrides).__name__}")
     return {set_dotted(raw, dotted, value, f"{label} (overrides)")
             for dotted, value in (overrides or {}).items()}
 

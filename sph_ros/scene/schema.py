@@ -320,8 +320,10 @@ _ALL = (
                     "its cavity (an open vessel); inside: the mesh encloses the fluid domain."),
     Key("container.headroom", "float", COMPUTED, minimum=0.0, unit="m",
         shapes=CONTAINER_SHAPES, formula=defaults.headroom,
-        description="Height of the space above the container kept in the distance field; fluid "
-                    "above it meets the field's top, which acts as a wall."),
+        description="Height of the space above an open container kept in the distance field, "
+                    "where liquid thrown up over the opening can fall back in; liquid that leaves "
+                    "the opening's column above the rim, or rises past this height, leaves the "
+                    "run (counted as spilled)."),
     Key("container.sdf_cell_size", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
         shapes=CONTAINER_SHAPES, formula=defaults.sdf_cell_size,
         description="Cell size of the container's signed distance field. Must resolve the thinnest "
