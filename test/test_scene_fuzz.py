@@ -4,7 +4,9 @@ never another exception."""
 import math
 import re
 import warnings
+from pathlib import Path
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -139,3 +141,45 @@ def test_built_scenes_with_odd_regions_build_or_name_their_fault(corners, spacin
         assert result.particle_count > 0
         assert all(math.isfinite(x) for x in result.positions.ravel())
 
+
+
+@pytest.fixture(scope="module")
+def mesh_files(tmp_path_factory):
+    """Files a scene may name as a mesh: good (closed) ones and every kind of bad one."""
+    import trimesh
+
+    folder = tmp_path_factory.mktemp("meshes")
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    box.apply_translation([0.0, 0.0, 0.05])
+    box.export(str(folder / "box.stl"))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])  # two triangles short: not closed
+    open_box.export(str(folder / "open.stl"))
+    (folder / "text.stl").write_text("solid nothing\nthis is not a mesh\n")
+    (folder / "empty.obj").write_bytes(b"")
+    (folder / "binary.ply").write_bytes(bytes(range(256)) * 4)
+    (folder / "folder.stl").mkdir()
+    bottle = Path(__file__).resolve().parents[1] / "config" / "meshes" / "bottle.stl"
+    names = ["box.stl", "open.stl", "text.stl", "empty.obj", "binary.ply", "folder.stl", "none.stl"]
+    return [str(folder / name) for name in names] + [str(bottle), ""]
+
+
+@fuzz(60)
+@given(data=st.data())
+def test_scenes_naming_any_mesh_file_build_or_name_their_fault(mesh_files, data):
+    """A mesh container or mesh fluid region naming any file (missing, empty, a folder, not a
+    mesh, not closed, a real one), either side, any scale, builds or raises SceneError naming the
+    key."""
+    container = {"shape": "mesh", "file": data.draw(st.sampled_from(mesh_files)),
+                 "fluid_side": data.draw(st.sampled_from(["inside", "outside"])),
+                 "scale": data.draw(st.sampled_from([1.0, 0.5, [1.0, 1.0, 0.5], -1.0, 0.0, 1e-6]))}
+    fluid = {"mesh": {"file": data.draw(st.sampled_from(mesh_files)), "scale": 0.5,
+                      "translation": [0.0, 0.0, 0.01]}}
+    doc = {**BASE, "container": container, "fluid": [fluid], "particle_spacing": 0.01,
+           "max_particles": 20_000}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)
+        result = _expect_scene_error(lambda: build_scene(doc), doc)
+    if isinstance(result, SceneError):
+        assert result.key is not None and result.key.startswith(("container", "fluid", "max_particles"))
+    else:
+        assert result.particle_count > 0

@@ -496,7 +496,7 @@ _ALL = (
     # --- per-solver settings ---------------------------------------------------------------------
     Key("solvers", "mapping", {},
         description="Settings for solvers other than the scene's own: a mapping of solver names, "
-                    "each a mapping of per-solver keys (those marked 'per solver' here, the dfsph "
+                    "each a mapping of per-solver keys (those marked 'Per solver' here, the dfsph "
                     "group included), used only when that solver runs (an override of solver). "
                     "A scene's top-level per-solver keys are its own solver's: a run of another "
                     "solver takes that solver's values from here, else its defaults, and is refused "
