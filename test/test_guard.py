@@ -48,9 +48,9 @@ def test_a_non_finite_velocity_is_rolled_back_and_the_step_recovers():
 
 
 def test_rollbacks_to_the_same_kept_state_restore_the_same_particles():
-    """Two failures after the same kept state restore it twice alike: the kept arrays are not
-    changed by the steps taken from them."""
-    sim = Simulation.from_scene("tank", COARSE, guard=True)
+    """Two failures after the same kept state (the only one, with ring_size 1) restore it twice
+    alike: the kept arrays are not changed by the steps taken from them."""
+    sim = Simulation.from_scene("tank", COARSE, guard=GuardSettings(ring_size=1))
     for _ in range(6):
         sim.step()
     restored = []
@@ -61,6 +61,21 @@ def test_rollbacks_to_the_same_kept_state_restore_the_same_particles():
         sim.step()
     assert [e.cause for e in sim.take_guard_events()] == ["nonfinite", "nonfinite"]
     np.testing.assert_array_equal(restored[0], restored[1])
+
+
+def test_a_second_failure_from_the_same_kept_state_goes_back_one_state_further():
+    """The seed of a failure may be in the newest kept state already: when the retry from it fails
+    too, the guard restores the state kept before it."""
+    sim = Simulation.from_scene("tank", COARSE, guard=True)
+    for _ in range(12):
+        sim.step()
+    sim.raw_state.velocity[0, 3] = math.nan
+    sim.step()
+    assert sim.step_count == 10
+    sim.step()
+    sim.raw_state.velocity[0, 3] = math.nan
+    sim.step()
+    assert sim.step_count == 5 and sim.diagnostics["time_step_scale"] == 0.25
 
 
 def test_a_particle_through_a_wall_is_rolled_back_as_a_leak():

@@ -168,15 +168,17 @@ class Guard:
 
     def failure(self, time, step, cause, detail):
         """A failed step at simulated time `time` (s), step number `step`: records the event and
-        returns the `Snapshot` to restore (the newest good state; an older one when the newest has
-        failed twice already). The scale shrinks, or the run pauses."""
+        returns the `Snapshot` to restore (the newest good state; the one before it when a retry
+        from the newest has failed already). The scale shrinks, or the run pauses."""
         s = self.settings
         self.rollbacks += 1
         self.last_cause = cause
         self._failure_times.append(time)
         while self._failure_times and self._failure_times[0] < time - s.failure_window_s:
             self._failure_times.popleft()
-        if self._retries >= 2 and len(self.ring) > 1:
+        # a second failure from the same kept state: the seed of the failure may be in that state
+        # already (a compression that a smaller step only corrects harder), so go back one further
+        if self._retries >= 1 and len(self.ring) > 1:
             self.ring.pop()
             self._retries = 0
         self._retries += 1
