@@ -257,18 +257,36 @@ def test_a_bag_overwritten_anywhere_gives_every_intact_chunk(recording, tmp_path
                (record_start(recording, offset) - 8, last))
 
 
-def test_a_wrong_record_length_is_named_and_reading_goes_on(recording, tmp_path):
-    """A chunk whose length field is too long or too short, in a file without its summary, is
-    named, and the chunks after it are read."""
+# a chunk record's fields: (offset after the opcode and length, bytes), see the MCAP spec
+CHUNK_FIELDS = {"uncompressed size": (16, 8), "crc": (24, 4), "name length": (28, 4),
+                "compression name": (32, 4), "data length": (36, 8)}
+
+
+@pytest.mark.parametrize("chunk", ["first", "middle"])
+@pytest.mark.parametrize("field", ["record length +1000", "record length -1000",
+                                   "record length 2^40", *CHUNK_FIELDS])
+def test_a_damaged_chunk_field_is_named_and_what_the_crc_vouches_for_is_read(
+        recording, tmp_path, chunk, field):
+    """In a file without summary (as a killed recorder leaves it), a chunk whose length, size or
+    compression fields are damaged is read by the fields that agree with each other and with its
+    CRC; a damaged CRC loses the chunk's messages only (the channels defined in it are kept, the
+    later chunks read). Either way the chunk is named."""
     starts = sorted(recording["chunks"])
-    middle = starts[len(starts) // 2]
-    end, lost = recording["chunks"][middle]
-    for delta in (-1000, +1000, 2 ** 40):
-        damaged = bytearray(recording["data"][:recording["data_end"]])   # as a killed recorder
-        (length,) = struct.unpack_from("<Q", damaged, middle + 1)
-        struct.pack_into("<Q", damaged, middle + 1, length + delta)
-        frames = check_load(recording, bytes(damaged), tmp_path, FRAMES - lost, (middle, middle))
-        assert len(frames) >= FRAMES - lost
+    start = starts[0] if chunk == "first" else starts[len(starts) // 2]
+    _, in_chunk = recording["chunks"][start]
+    damaged = bytearray(recording["data"][:recording["data_end"]])
+    if field.startswith("record length"):
+        (length,) = struct.unpack_from("<Q", damaged, start + 1)
+        change = {"+1000": 1000, "-1000": -1000, "2^40": 2 ** 40}[field.split()[-1]]
+        struct.pack_into("<Q", damaged, start + 1, length + change)
+    else:
+        offset, width = CHUNK_FIELDS[field]
+        damaged[start + 9 + offset:start + 9 + offset + width] = b"\xa7" * width
+    expected = FRAMES - in_chunk if field == "crc" else FRAMES
+    frames = check_load(recording, bytes(damaged), tmp_path, expected, (start, start))
+    assert len(frames) == expected
+    assert [d.offset for d in frames.damage if d.what != "stopped"] == [start], \
+        [str(d) for d in frames.damage]
 
 
 def test_a_damaged_message_in_a_good_bag_is_skipped_by_its_index(tmp_path):

@@ -333,6 +333,7 @@ _MESSAGE_INDEX, _ATTACHMENT, _METADATA, _DATA_END = 0x07, 0x09, 0x0C, 0x0F
 _RESYNC_OPCODES = (_SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX, _ATTACHMENT, _METADATA,
                    _DATA_END)
 _CHECKED_OPCODES = (_CHUNK, _ATTACHMENT)
+_FRAME_MAGICS = {b"\x28\xb5\x2f\xfd": "zstd", b"\x04\x22\x4d\x18": "lz4"}
 
 
 @functools.lru_cache(maxsize=None)
@@ -378,20 +379,20 @@ class _Corrupt(Exception):
     """A record that cannot be read: `reason`, `record` (its kind, in words) and `truncated` (the
     file ends inside it)."""
 
-    def __init__(self, reason, record="record", truncated=False):
+    def __init__(self, reason, record="record", truncated=False, definitions=()):
         super().__init__(reason)
         self.reason = reason
         self.record = record
         self.truncated = truncated
+        self.definitions = definitions
 
 
 def _describe(error):
     return f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
 
 
-def _strict_stream(content):
-    """A ReadDataStream over `content` that fails on a short read (the library's returns fewer
-    bytes when the content ends early)."""
+@functools.lru_cache(maxsize=None)
+def _strict_stream_class():
     from mcap.data_stream import ReadDataStream
 
     class Strict(ReadDataStream):
@@ -401,7 +402,13 @@ def _strict_stream(content):
                 raise EOFError(f"{length} bytes wanted, {len(data)} left")
             return data
 
-    return Strict(io.BytesIO(content))
+    return Strict
+
+
+def _strict_stream(content):
+    """A ReadDataStream over `content` that fails on a short read (the library's returns fewer
+    bytes when the content ends early)."""
+    return _strict_stream_class()(io.BytesIO(content))
 
 
 def _parse_record(opcode, content, exact=False):
@@ -459,7 +466,12 @@ def _chunk_content(chunk):
                        "chunk") from None
     if chunk.uncompressed_crc:
         if zlib.crc32(data) != chunk.uncompressed_crc:
-            raise _Corrupt("its CRC does not match its decompressed contents", "chunk")
+            # its messages are lost; schema and channel records that read whole are kept, so
+            # that later messages on those channels stay readable in a file without summary
+            definitions = [r for r in _chunk_records(data)[0]
+                           if type(r).__name__ in ("Schema", "Channel")]
+            raise _Corrupt("its CRC does not match its decompressed contents", "chunk",
+                           definitions=definitions)
     elif len(data) != chunk.uncompressed_size:
         raise _Corrupt(f"it decompresses to {len(data)} bytes, not the "
                        f"{chunk.uncompressed_size} it declares (and it has no CRC)", "chunk")
@@ -472,30 +484,49 @@ def _chunk_content(chunk):
 
 def _read_chunk(content, exact=False):
     """(Chunk, its schema/channel/message records, problem or None) from a chunk record's bytes.
-    The data length field repeats what the record's length says: when the two disagree, both are
-    tried and the one whose contents match the CRC is taken (the other named)."""
+    Fields outside the CRC that say the same as others are cross-checked: when the data length
+    or the compression name's length disagrees with the record's length, or the compression name
+    with the data's frame magic, the readings are tried in turn and the first whose contents match
+    the CRC is taken (the damaged field named)."""
     from mcap.records import Chunk
 
+    candidates, first_error = [], None
     try:
-        chunk = _parse_record(_CHUNK, content, exact)
-        candidates = [(chunk, None)]
+        candidates.append((_parse_record(_CHUNK, content, exact), None))
     except _Corrupt as error:
-        candidates, first_error = [], error.with_traceback(None)
+        first_error = error.with_traceback(None)
     head = 8 + 8 + 8 + 4
     if len(content) >= head + 4:
         start, end, size, crc = struct.unpack_from("<QQQI", content, 0)
         (name_length,) = struct.unpack_from("<I", content, head)
-        data_at = head + 4 + name_length + 8
-        if data_at <= len(content):
+        for guess in dict.fromkeys((name_length, 4, 3, 0)):   # "zstd", "lz4", ""
+            data_at = head + 4 + guess + 8
+            if data_at > len(content):
+                continue
             (field,) = struct.unpack_from("<Q", content, data_at - 8)
             data = content[data_at:]
+            if first_error is None and guess == name_length and field == len(data):
+                continue          # what the fields say: parsed above
+            if guess != name_length and field != len(data):
+                continue          # a guessed name length must agree with the record's length
+            problems = [] if first_error is None else [first_error.reason]
+            if guess != name_length:
+                problems.append(f"its compression name length field says {name_length}")
             if field != len(data):
-                candidates.append((Chunk(
-                    compression=content[head + 4:data_at - 8].decode("utf-8", "replace"),
-                    data=data, message_start_time=start, message_end_time=end,
-                    uncompressed_crc=crc, uncompressed_size=size),
-                    f"its data length field says {field} bytes, its record holds {len(data)}; "
-                    "read by the record's length"))
+                problems.append(f"its data length field says {field} bytes, its record "
+                                f"holds {len(data)}")
+            candidates.append((Chunk(
+                compression=content[head + 4:head + 4 + guess].decode("utf-8", "replace"),
+                data=data, message_start_time=start, message_end_time=end,
+                uncompressed_crc=crc, uncompressed_size=size),
+                "; ".join(problems) + "; read by the record's length"))
+    for chunk, problem in list(candidates):
+        kind = _FRAME_MAGICS.get(bytes(chunk.data[:4]))
+        if kind is not None and chunk.compression != kind:
+            note = (f"its compression name {chunk.compression!r} is damaged; read as {kind} "
+                    "(the frame magic of its data)")
+            candidates.append((dataclasses.replace(chunk, compression=kind),
+                               "; ".join(filter(None, (problem, note)))))
     if not candidates:
         raise first_error
     errors = []
@@ -508,6 +539,8 @@ def _read_chunk(content, exact=False):
         inner, problem = _chunk_records(contents)
         problems = [p for p in (length_problem, size_problem, problem) if p]
         return chunk, inner, "; ".join(problems) or None
+    # the first reading's reason, with whatever definitions any reading kept
+    errors[0].definitions = next((e.definitions for e in errors if e.definitions), ())
     raise errors[0]
 
 
@@ -744,6 +777,8 @@ class _McapFile:
             try:
                 opcode, length, record = self._read_at(pos, end)
             except _Corrupt as error:
+                for item in error.definitions:
+                    yield pos, item
                 # from just after the last good record: its length may have been wrong
                 resume = self._resync(min(previous, pos) + 1, end)
                 if resume is None:
