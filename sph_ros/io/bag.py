@@ -441,16 +441,21 @@ def _chunk_content(chunk):
             import zstandard
 
             expected = zstandard.frame_content_size(chunk.data)
-            limit = min(_MAX_RECORD, max(chunk.uncompressed_size, expected))
-            reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
-            parts, total = [], 0
-            while total <= limit:
-                part = reader.read(min(1 << 20, limit + 1 - total))
-                if not part:
-                    break
-                parts.append(part)
-                total += len(part)
-            data = b"".join(parts)
+            if expected == chunk.uncompressed_size <= _MAX_RECORD:
+                # the two size fields agree: one allocation of that size
+                data = zstandard.ZstdDecompressor().decompress(chunk.data,
+                                                               max_output_size=expected)
+            else:   # a size field is damaged: read in pieces, never past the larger one
+                limit = min(_MAX_RECORD, max(chunk.uncompressed_size, expected))
+                reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
+                parts, total = [], 0
+                while total <= limit:
+                    part = reader.read(min(1 << 20, limit + 1 - total))
+                    if not part:
+                        break
+                    parts.append(part)
+                    total += len(part)
+                data = b"".join(parts)
         elif chunk.compression == "lz4":
             import lz4.frame
 
