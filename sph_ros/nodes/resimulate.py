@@ -25,6 +25,10 @@ the node applied it. With `--set` (another solver, spacing or time step) the dif
 model change; a different particle count is compared by the centre of mass instead.
 `--output BAG` writes the re-simulated frames as a new bag (recorded stamps and log times, so it
 replays in step with the original).
+
+A damaged bag (see `sph_ros.io.bag`) is re-simulated from what can be read: damaged parts and
+messages that do not decode are skipped and named, and the exit status is 1. Inputs recorded in a
+skipped part are missing, so frames after it may differ for that reason alone.
 """
 import math
 import sys
