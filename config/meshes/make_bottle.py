@@ -3,10 +3,11 @@
     .venv/bin/python config/meshes/make_bottle.py
 
 The mesh encloses the fluid (scene key container.fluid_side: inside): a cylindrical body of radius
-4 cm from the floor at z = 0 to z = 12 cm, a conical shoulder to a neck of radius 1.2 cm at z = 16 cm
+4 cm from the floor at z = 0 to z = 12 cm, a conical shoulder to a neck of radius 2 cm at z = 16 cm
 and the neck up to its closed top at z = 20 cm (container frame, z up, m), 48 facets around. The
 shoulder meets the neck at a re-entrant edge, so the cavity is not convex: liquid thrown into the
-neck is held by the shoulder on the way back.
+neck is held by the shoulder on the way back. The neck is two particle spacings wide at 1 cm, so
+that coarse runs still carry liquid through it.
 """
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import trimesh
 
 BODY_RADIUS = 0.04
 BODY_HEIGHT = 0.12
-NECK_RADIUS = 0.012
+NECK_RADIUS = 0.02
 SHOULDER_TOP = 0.16
 NECK_TOP = 0.20
 SECTIONS = 48

@@ -1,5 +1,5 @@
 # A closed bottle (config/meshes/bottle.stl, made by make_bottle.py there): a body 8 cm across and
-# 12 cm tall, a conical shoulder and a neck 2.4 cm across closed at 20 cm. The mesh encloses the
+# 12 cm tall, a conical shoulder and a neck 4 cm across closed at 20 cm. The mesh encloses the
 # fluid, so nothing can leave it whichever way it is turned (flips, rolls). Container frame, z up, m.
 name: bottle
 container:
@@ -7,7 +7,7 @@ container:
   file: ../meshes/bottle.stl     # relative to this file's folder
   fluid_side: inside
 fluid:
-  # 6 cm of the body: about 40% of the bottle's volume
+  # 6 cm of the body: 39% of the bottle's volume
   - cylinder: {center: [0.0, 0.0], radius: 0.04, z_min: 0.0, z_max: 0.06}
 particle_spacing: 0.004
 rest_density: 1000.0
