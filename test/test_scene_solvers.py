@@ -58,6 +58,20 @@ def test_switching_the_solver_alone_runs_at_rest(scene, solver):
     assert fastest < (config["speed_of_sound"] if solver == "muller2003" else 2.0 * free_fall)
 
 
+def test_the_shipped_tank_with_muller2003_alone_passes_its_old_blow_up():
+    """The default tank with only solver: muller2003 (-p scene_overrides.solver:=muller2003) runs
+    past the 24th step, where the top level's dfsph viscosity of 0 used to blow it up, and keeps
+    every particle."""
+    sim = Simulation.from_scene("tank", {"solver": "muller2003"})
+    config = sim.scene.config
+    assert config["viscosity"] > 0.0 and config["solvers"]["dfsph"]["viscosity"] == 0.0
+    for _ in range(60):
+        sim.step()
+    speed = np.linalg.norm(sim.state.velocity, axis=1)
+    assert sim.particle_count == 8000 and np.isfinite(speed).all()
+    assert speed.max() < 0.5 * sim.scene.config["speed_of_sound"]
+
+
 def test_the_tank_takes_the_seed_models_settings_from_its_section():
     """Switching the tank to muller2003 takes solvers.muller2003's settings and the schema's
     muller2003 defaults, not the top level's dfsph settings, which the resolved scene keeps under
