@@ -247,7 +247,7 @@ def test_a_region_through_a_wall_is_clipped_with_a_warning():
     # 5 x 10 x 3 points in the cavity
     assert "30 of its lattice points lie outside the container" in warning.reason
     assert "reaches beyond the container's distance field" in warning.reason
-    assert "keeps 150" in warning.reason and scene.particle_count == 150
+    assert "keeps 150 particles" in warning.reason and scene.particle_count == 150
     assert scene.positions[:, 0].max() == pytest.approx(0.19)
     thick = {"box": {"min": [-0.05, -0.05, -0.1], "max": [0.05, 0.05, 0.05]}}  # through the floor
     with pytest.warns(SceneWarning, match="lie more than particle_spacing/2 inside wall material"):

@@ -204,8 +204,8 @@ def _repairs(filled, source):
             crossed.append("it reaches beyond the container's distance field")
         if crossed:
             found.append(SceneWarning(source, f"fluid[{r}]", "the region crosses the container's "
-                                      f"walls: {' and '.join(crossed)}; dropped (it keeps "
-                                      f"{filled.kept[r]:,})"))
+                                      f"walls: {', and '.join(crossed)}; the points off the cavity "
+                                      f"are dropped (it keeps {filled.kept[r]:,} particles)"))
     for (r, e), count in sorted(filled.shared.items()):
         found.append(SceneWarning(source, f"fluid[{r}]", f"overlaps fluid[{e}]: their {count:,} "
                                   "common particles are filled once"))
