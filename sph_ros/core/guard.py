@@ -15,6 +15,8 @@ import numpy as np
 
 # The failure causes a check reports, in the order they are tested.
 CAUSES = ("nonfinite", "leak", "speed")
+# At most this many doublings of the good steps a growth of the scale waits for (`Guard.failure`).
+MAX_BACKOFF = 6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -24,8 +26,9 @@ class GuardSettings:
     ring_size: good states kept; snapshot_interval: good steps between kept states; retry_scale: the
     factor on the step (and the tolerances) per failure, in (0, 1); min_scale: the smallest scale
     before the run pauses, in (0, 1]; recovery_steps: good steps at one scale before it grows by
-    recovery_factor (> 1, capped at 1); max_failures rollbacks within failure_window_s (s) of
-    simulated time pause the run."""
+    recovery_factor (> 1, capped at 1), doubled for each failure that comes while the scale is
+    still below 1; max_failures rollbacks within failure_window_s (s) of simulated time pause the
+    run."""
 
     ring_size: int = 4
     snapshot_interval: int = 5
@@ -148,6 +151,7 @@ class Guard:
         self._since_snapshot = 0
         self._since_change = 0
         self._retries = 0  # rollbacks to the newest kept state with no snapshot taken since
+        self._backoff = 0  # doublings of recovery_steps (`failure`)
 
     def keep(self, snapshot):
         """Keep `snapshot` as the newest good state."""
@@ -160,7 +164,8 @@ class Guard:
         self._since_snapshot += 1
         self._since_change += 1
         grew = False
-        if self.scale < 1.0 and self._since_change >= self.settings.recovery_steps:
+        needed = self.settings.recovery_steps << self._backoff
+        if self.scale < 1.0 and self._since_change >= needed:
             self.scale = min(1.0, self.scale * self.settings.recovery_factor)
             self._since_change = 0
             grew = True
@@ -182,6 +187,10 @@ class Guard:
             self.ring.pop()
             self._retries = 0
         self._retries += 1
+        # a failure while the scale is still recovering: the scale it grew to was too large, so
+        # the next growths wait twice as long (a step asked far too large then rolls back ever
+        # more rarely instead of at a fixed rate); a failure at full scale starts afresh
+        self._backoff = min(self._backoff + 1, MAX_BACKOFF) if self.scale < 1.0 else 0
         scale = self.scale * s.retry_scale
         if len(self._failure_times) >= s.max_failures:
             self.paused = True
