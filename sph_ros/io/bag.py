@@ -1268,7 +1268,7 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
     from sensor_msgs.msg import PointCloud2, TimeReference
 
     from .messages import PARTICLE_FIELDS, time_msg_to_ns
-    from .pointcloud import unpack_particles
+    from .pointcloud import particle_values, unpack_particles
 
     reader = bag if isinstance(bag, BagReader) else BagReader(bag)
     damage = []
@@ -1341,7 +1341,7 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
     count = len(frames[0]) if frames else 0
     data = np.empty((len(frames), count, len(PARTICLE_FIELDS)), dtype=np.float32)
     for index, records in enumerate(frames):
-        data[index] = records.view("<f4").reshape(count, len(PARTICLE_FIELDS))
+        data[index] = particle_values(records)
     return ParticleFrames(data, tuple(PARTICLE_FIELDS), np.array(times, dtype=np.int64),
                           np.array(stamps, dtype=np.int64), np.array(logs, dtype=np.int64),
                           frame_ids, damage)

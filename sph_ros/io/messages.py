@@ -2,8 +2,13 @@
 layout and the simulated-time convention. Readers (tests, recorder, replay, analysis) import these.
 
 Particles (`sensor_msgs/msg/PointCloud2` on `particles`): one point per particle, `height = 1`,
-little-endian FLOAT32 fields `x y z vx vy vz density pressure` at offsets 0, 4, ... 28 (point_step 32,
-row_step = 32 x width). Units: m, m/s, kg/m^3, Pa. `header.frame_id` is the frame of the points.
+little-endian FLOAT32 fields `x y z vx vy vz density pressure` at offsets 0, 4, ... 28, then the
+UINT32 field `id` at offset 32 (point_step 36, row_step = 36 x width). Units: m, m/s, kg/m^3, Pa.
+`id` is the particle's index in the scene's initial particles: particles leave a run (spilled over
+an open container's rim), so a row index does not name the same particle from one cloud to the
+next, and the id does. Points are in id order. `header.frame_id` is the frame of the points.
+Clouds recorded before the id field have the eight FLOAT32 fields alone (point_step 32:
+`LEGACY_PARTICLE_DTYPE`); readers here accept both.
 
 Simulated time of a particles message (exact, whether or not `/clock` is published):
 every particles message is preceded by one `sensor_msgs/msg/TimeReference` on `particles/sim_time`
@@ -32,20 +37,41 @@ PAUSE_SERVICE = "~/pause"
 
 SIM_TIME_SOURCE = "sph_ros/sim_time"
 
+# The float fields of a particle (the `fields` of `ParticleFrames.data`), then the id field.
 PARTICLE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "density", "pressure")
+PARTICLE_ID_FIELD = "id"
+CLOUD_FIELDS = PARTICLE_FIELDS + (PARTICLE_ID_FIELD,)
 PARTICLE_DTYPE = np.dtype({
+    "names": list(CLOUD_FIELDS),
+    "formats": ["<f4"] * len(PARTICLE_FIELDS) + ["<u4"],
+    "offsets": [4 * i for i in range(len(CLOUD_FIELDS))],
+    "itemsize": 4 * len(CLOUD_FIELDS),
+})
+POINT_STEP = PARTICLE_DTYPE.itemsize  # 36 bytes
+# The layout before the id field: the same float fields at the same offsets.
+LEGACY_PARTICLE_DTYPE = np.dtype({
     "names": list(PARTICLE_FIELDS),
     "formats": ["<f4"] * len(PARTICLE_FIELDS),
     "offsets": [4 * i for i in range(len(PARTICLE_FIELDS))],
     "itemsize": 4 * len(PARTICLE_FIELDS),
 })
-POINT_STEP = PARTICLE_DTYPE.itemsize  # 32 bytes
+LEGACY_POINT_STEP = LEGACY_PARTICLE_DTYPE.itemsize  # 32 bytes
+# Ids stay below the uint32 patterns that read as float32 inf/NaN (exponent bits all set), so a
+# finiteness check may run over every 4-byte word of a point, contiguous, id included.
+MAX_PARTICLE_ID = 0x7F800000 - 1
 
 
 def particle_point_fields():
     """The PointField list of the particle layout (fresh objects: messages own their fields)."""
-    return [PointField(name=name, offset=PARTICLE_DTYPE.fields[name][1], datatype=PointField.FLOAT32,
-                       count=1) for name in PARTICLE_FIELDS]
+    return [PointField(name=name, offset=PARTICLE_DTYPE.fields[name][1],
+                       datatype=PointField.UINT32 if name == PARTICLE_ID_FIELD else PointField.FLOAT32,
+                       count=1) for name in CLOUD_FIELDS]
+
+
+def legacy_point_fields():
+    """The PointField list of the layout before the id field (eight FLOAT32 fields)."""
+    return [PointField(name=name, offset=LEGACY_PARTICLE_DTYPE.fields[name][1],
+                       datatype=PointField.FLOAT32, count=1) for name in PARTICLE_FIELDS]
 
 
 def seconds_to_ns(seconds):

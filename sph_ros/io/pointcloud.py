@@ -1,9 +1,9 @@
 """Particle arrays <-> `sensor_msgs/msg/PointCloud2` in the layout of `sph_ros.io.messages`.
 
-Packing is whole-array numpy: the eight columns are written into one structured array (one strided
-copy per column, optionally rotated into another frame first) and its bytes become `data` in one copy
-(`array.frombytes` of the array's buffer: the same bytes as `.tobytes()`, one copy fewer).
-No per-point Python; `bench message` times a build.
+Packing is whole-array numpy: the eight float columns and the id column are written into one
+structured array (one strided copy per column, optionally rotated into another frame first) and its
+bytes become `data` in one copy (`array.frombytes` of the array's buffer: the same bytes as
+`.tobytes()`, one copy fewer). No per-point Python; `bench message` times a build.
 """
 import array
 
@@ -11,12 +11,31 @@ import numpy as np
 
 from sensor_msgs.msg import PointCloud2
 
-from .messages import PARTICLE_DTYPE, PARTICLE_FIELDS, POINT_STEP, particle_point_fields
+from .messages import (CLOUD_FIELDS, LEGACY_PARTICLE_DTYPE, LEGACY_POINT_STEP, MAX_PARTICLE_ID,
+                       PARTICLE_DTYPE, PARTICLE_FIELDS, PARTICLE_ID_FIELD, POINT_STEP,
+                       legacy_point_fields, particle_point_fields)
+
+_FLOATS = len(PARTICLE_FIELDS)
+_WORDS = len(CLOUD_FIELDS)
 
 
-def particle_records(position, velocity, density, pressure, rotation=None):
+def _check_ids(particle_id, count):
+    ids = np.asarray(particle_id)
+    if ids.shape != (count,):
+        raise ValueError(f"particle_id must be ({count},), got {ids.shape}")
+    if ids.dtype.kind not in "iu":
+        raise ValueError(f"particle_id must be integers, got {ids.dtype}")
+    if count and (ids.min() < 0 or ids.max() > MAX_PARTICLE_ID):
+        raise ValueError(f"particle_id must lie in 0..{MAX_PARTICLE_ID}, got "
+                         f"{ids.min()}..{ids.max()}")
+    return ids
+
+
+def particle_records(position, velocity, density, pressure, rotation=None, particle_id=None):
     """The structured (N,) array of PARTICLE_DTYPE; with `rotation` (3x3), positions and velocities
-    are rotated by it (p' = R p), e.g. from the container into the world frame."""
+    are rotated by it (p' = R p), e.g. from the container into the world frame. `particle_id` (N,)
+    integers: each particle's index in the scene's initial particles; None gives 0..N-1 (right
+    while no particle has left the run)."""
     position = np.asarray(position)
     velocity = np.asarray(velocity)
     count = len(position)
@@ -26,8 +45,9 @@ def particle_records(position, velocity, density, pressure, rotation=None):
     if np.shape(density) != (count,) or np.shape(pressure) != (count,):
         raise ValueError(f"density and pressure must be ({count},), got {np.shape(density)} and "
                          f"{np.shape(pressure)}")
+    ids = None if particle_id is None else _check_ids(particle_id, count)
     records = np.empty(count, dtype=PARTICLE_DTYPE)
-    columns = records.view("<f4").reshape(count, len(PARTICLE_FIELDS))
+    columns = records.view("<f4").reshape(count, _WORDS)
     if rotation is None:
         columns[:, 0:3] = position
         columns[:, 3:6] = velocity
@@ -44,7 +64,22 @@ def particle_records(position, velocity, density, pressure, rotation=None):
                                    + rotation[row, 2] * velocity[:, 2])
     columns[:, 6] = density
     columns[:, 7] = pressure
+    id_column = records.view("<u4").reshape(count, _WORDS)[:, _FLOATS]
+    if ids is None:
+        id_column[:] = np.arange(count, dtype=np.uint32)
+    else:
+        id_column[:] = ids
     return records
+
+
+def particle_values(records):
+    """The (N, 8) float32 values (x y z vx vy vz density pressure) of particle records of either
+    layout: a view, not a copy."""
+    if records.dtype not in (PARTICLE_DTYPE, LEGACY_PARTICLE_DTYPE) or records.ndim != 1:
+        raise ValueError(f"records must be a 1-D array of PARTICLE_DTYPE, got {records.dtype} "
+                         f"{records.shape}")
+    words = records.dtype.itemsize // 4
+    return records.view("<f4").reshape(len(records), words)[:, :_FLOATS]
 
 
 def records_to_cloud(records, header):
@@ -61,6 +96,8 @@ def records_to_cloud(records, header):
     cloud.is_bigendian = False
     cloud.point_step = POINT_STEP
     cloud.row_step = POINT_STEP * count
+    # every word: faster than the strided float columns, and an id word is finite as float32
+    # (MAX_PARTICLE_ID)
     cloud.is_dense = bool(np.isfinite(records.view("<f4")).all())
     data = array.array("B")  # the message's own uint8[] type: assigning it skips per-byte checks
     data.frombytes(np.ascontiguousarray(records).view(np.uint8))  # one copy, like .tobytes()
@@ -68,27 +105,49 @@ def records_to_cloud(records, header):
     return cloud
 
 
-def pack_particles(position, velocity, density, pressure, header, rotation=None):
+def pack_particles(position, velocity, density, pressure, header, rotation=None,
+                   particle_id=None):
     """One PointCloud2 of the particles (see `particle_records`)."""
-    return records_to_cloud(particle_records(position, velocity, density, pressure, rotation), header)
+    return records_to_cloud(particle_records(position, velocity, density, pressure, rotation,
+                                             particle_id), header)
+
+
+def _fields(fields):
+    return [(f.name, f.offset, f.datatype, f.count) for f in fields]
+
+
+def has_particle_ids(cloud):
+    """Whether a cloud carries the `id` field (clouds recorded before it do not)."""
+    return any(f.name == PARTICLE_ID_FIELD for f in cloud.fields)
 
 
 def unpack_particles(cloud):
     """The (N,) PARTICLE_DTYPE array of a particles cloud, after checking that the message declares
-    exactly this layout and that its sizes agree; raises ValueError naming the first mismatch."""
-    fields = [(f.name, f.offset, f.datatype, f.count) for f in cloud.fields]
-    expected = [(f.name, f.offset, f.datatype, f.count) for f in particle_point_fields()]
-    if fields != expected:
+    exactly this layout, or the layout before the id field, and that its sizes agree; raises
+    ValueError naming the first mismatch. A cloud of the layout before the id field gets ids
+    0..N-1, its row indices (see `has_particle_ids`): they name the same particle across clouds
+    only while no particle has left the run."""
+    fields = _fields(cloud.fields)
+    expected = _fields(particle_point_fields())
+    legacy = fields == _fields(legacy_point_fields())
+    if fields != expected and not legacy:
         raise ValueError(f"PointCloud2 fields {fields} are not the particle layout {expected}")
+    step = LEGACY_POINT_STEP if legacy else POINT_STEP
     if cloud.is_bigendian:
         raise ValueError("PointCloud2 is big-endian; the particle layout is little-endian")
-    if cloud.point_step != POINT_STEP:
-        raise ValueError(f"point_step {cloud.point_step} != {POINT_STEP}")
+    if cloud.point_step != step:
+        raise ValueError(f"point_step {cloud.point_step} != {step}")
     if cloud.height != 1:
         raise ValueError(f"height {cloud.height} != 1")
-    if cloud.row_step != POINT_STEP * cloud.width:
-        raise ValueError(f"row_step {cloud.row_step} != point_step x width = {POINT_STEP * cloud.width}")
+    if cloud.row_step != step * cloud.width:
+        raise ValueError(f"row_step {cloud.row_step} != point_step x width = {step * cloud.width}")
     if len(cloud.data) != cloud.row_step * cloud.height:
         raise ValueError(f"data has {len(cloud.data)} bytes, row_step x height = "
                          f"{cloud.row_step * cloud.height}")
-    return np.frombuffer(cloud.data, dtype=PARTICLE_DTYPE).copy()
+    if not legacy:
+        return np.frombuffer(cloud.data, dtype=PARTICLE_DTYPE).copy()
+    old = np.frombuffer(cloud.data, dtype=LEGACY_PARTICLE_DTYPE)
+    records = np.empty(len(old), dtype=PARTICLE_DTYPE)
+    particle_values(records)[:] = particle_values(old)
+    records[PARTICLE_ID_FIELD] = np.arange(len(old), dtype=np.uint32)
+    return records
