@@ -4,7 +4,7 @@
 # `ros2 param describe /sim_node <name>` (or the descriptors) give each one's range.
 /**:
   ros__parameters:
-    scene: tank                  # preset name (tank, dam_break, glass) or a scene YAML path
+    scene: tank                  # preset name (tank, sealed_tank, glass, bottle, ...) or a scene YAML path
     publish_rate: 30.0           # Hz, particles + particles/sim_time (+ /clock)
     real_time_factor: 1.0        # simulated s per wall s; 0 = as fast as possible
     frame_id: container          # the container frame

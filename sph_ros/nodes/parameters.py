@@ -72,8 +72,8 @@ def _parameter(name, kind, default, description, read_only=False, **rule):
 
 
 NODE_PARAMETERS = (
-    _parameter("scene", "str", "tank", "Scene: a preset name (tank, dam_break, glass, ...) or the "
-               "path of a scene YAML file. Read at start.", read_only=True),
+    _parameter("scene", "str", "tank", "Scene: a preset name (tank, sealed_tank, glass, bottle, l_tank, "
+               "dam_break, ...) or the path of a scene YAML file. Read at start.", read_only=True),
     _parameter("publish_rate", "float", 30.0, "Rate of the particles, particles/sim_time (and "
                "/clock) messages, wall-clock Hz.", minimum=0.1, maximum=1000.0, unit="Hz"),
     _parameter("real_time_factor", "float", 1.0, "Target simulated seconds per wall second; 1 "

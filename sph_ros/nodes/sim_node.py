@@ -233,7 +233,13 @@ class SimNode(Node):
         """What builds the simulation of the parameter set `values` (in the solver thread)."""
         from ..simulation import Simulation
         scene, overrides, guard = values["scene"], self._overrides(values) or None, values["guard"]
-        return lambda: Simulation.from_scene(scene, overrides, guard=guard)
+
+        def build():
+            sim = Simulation.from_scene(scene, overrides, guard=guard)
+            for warning in sim.scene.warnings:  # what the build repaired: overlapping regions, ...
+                self._log("warn", f"scene {scene!r}: {warning}")
+            return sim
+        return build
 
     # ---- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self):
@@ -594,12 +600,14 @@ class SimNode(Node):
             frame_id=v["frame_id"], parameters=v))
 
     def _log(self, level, message):
-        """Log at `level` ("info" or "error"), also while shutting down (rclpy's logger then cannot
-        reach /rosout)."""
+        """Log at `level` ("info", "warn" or "error"), also while shutting down (rclpy's logger then
+        cannot reach /rosout)."""
         if not self.context.ok():
             print(f"[{level.upper()}] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
         elif level == "error":  # a call site per severity: rclpy refuses one whose severity changes
             self.get_logger().error(message)
+        elif level == "warn":
+            self.get_logger().warning(message)
         else:
             self.get_logger().info(message)
 
