@@ -41,8 +41,9 @@ be read is damage, not a refusal; a file in which no record at all can be read i
 file without a readable summary, messages whose channel record sat in a damaged chunk (the writer
 records a channel once, in the chunk of its first message).
 
-Analysis: `load_particles(bag)` -> `ParticleFrames` (frames x particles x fields, with the simulated
-time of every frame); on a damaged bag the frames that can be read, the damage in `.damage` and a
+Analysis: `load_particles(bag)` -> `ParticleFrames` (frames x particles x fields, a row per
+particle id and NaN where a particle is not in a frame, with the simulated time of every frame);
+on a damaged bag the frames that can be read, the damage in `.damage` and a
 `BagDamageWarning`, or `BagReadError` when no frame can be read.
 """
 import dataclasses
@@ -1213,10 +1214,20 @@ def _unique(damage):
 # ---- particle frames for analysis -------------------------------------------------------------
 @dataclasses.dataclass
 class ParticleFrames:
-    """Particle frames of a bag: `data` (frames, particles, fields) float32 in the order of
-    `fields` (x y z vx vy vz density pressure), `sim_time_ns` (frames,) int64 exact simulated
-    times (`sim_time` in seconds), `stamp_ns` the clouds' header stamps, `log_time_ns` their record
-    times and `frame_id` their frames."""
+    """Particle frames of a bag.
+
+    `data` (frames, particles, fields) float32 in the order of `fields` (x y z vx vy vz density
+    pressure): one row per particle id seen in the bag, in id order (`particle_id` (particles,)
+    int64: row r is particle `particle_id[r]` in every frame), NaN where that particle is not in a
+    frame (it left the run: spilled over an open container's rim, say). `present` (frames,
+    particles) bool says which rows each frame holds and `count` (frames,) int64 how many.
+    `sim_time_ns` (frames,) int64 exact simulated times (`sim_time` in seconds), `stamp_ns` the
+    clouds' header stamps, `log_time_ns` their record times and `frame_id` their frames.
+
+    `ids_recorded` is False for a bag recorded before clouds carried particle ids: rows are then
+    the clouds' rows (`particle_id` 0..particles-1 are row indices, not identities), and a frame
+    with fewer points than the largest one has NaN rows at the end; once particles have left such a
+    run, a row no longer names the same particle from one frame to the next."""
 
     data: np.ndarray
     fields: tuple
@@ -1224,6 +1235,10 @@ class ParticleFrames:
     stamp_ns: np.ndarray
     log_time_ns: np.ndarray
     frame_id: list
+    particle_id: np.ndarray
+    present: np.ndarray
+    count: np.ndarray
+    ids_recorded: bool = True
     damage: list = dataclasses.field(default_factory=list)
 
     @property
@@ -1247,6 +1262,29 @@ class ParticleFrames:
     def velocity(self):
         return self.data[:, :, 3:6]
 
+    def rows(self, particle_id):
+        """The row of each of the ids `particle_id` (an int or an array of them); KeyError naming
+        the ids that are in no frame."""
+        wanted = np.asarray(particle_id, dtype=np.int64)
+        flat = np.atleast_1d(wanted)
+        rows = np.searchsorted(self.particle_id, flat)
+        found = rows < len(self.particle_id)
+        found[found] = self.particle_id[rows[found]] == flat[found]
+        if not found.all():
+            raise KeyError(f"particle ids {flat[~found][:10].tolist()} are in no frame "
+                           f"({len(self.particle_id)} ids in the frames)")
+        return rows.reshape(wanted.shape)
+
+    def particle(self, particle_id):
+        """(frames, fields) of the particle with id `particle_id` (NaN rows where it is absent)."""
+        return self.data[:, int(self.rows(int(particle_id))), :]
+
+    def frame(self, index):
+        """(particle ids (count,), values (count, fields)) of the particles in frame `index`, in id
+        order."""
+        present = self.present[index]
+        return self.particle_id[present], self.data[index][present]
+
     def __len__(self):
         return len(self.sim_time_ns)
 
@@ -1259,16 +1297,21 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
     their stamp, which is the simulated time when the node published /clock). `start`/`end`:
     simulated seconds (inclusive).
 
+    Frames may hold different particles (particles leave a run): rows follow the clouds' particle
+    ids (see `ParticleFrames`). A bag recorded before clouds carried ids loads by row position, a
+    shorter frame padded at the end with NaN rows (`ids_recorded` False). BagError when the topic
+    mixes clouds with and without ids.
+
     A damaged bag gives every frame that can be read: the result's `damage` lists what was
-    skipped (damaged parts of the file, and clouds that do not decode or do not hold the particle
-    layout, named by their index on the topic), and a `BagDamageWarning` says the same with the
-    number of frames kept. BagReadError when the bag is damaged and no frame at all can be read;
-    BagError when the bag has no such topic."""
+    skipped (damaged parts of the file, and clouds that do not decode, do not hold the particle
+    layout or repeat a particle id, named by their index on the topic), and a `BagDamageWarning`
+    says the same with the number of frames kept. BagReadError when the bag is damaged and no
+    frame at all can be read; BagError when the bag has no such topic."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import PointCloud2, TimeReference
 
     from .messages import PARTICLE_FIELDS, time_msg_to_ns
-    from .pointcloud import particle_values, unpack_particles
+    from .pointcloud import has_particle_ids, unpack_particles
 
     reader = bag if isinstance(bag, BagReader) else BagReader(bag)
     damage = []
@@ -1302,11 +1345,14 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
                 try:
                     cloud = deserialize_message(message.data, PointCloud2)
                     records = unpack_particles(cloud)
+                    with_ids = has_particle_ids(cloud)
+                    if with_ids:
+                        _check_unique_ids(records["id"])
                 except Exception as error:
                     damage.append(_message_damage(message, f"message {index} on {topic}",
                                                   error))
                 else:
-                    clouds.append((message.log_time, cloud.header, records))
+                    clouds.append((message.log_time, cloud.header, records, with_ids))
                 index += 1
         except BagReadError as error:
             damage = error.damage + damage
@@ -1314,18 +1360,14 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
         if reader is not bag:
             reader.close()
     frames, times, stamps, logs, frame_ids = [], [], [], [], []
-    for log_time, header, records in clouds:
+    for log_time, header, records, with_ids in clouds:
         stamp = time_msg_to_ns(header.stamp)
         sim_ns = refs.get(stamp, stamp)
         if start is not None and sim_ns < round(start * 1e9):
             continue
         if end is not None and sim_ns > round(end * 1e9):
             continue
-        if frames and len(records) != len(frames[0]):
-            raise BagError(f"{getattr(reader, 'path', bag)}: topic {topic}: frame at simulated "
-                           f"time {sim_ns} ns has {len(records)} particles, earlier frames "
-                           f"{len(frames[0])}")
-        frames.append(records)
+        frames.append((records, with_ids))
         times.append(sim_ns)
         stamps.append(stamp)
         logs.append(log_time)
@@ -1338,13 +1380,67 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
         warnings.warn(BagDamageWarning(
             f"{reader.path}: damaged bag: {len(clouds)} frames on {topic} recovered; {shown}"
             + (f"; and {more} more damaged parts" if more > 0 else "")), stacklevel=2)
-    count = len(frames[0]) if frames else 0
-    data = np.empty((len(frames), count, len(PARTICLE_FIELDS)), dtype=np.float32)
-    for index, records in enumerate(frames):
-        data[index] = particle_values(records)
+    with_ids = [flag for _, flag in frames]
+    if any(with_ids) and not all(with_ids):
+        raise BagError(f"{reader.path}: topic {topic}: {sum(with_ids)} clouds carry particle ids "
+                       f"and {len(with_ids) - sum(with_ids)} do not (the layout before the id "
+                       "field); load the two parts apart with start/end")
+    data, particle_id, present = _frames_by_id([records for records, _ in frames],
+                                               bool(with_ids) and all(with_ids))
     return ParticleFrames(data, tuple(PARTICLE_FIELDS), np.array(times, dtype=np.int64),
                           np.array(stamps, dtype=np.int64), np.array(logs, dtype=np.int64),
-                          frame_ids, damage)
+                          frame_ids, particle_id, present,
+                          np.array([len(records) for records, _ in frames], dtype=np.int64),
+                          not frames or all(with_ids), damage)
+
+
+def _check_unique_ids(ids):
+    """ValueError when a cloud names a particle id twice."""
+    if len(ids) > 1 and not np.all(ids[1:] > ids[:-1]):
+        unique, counts = np.unique(ids, return_counts=True)
+        if len(unique) != len(ids):
+            repeated = unique[counts > 1]
+            raise ValueError(f"particle ids repeat ({len(repeated)} ids more than once, e.g. "
+                             f"{repeated[:5].tolist()})")
+
+
+def _frames_by_id(frames, by_id):
+    """(data (frames, particles, fields), particle_id (particles,), present (frames, particles))
+    of unpacked clouds: rows by particle id when `by_id`, else by position."""
+    from .messages import PARTICLE_FIELDS
+    from .pointcloud import particle_values
+
+    if by_id:
+        distinct, previous = [], None
+        for records in frames:
+            ids = records["id"]
+            if previous is None or not np.array_equal(ids, previous):
+                distinct.append(ids)
+            previous = ids
+        particle_id = (np.unique(np.concatenate(distinct)).astype(np.int64) if distinct
+                       else np.zeros(0, dtype=np.int64))
+    else:
+        particle_id = np.arange(max((len(r) for r in frames), default=0), dtype=np.int64)
+    count = len(particle_id)
+    data = np.empty((len(frames), count, len(PARTICLE_FIELDS)), dtype=np.float32)
+    present = np.zeros((len(frames), count), dtype=bool)
+    previous_ids, rows = None, None
+    for index, records in enumerate(frames):
+        values = particle_values(records)
+        if not by_id or len(records) == count and np.array_equal(records["id"], particle_id):
+            # in id order with every particle, or by position: the rows are the cloud's rows
+            data[index, :len(records)] = values
+            data[index, len(records):] = np.nan
+            present[index, :len(records)] = True
+            continue
+        ids = records["id"]
+        if previous_ids is None or not np.array_equal(ids, previous_ids):
+            rows = np.searchsorted(particle_id, ids)
+            previous_ids = ids
+        present[index, rows] = True
+        data[index, rows] = values
+        data[index, ~present[index]] = np.nan
+    return data, particle_id, present
 
 
 def _message_damage(message, what, error):

@@ -16,13 +16,18 @@ then walks the bag in log-time order: an applied input is applied before the fir
 at or after its simulated time, a reset resets, and a frame is compared with the state after the
 first step that ends at or after its simulated time. Per frame it prints the maximum and RMS
 distance between the recorded and re-simulated particle positions (the re-simulated state is packed
-exactly as the node packs a cloud, float32, before comparing).
+exactly as the node packs a cloud, float32, before comparing), particle by particle id: particles
+leave a run (spilled over an open container's rim), so the clouds' rows are matched by the ids the
+clouds carry, over the ids in both, and a frame whose id sets differ says how many are in one only.
+Clouds recorded before the id field are matched row by row when the counts agree.
 
 Determinism: with the recorded scene, solver and settings unchanged (no `--set`), the re-simulated
 positions equal the recorded ones bit for bit (difference 0): stepping is deterministic for a given
 scene and start, for any numba thread count, and every input is applied at exactly the step at which
 the node applied it. With `--set` (another solver, spacing or time step) the differences measure the
-model change; a different particle count is compared by the centre of mass instead.
+model change; a re-simulated scene with another initial particle count than the recorded one
+(another spacing or fluid) has other particles under the same ids, and is compared by the centre
+of mass instead (so is a frame of the layout before the id field whose count differs).
 `--output BAG` writes the re-simulated frames as a new bag (recorded stamps and log times, so it
 replays in step with the original).
 
@@ -76,6 +81,13 @@ def _positions(records):
     return np.column_stack([records["x"], records["y"], records["z"]])
 
 
+def match_by_id(recorded_id, simulated_id):
+    """(recorded rows, simulated rows) of the ids in both (unique) id arrays, in id order."""
+    _, recorded_rows, simulated_rows = np.intersect1d(recorded_id, simulated_id,
+                                                      assume_unique=True, return_indices=True)
+    return recorded_rows, simulated_rows
+
+
 def compare(recorded_xyz, simulated_xyz):
     """Per-particle distances between two (N,3) position arrays: (max, rms) in metres."""
     difference = np.linalg.norm(recorded_xyz.astype(np.float64)
@@ -121,6 +133,10 @@ class Resimulation:
         self.topics = [t for t in (self.gravity_topic, self.reset_topic, self.particles_topic,
                                    self.sim_time_topic, self.imu_topic) if t in topics]
         self.particles_qos = topics[self.particles_topic].qos_profiles
+        # the same initial particles: the recorded ids name the re-simulated particles
+        recorded_count = self.meta.get("particles")
+        self.same_particles = (recorded_count is None
+                               or str(recorded_count) == str(self.sim.scene.particle_count))
         self.stopped = None   # BagReadError naming the damaged parts of the bag, if any
         self.skipped = []     # Damage: messages that did not decode
 
@@ -134,7 +150,7 @@ class Resimulation:
         from rclpy.serialization import deserialize_message
 
         from ..io.messages import seconds_to_ns, time_msg_to_ns
-        from ..io.pointcloud import particle_records
+        from ..io.pointcloud import has_particle_ids, particle_records
         from .inputs import InputRejected, parse_imu
 
         refs = {}
@@ -175,6 +191,7 @@ class Resimulation:
                         orientation = rotation
                 elif message.topic == self.particles_topic:
                     cloud, records = decoded
+                    with_ids = has_particle_ids(cloud)
                     stamp = time_msg_to_ns(cloud.header.stamp)
                     if stamp not in refs:
                         continue      # no exact simulated time for this cloud
@@ -184,6 +201,8 @@ class Resimulation:
                     world = cloud.header.frame_id == self.parameters.get("world_frame", "world") \
                         and self.parameters.get("output_frame") == "world"
                     state = self.sim.state
+                    # `state` is in id order, so its ids are the sorted ids of the raw state
+                    simulated_id = np.sort(self.sim.raw_state.particle_id)
                     # the state as the node would have packed it (float32, rotated like the node)
                     simulated = _positions(particle_records(
                         state.position, state.velocity, state.density, state.pressure,
@@ -191,10 +210,17 @@ class Resimulation:
                     result = {"frame": frames, "time_ns": time_ns,
                               "sim_time_ns": seconds_to_ns(self.sim.time),
                               "recorded_count": len(records), "count": self.sim.particle_count,
+                              "recorded_only": 0, "simulated_only": 0,
                               "stamp": cloud.header.stamp, "frame_id": cloud.header.frame_id,
-                              "log_time": message.log_time,
+                              "log_time": message.log_time, "particle_id": simulated_id,
                               "rotation": orientation.copy() if world else None}
-                    if len(records) == self.sim.particle_count:
+                    if with_ids and self.same_particles:
+                        recorded_rows, simulated_rows = match_by_id(records["id"], simulated_id)
+                        result["recorded_only"] = len(records) - len(recorded_rows)
+                        result["simulated_only"] = len(simulated_id) - len(simulated_rows)
+                        result["max"], result["rms"] = compare(recorded[recorded_rows],
+                                                               simulated[simulated_rows])
+                    elif not with_ids and len(records) == self.sim.particle_count:
                         result["max"], result["rms"] = compare(recorded, simulated)
                     else:
                         result["max"] = result["rms"] = None
@@ -237,6 +263,9 @@ def _format(result):
     if result["max"] is not None:
         text = (f"frame {result['frame']:4d}  t = {t:9.6f} s  max {result['max']:.3e} m  "
                 f"rms {result['rms']:.3e} m")
+        if result["recorded_only"] or result["simulated_only"]:
+            text += (f"  (over the ids in both: {result['recorded_only']} recorded only, "
+                     f"{result['simulated_only']} re-simulated only)")
     else:
         text = (f"frame {result['frame']:4d}  t = {t:9.6f} s  {result['recorded_count']} recorded "
                 f"vs {result['count']} particles: centre-of-mass difference "
@@ -356,7 +385,7 @@ class _ResultBag:
         header = Header(stamp=result["stamp"], frame_id=result["frame_id"])
         rotation = result["rotation"]
         cloud = pack_particles(state.position, state.velocity, state.density, state.pressure,
-                               header, rotation)
+                               header, rotation, result["particle_id"])
         sim_ns = result["sim_time_ns"]
         log = result["log_time"]
         self.writer.write("/clock", serialize_message(Clock(clock=ns_to_time_msg(sim_ns))), log - 2)
