@@ -804,6 +804,16 @@ class _McapFile:
                 chunk, inner, problem = record
                 for item in inner:
                     yield pos, item
+                # a record length field that says more than the chunk's own fields can lead into
+                # bytes that look like a record by chance: the fields' end, when a record starts
+                # there, is where the chunk ends
+                inferred = self._chunk_length_from_fields(pos, end)
+                if inferred is not None and inferred < length and \
+                        self._plausible_at(pos + _FRAME + inferred, end):
+                    note = (f"its record length field says {length} bytes, its own fields "
+                            f"{inferred}; read by its fields")
+                    problem = "; ".join(filter(None, (note, problem)))
+                    length = inferred
                 if problem:
                     self._note(Damage(str(self.path), pos, "chunk", problem), found)
             elif opcode in (_DATA_END, _FOOTER):
