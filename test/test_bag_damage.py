@@ -29,7 +29,7 @@ from conftest import RosProbe, ros_environment, wait_for
 from sph_ros.io.bag import (BagDamageWarning, BagError, BagReadError, BagWriter, Damage,
                             load_particles)
 from sph_ros.io.messages import ns_to_time_msg, seconds_to_ns
-from sph_ros.io.pointcloud import pack_particles, unpack_particles
+from sph_ros.io.pointcloud import pack_particles, particle_values, unpack_particles
 from sph_ros.io.recorder import Recorder, describe_run
 
 DOMAIN = 10
@@ -312,7 +312,7 @@ def test_a_damaged_message_in_a_good_bag_is_skipped_by_its_index(tmp_path):
     assert list(frames.stamp_ns) == [1000, 1001, 1003, 1005]
     assert [d.what for d in frames.damage] == ["message 2 on /particles",
                                                "message 4 on /particles"]
-    assert "data has 608 bytes" in frames.damage[0].reason
+    assert "data has 688 bytes" in frames.damage[0].reason
     assert str(tmp_path / "clouds" / "clouds_0.mcap") in str(caught[0].message)
 
 
@@ -369,7 +369,7 @@ def test_replay_plays_the_readable_frames_of_a_cut_bag_and_names_the_cut(recordi
         wait_for(lambda: clouds.count() == expected, timeout=30, what="the readable frames")
         original = recording["frames"]
         for index, cloud in enumerate(clouds.all()):
-            records = unpack_particles(cloud).view("<f4").reshape(-1, 8)
+            records = particle_values(unpack_particles(cloud))
             np.testing.assert_array_equal(records, original.data[index])
     finally:
         probe.close()

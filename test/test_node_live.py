@@ -19,7 +19,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
 from conftest import FAST_SCENE, SimProbe, start_sim_node, wait_for
-from sph_ros.io.messages import PARTICLE_FIELDS, SIM_TIME_SOURCE, time_msg_to_ns
+from sph_ros.io.messages import CLOUD_FIELDS, SIM_TIME_SOURCE, time_msg_to_ns
 from sph_ros.io.pointcloud import unpack_particles
 from sph_ros.nodes.inputs import quaternion_from_rpy, quaternion_to_matrix
 
@@ -114,10 +114,10 @@ def test_clouds_decode_with_the_declared_layout(probe):
     """The live clouds decode with the declared particle layout in the container frame."""
     _, cloud = probe.wait_cloud()
     assert cloud.header.frame_id == "container"
-    assert [f.name for f in cloud.fields] == list(PARTICLE_FIELDS)
-    assert [f.offset for f in cloud.fields] == list(range(0, 32, 4))
-    assert cloud.point_step == 32 and cloud.height == 1 and not cloud.is_bigendian
-    assert cloud.row_step == 32 * cloud.width and len(cloud.data) == cloud.row_step
+    assert [f.name for f in cloud.fields] == list(CLOUD_FIELDS)
+    assert [f.offset for f in cloud.fields] == list(range(0, 36, 4))
+    assert cloud.point_step == 36 and cloud.height == 1 and not cloud.is_bigendian
+    assert cloud.row_step == 36 * cloud.width and len(cloud.data) == cloud.row_step
     values = probe.wait_diagnostics()
     assert cloud.width == int(values["particles"]) >= 1000
     p = unpack_particles(cloud)

@@ -219,8 +219,8 @@ def test_independent_reader_gets_the_published_messages(run):
     for _, cloud in messages["/particles"]:
         stamp = time_msg_to_ns(cloud.header.stamp)
         assert [f.name for f in cloud.fields] == ["x", "y", "z", "vx", "vy", "vz", "density",
-                                                  "pressure"]
-        assert cloud.point_step == 32 and cloud.row_step == 32 * cloud.width
+                                                  "pressure", "id"]
+        assert cloud.point_step == 36 and cloud.row_step == 36 * cloud.width
         if stamp >= first_received:
             assert recorded_refs[stamp] == refs[stamp]
         if stamp in received:
@@ -360,7 +360,7 @@ def test_the_python_api_loads_frames_with_their_simulated_times(run):
     assert list(frames.sim_time_ns) == [refs[time_msg_to_ns(c.header.stamp)] for c in clouds]
     for index in (0, len(clouds) - 1):
         np.testing.assert_array_equal(frames.field("z")[index],
-                                      np.frombuffer(bytes(clouds[index].data), "<f4")[2::8])
+                                      np.frombuffer(bytes(clouds[index].data), "<f4")[2::9])
     # the tilt moved the centre of mass to +y before the reset
     before_reset = np.argmax(np.diff(frames.sim_time_ns) < 0)
     assert frames.position[before_reset, :, 1].mean() > frames.position[0, :, 1].mean() + 0.003

@@ -112,6 +112,7 @@ def measure_recording(arguments):
             node_process.kill()
 
     from ..io.bag import BagReader, load_particles
+    from ..io.messages import POINT_STEP
     bags = sorted(p for p in folder.iterdir() if p.is_dir())
     total_size, total_frames, total_sim, cpu = 0, 0, 0.0, 0.0
     for index, bag in enumerate(bags):
@@ -119,7 +120,7 @@ def measure_recording(arguments):
             frames = load_particles(reader)
         size = sum(f.stat().st_size for f in bag.iterdir())
         sim_span = (frames.sim_time_ns[-1] - frames.sim_time_ns[0]) / 1e9 if len(frames) > 1 else 0
-        cloud_bytes = frames.data.shape[1] * 32
+        cloud_bytes = frames.data.shape[1] * POINT_STEP
         print(f"bag {bag.name}: {size / 1e6:.1f} MB, {len(frames)} frames of "
               f"{frames.data.shape[1]} particles ({cloud_bytes / 1e3:.0f} kB each), "
               f"{sim_span:.3f} simulated s; writer thread CPU {writer_cpu[index]:.2f} s",
