@@ -29,7 +29,8 @@ PARTICLES = "/particles"
 APPLIED_GRAVITY = "/sim_node/applied/gravity"
 APPLIED_RESET = "/sim_node/applied/reset"
 FLIPPED = (0.0, 0.0, 9.81)
-STEPS = 76                 # the flipped tank at 2 cm spills from about step 60 on
+MAX_STEPS = 300
+SPILLED = 500              # record until this many particles have left
 FRAME_EVERY = 2
 NUMPY_TYPES = {PointField.FLOAT32: "<f4", PointField.UINT32: "<u4"}
 
@@ -62,7 +63,9 @@ def spill(tmp_path_factory):
         header=Header(stamp=ns_to_time_msg(seconds_to_ns(sim.time)), frame_id="container"),
         vector=Vector3(x=FLIPPED[0], y=FLIPPED[1], z=FLIPPED[2])))
     frames = []
-    for step in range(1, STEPS + 1):
+    for step in range(1, MAX_STEPS + 1):
+        if sim.spilled_count >= SPILLED and step % FRAME_EVERY == 1:
+            break
         sim.step()
         if step % FRAME_EVERY:
             continue
@@ -79,7 +82,7 @@ def spill(tmp_path_factory):
                                   state.pressure]).astype(np.float32)
         frames.append((sim_ns, ids, values))
     assert recorder.stop()
-    assert sim.spilled_count > 100 and sim.leaked_count == 0
+    assert sim.spilled_count >= SPILLED and sim.leaked_count == 0
     return {"bag": bag, "frames": frames, "initial": sim.scene.particle_count}
 
 
