@@ -2,7 +2,7 @@
 9, MCAP) is played into a test node, which receives the same messages in order, with the recorded
 QoS and timing; topic selection and remapping; a type that is not installed is named and skipped;
 truncated bags play up to the damage, corrupt chunks are skipped and named, and both exit 1; bad
-paths exit 2.
+paths exit 2; particle clouds whose counts fall replay with their ids.
 
 Timing tolerance (a loaded 2-core machine): the arrival span of a 1.4 s sequence must be within
 0.35 s of 1.4 s / rate, and the median gap within 40 % of 100 ms / rate.
@@ -334,6 +334,46 @@ def test_a_corrupt_chunk_is_skipped_and_named_and_the_rest_plays(tmp_path, probe
                  what="the messages of the three intact chunks")
         assert [m.vector.x for m in vectors.messages()] == [float(k) for k in range(40)
                                                             if not 10 <= k < 20]
+    finally:
+        probe.node.destroy_subscription(sub)
+
+
+def test_clouds_whose_particles_leave_replay_with_their_ids(tmp_path, probe):
+    """A bag of particle clouds whose counts fall (particles left the run) replays cloud by cloud:
+    each arrives with the count, the ids and the values recorded."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import Header
+
+    from sph_ros.io.bag import BagWriter
+    from sph_ros.io.messages import ns_to_time_msg
+    from sph_ros.io.pointcloud import pack_particles, particle_values, unpack_particles
+
+    rng = np.random.default_rng(26)
+    writer = BagWriter(tmp_path / "spilling")
+    writer.add_topic("/particles", "sensor_msgs/msg/PointCloud2", [QoSProfile(depth=10)])
+    ids, recorded = np.arange(300), []
+    for k in range(8):
+        values = rng.random((len(ids), 8)).astype(np.float32)
+        cloud = pack_particles(values[:, 0:3], values[:, 3:6], values[:, 6], values[:, 7],
+                               Header(stamp=ns_to_time_msg(k + 1), frame_id="container"),
+                               particle_id=ids)
+        writer.write("/particles", serialize_message(cloud), T0 + k * 10_000_000)
+        recorded.append((ids, values))
+        ids = np.sort(rng.choice(ids, len(ids) - 30, replace=False))
+    writer.close()
+    clouds, sub = subscribe(probe, PointCloud2, "/particles")
+    try:
+        code, out, err = finish(start_replay(writer.path, "--rate", "0",
+                                             "--wait-for-subscribers"))
+        assert code == 0, out + err
+        wait_for(lambda: len(clouds.messages()) == len(recorded), timeout=30,
+                 what="every cloud")
+        for cloud, (ids, values) in zip(clouds.messages(), recorded):
+            records = unpack_particles(cloud)
+            assert cloud.width == len(ids)
+            np.testing.assert_array_equal(records["id"], ids)
+            np.testing.assert_array_equal(particle_values(records), values)
     finally:
         probe.node.destroy_subscription(sub)
 
