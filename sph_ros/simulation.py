@@ -359,8 +359,11 @@ class Simulation:
     @property
     def state(self):
         """position (N,3) m, velocity (N,3) m/s, density (N,) kg/m^3, pressure (N,) Pa, in particle-id
-        order (copies)."""
-        return SimpleNamespace(**self._state.in_id_order())
+        order (copies), and particle_id (N,) int64, ascending: each particle's index in the scene's
+        initial particles (ids of removed particles are missing)."""
+        arrays = self._state.in_id_order()
+        arrays["particle_id"] = np.sort(self._state.particle_id)
+        return SimpleNamespace(**arrays)
 
     @property
     def raw_state(self):

@@ -72,7 +72,8 @@ def spill(tmp_path_factory):
         sim_ns = seconds_to_ns(sim.time)
         header = Header(stamp=ns_to_time_msg(sim_ns), frame_id="container")
         state = sim.state
-        ids = np.sort(sim.raw_state.particle_id)
+        ids = state.particle_id
+        np.testing.assert_array_equal(ids, np.sort(sim.raw_state.particle_id))
         recorder.message("/clock", Clock(clock=ns_to_time_msg(sim_ns)))
         recorder.frame(sim_ns, [
             ("/particles/sim_time", TimeReference(header=header, time_ref=ns_to_time_msg(sim_ns))),

@@ -111,7 +111,10 @@ class Resimulation:
         self.parameters = yaml.safe_load(self.meta.get("parameters", "{}")) or {}
         self.overrides = dict(overrides or {})
         try:
-            self.sim = Simulation.from_scene(self.config, self.overrides or None)
+            # the recording node's guard, so that a run it rolled back re-simulates through the
+            # same rollbacks (bags from before the guard have none)
+            self.sim = Simulation.from_scene(self.config, self.overrides or None,
+                                             guard=bool(self.parameters.get("guard", False)))
         except ValueError as error:
             raise ResimulationError(f"cannot build the recorded scene: {error}") from None
         warm_up(self.sim)     # the node's start-up
@@ -201,8 +204,7 @@ class Resimulation:
                     world = cloud.header.frame_id == self.parameters.get("world_frame", "world") \
                         and self.parameters.get("output_frame") == "world"
                     state = self.sim.state
-                    # `state` is in id order, so its ids are the sorted ids of the raw state
-                    simulated_id = np.sort(self.sim.raw_state.particle_id)
+                    simulated_id = state.particle_id
                     # the state as the node would have packed it (float32, rotated like the node)
                     simulated = _positions(particle_records(
                         state.position, state.velocity, state.density, state.pressure,

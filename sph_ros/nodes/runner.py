@@ -89,6 +89,7 @@ class Snapshot:
     pressure: np.ndarray
     gravity: np.ndarray
     paused: bool
+    particle_id: np.ndarray    # (N,) each row's index in the scene's initial particles
 
 
 @dataclass
@@ -469,7 +470,8 @@ class SolverRunner:
         snapshot = Snapshot(time=sim.time, time_ns=seconds_to_ns(sim.time),
                             step_count=sim.step_count, position=state.position,
                             velocity=state.velocity, density=state.density,
-                            pressure=state.pressure, gravity=sim.gravity, paused=paused)
+                            pressure=state.pressure, gravity=sim.gravity, paused=paused,
+                            particle_id=state.particle_id)
         self._last_snapshot = snapshot
         if self._callbacks.on_snapshot is not None:
             self._callbacks.on_snapshot(snapshot)

@@ -468,7 +468,7 @@ class SimNode(Node):
                                  source=layout.SIM_TIME_SOURCE)
         self._sim_time_pub.publish(sim_time)
         cloud = pack_particles(snapshot.position, snapshot.velocity, snapshot.density,
-                               snapshot.pressure, header, rotation)
+                               snapshot.pressure, header, rotation, snapshot.particle_id)
         self._particles_pub.publish(cloud)
         self.recording.frame(snapshot.time_ns, layout.ns_to_time_msg(snapshot.time_ns), sim_time,
                              cloud)
