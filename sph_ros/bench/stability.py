@@ -118,9 +118,8 @@ def main(arguments):
     host = machine.describe()
     started = time.perf_counter()
 
-    def log(result):
-        if not arguments.json:
-            print(table_row(result), flush=True)
+    def log(result):  # with --json, each row goes to stderr as the run goes
+        print(table_row(result), file=sys.stderr if arguments.json else sys.stdout, flush=True)
 
     if not arguments.json:
         print(f"machine: {machine.summary(host)}")
