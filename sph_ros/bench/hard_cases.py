@@ -35,8 +35,8 @@ WORLD_GRAVITY = np.array([0.0, 0.0, -G])
 FALLBACK_MAX_ACCELERATION = 100.0
 # First root of J1' (the first antisymmetric sloshing mode of an upright cylinder: k = j'_11 / R).
 BESSEL_J1_PRIME_ROOT = 1.8411837813
-# The long_tilt case's steps in the bench matrix (issue 26 asks for 100k: `--long-steps 100000`).
-LONG_STEPS = 20_000
+# The long_tilt case's steps in the bench matrix (issue 26's long run; `--long-steps` for fewer).
+LONG_STEPS = 100_000
 # Steps between two density-error samples (a cheap compiled pass, but not free).
 DENSITY_EVERY = 5
 

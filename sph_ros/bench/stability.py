@@ -3,7 +3,7 @@ with the guard on at a small resolution, printed as a Markdown table or as JSON.
 
     bench stability                                  # the whole matrix
     bench stability --scenes tank glass --solvers dfsph --cases flip_3g shock
-    bench stability --json --long-steps 2000 > stability.json
+    bench stability --json --long-steps 2000 > stability.json   # a shorter long_tilt
 
 Every cell is run even when others crash: a crash is an outcome of its cell. Cases that do not
 apply to a scene are listed as skipped with the reason.
@@ -161,8 +161,7 @@ def add_parser(commands):
     sub.add_argument("--scale", type=float, default=1.0,
                      help="factor on the matrix's spacings (default 1; 0.5: 8x the particles)")
     sub.add_argument("--long-steps", type=int, default=LONG_STEPS,
-                     help=f"solver steps of the long_tilt case (default {LONG_STEPS}; issue 26's "
-                          "long run: 100000)")
+                     help=f"solver steps of the long_tilt case (default {LONG_STEPS})")
     sub.add_argument("--no-guard", dest="guard", action="store_false",
                      help="run with the guard off (a blow-up is then a crash)")
     sub.set_defaults(run=main)
