@@ -11,7 +11,7 @@ from sph_ros.bench import hard_cases as hc
 from sph_ros.bench.cases import linear_sloshing_frequency, read_reference
 
 SOLVERS = ("muller2003", "wcsph", "dfsph")
-# small scenes: about 250 particles in each tank
+# small scenes: three layers of particles in each tank
 SPACING = {"tank": 0.03, "sealed_tank": 0.03, "bottle": 0.01}
 
 
