@@ -147,11 +147,16 @@ def test_imu_reading_gives_gravity_in_the_container_frame(roll):
     assert force == pytest.approx(expected, abs=1e-9)
 
 
-def test_weightless_notes_that_the_node_refuses_a_zero_specific_force():
-    """The node refuses an IMU reading of zero specific force (free fall); the case says so."""
-    case = hc.Weightless()
+def test_weightless_is_an_imu_in_free_fall_through_the_node_conversion():
+    """During the weightless spell the case applies what the node makes of an IMU reading zero
+    specific force: no body force at all; before and after, 1 g down."""
+    case = hc.Weightless(rest=0.1, length=0.2, after=0.1)
     case.prepare(hc.Context({}, None, 100.0))
-    assert "zero-length" in case.notes["node_refuses"]
+    recorder = _Recorder()
+    case.drive(recorder, 0.15)
+    assert list(recorder.gravity) == [0.0, 0.0, 0.0]
+    case.drive(recorder, 0.05)
+    assert recorder.gravity == pytest.approx([0.0, 0.0, -9.81])
 
 
 class _Recorder:

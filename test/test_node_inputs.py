@@ -63,16 +63,22 @@ def test_gravity_in_container_and_world_frames():
     ((math.nan, 0.0, -9.81), "", "not finite"),
     ((0.0, math.inf, -9.81), "", "not finite"),
     ((0.0, 0.0, -1e9), "", "exceeds max_acceleration"),
-    ((0.0, 0.0, 0.0), "", "zero-length"),
     ((0.0, 0.0, -9.81), "base_link", "unknown frame_id 'base_link'"),
 ])
 def test_bad_gravity_is_rejected_with_the_reason(vector, frame, reason):
-    """A non-finite, too large, zero or wrongly framed gravity is rejected with the reason and
-    the allowed values."""
+    """A non-finite, too large or wrongly framed gravity is rejected with the reason and the
+    allowed values."""
     with pytest.raises(InputRejected, match=reason) as info:
         parse_gravity(gravity_msg(*vector, frame), "container", "world", 100.0)
     assert str(info.value).startswith("gravity:")
     assert "allowed" in str(info.value)
+
+
+def test_zero_gravity_is_weightlessness_not_an_error():
+    """A zero gravity vector (weightlessness) is applied as it is, in either frame."""
+    for frame in ("", "world"):
+        g = parse_gravity(gravity_msg(0.0, 0.0, 0.0, frame), "container", "world", 100.0)
+        np.testing.assert_array_equal(g.in_container(rx(0.7)), [0.0, 0.0, 0.0])
 
 
 def imu_msg(roll, g=9.81, frame="", orientation=True):

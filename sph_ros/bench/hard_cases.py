@@ -256,8 +256,8 @@ class Roll(HardCase):
 
 
 class Weightless(HardCase):
-    """No body force for `length` s after `rest` s, then 1 g again. Set through the API: the node
-    refuses a zero-length gravity or specific force (`notes['node_refuses']`)."""
+    """No body force for `length` s after `rest` s, then 1 g again: an IMU in free fall (zero
+    specific force, the container level), through the node's conversion."""
 
     name = "weightless"
 
@@ -268,15 +268,13 @@ class Weightless(HardCase):
 
     def prepare(self, ctx):
         super().prepare(ctx)
-        try:  # an IMU in free fall reads a zero specific force: what the node does with it
-            node_body_force(imu_message((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ctx.max_acceleration)
-            self.notes["node_refuses"] = ""
-        except InputRejected as error:
-            self.notes["node_refuses"] = str(error)
+        self._max_acceleration = ctx.max_acceleration
 
     def drive(self, sim, t):
         off = self.rest <= t < self.rest + self.length
-        sim.gravity = (0.0, 0.0, 0.0) if off else WORLD_GRAVITY
+        specific_force = (0.0, 0.0, 0.0) if off else tuple(-c for c in WORLD_GRAVITY)
+        sim.gravity = node_body_force(imu_message((0.0, 0.0, 0.0), specific_force),
+                                      self._max_acceleration)
 
 
 class Slosh(HardCase):

@@ -59,14 +59,12 @@ def _show(vector):
 
 
 def check_body_force(topic, force, max_acceleration):
-    """`force` (3,) if its length is in (0, max_acceleration] m/s^2, else InputRejected."""
+    """`force` (3,) if its length is at most max_acceleration m/s^2, else InputRejected. A zero
+    vector is weightlessness (an IMU in free fall reads no specific force), so it is accepted."""
     norm = float(np.linalg.norm(force))
-    if norm == 0.0:
-        raise InputRejected(f"{topic}: zero-length vector; allowed: 0 < |g| <= "
-                            f"{max_acceleration:g} m/s^2 (parameter max_acceleration)")
     if norm > max_acceleration:
         raise InputRejected(f"{topic}: |{_show(force)}| = {norm:.6g} m/s^2 exceeds max_acceleration "
-                            f"{max_acceleration:g} m/s^2; allowed: 0 < |g| <= {max_acceleration:g}")
+                            f"{max_acceleration:g} m/s^2; allowed: |g| <= {max_acceleration:g}")
     return force
 
 
