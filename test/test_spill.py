@@ -28,12 +28,13 @@ def _tank_walls():
     return boundary.distance_field, boundary.grid, boundary.interior
 
 
-def _collide(field, grid, interior, points, velocities, opening=None):
+def _collide(field, grid, interior, points, velocities, opening=None, over_rim=None):
     position = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
     velocity = np.ascontiguousarray(np.asarray(velocities, dtype=np.float64).T)
     escaped = np.full(position.shape[1], 99, dtype=np.uint8)
+    over_rim = np.zeros(position.shape[1]) if over_rim is None else over_rim
     collide(position, velocity, field.arrays, WallResponse(0.0, 0.0), grid.geometry, interior,
-            field.opening if opening is None else opening, escaped)
+            field.opening if opening is None else opening, escaped, over_rim)
     return position, velocity, escaped
 
 
@@ -111,3 +112,87 @@ def test_a_closed_container_turned_over_keeps_every_particle():
     d = sim.diagnostics
     assert (d["particles"], d["spilled_count"], d["leaked_count"]) == (start, 0, 0)
     assert sim.raw_state.position[2].min() > 0.15  # it did fall onto the lid
+
+
+def test_the_wall_rule_remembers_a_particle_that_went_over_the_rim():
+    """One particle of the coarse tank (+y wall: 0.1 <= y <= 0.11, rim 0.3, field cell 5 mm) seen
+    step after step with its carried over_rim flag: on the wall's top it is kept and flagged; beside
+    the outer face below the rim band it still counts as inside (the near-wall rule) and stays
+    flagged; further out it is off the interior and spilled. The same last point without the flag
+    (a particle through the wall) is leaked, and so is a flagged particle in a closed container. A
+    flagged particle back in the cavity below the band, near a wall or deep inside (a skipped cell),
+    is unflagged, and off the interior beside the wall again it is leaked."""
+    field, grid, interior = _tank_walls()
+    still = [(0.0, 0.0, 0.0)]
+    over_rim = np.zeros(1)
+    path = [((0.0, 0.106, 0.3005), KEPT, 1.0),   # on the wall's top
+            ((0.0, 0.1115, 0.27), KEPT, 1.0),    # beside the outer face, 1.5 mm out
+            ((0.0, 0.1165, 0.20), SPILLED, 1.0)]  # off the interior, far below the rim
+    for point, kind, flag in path:
+        _, _, escaped = _collide(field, grid, interior, [point], still, over_rim=over_rim)
+        assert (escaped[0], over_rim[0]) == (kind, flag), point
+    _, _, escaped = _collide(field, grid, interior, [path[-1][0]], still)
+    assert escaped[0] == LEAKED
+    closed = field.opening._replace(is_open=False)
+    _, _, escaped = _collide(field, grid, interior, [path[-1][0]], still, closed, np.ones(1))
+    assert escaped[0] == LEAKED
+    for back in [(0.0, 0.092, 0.20), (0.0, 0.0, 0.10)]:  # near the inner face; deep inside
+        over_rim = np.ones(1)
+        _, _, escaped = _collide(field, grid, interior, [back], still, over_rim=over_rim)
+        assert (escaped[0], over_rim[0]) == (KEPT, 0.0), back
+        _, _, escaped = _collide(field, grid, interior, [path[-1][0]], still, over_rim=over_rim)
+        assert escaped[0] == LEAKED
+    cell = np.floor((np.array([0.0, 0.0, 0.10]) - grid.origin) / grid.cell_size).astype(int)
+    assert interior[cell[0] + grid.dims[0] * (cell[1] + grid.dims[1] * cell[2])]
+
+
+@pytest.mark.parametrize("guard", [False, True])
+def test_liquid_that_runs_over_the_rim_and_down_the_outside_is_spilled(guard):
+    """A particle of the coarse tank (wcsph) put on the +y wall's top and moving slowly outwards
+    slides off the edge and falls down the wall's outer face, close to it (so counted as inside)
+    until well below the rim band; it is then removed as spilled, not leaked, and the guard does
+    not roll back."""
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "solver": "wcsph"}, guard=guard)
+    sim.step()
+    state = sim.raw_state
+    k = int(np.argmax(state.particle_id == 0))
+    state.position[:, k] = (0.0, 0.108, 0.302)
+    state.velocity[:, k] = (0.0, 0.05, 0.0)
+    start = sim.particle_count
+    beside_below_rim = False
+    while 0 in sim.raw_state.particle_id and sim.time < 0.5:
+        sim.step()
+        state = sim.raw_state
+        if 0 in state.particle_id:
+            y, z = state.position[1:, int(np.argmax(state.particle_id == 0))]
+            beside_below_rim |= bool(0.11 < y < 0.11 + 0.004 and z < 0.29)
+    d = sim.diagnostics
+    assert beside_below_rim and sim.time < 0.5
+    assert (d["spilled_count"], d["leaked_count"], d["rollbacks"], d["particles"]) == \
+        (1, 0, 0, start - 1)
+
+
+@pytest.mark.parametrize("guard", [False, True])
+def test_a_particle_pushed_through_a_side_wall_below_the_rim_leaks(guard):
+    """The coarse tank (dfsph) at a fixed 5 ms step: its particle nearest the +x wall (at x = 0.19,
+    z = 0.05) given 5 m/s towards it crosses the 1 cm wall within one step. With the guard off it
+    is removed as leaked; with the guard on the step is rolled back (cause leak) and nothing is
+    removed."""
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02, "adaptive_time_step": False,
+                                         "time_step": 0.005}, guard=guard)
+    for _ in range(6):
+        sim.step()
+    state = sim.raw_state
+    k = int(np.argmax(state.position[0]))
+    assert state.position[2, k] < 0.1
+    state.velocity[:, k] = (5.0, 0.0, 0.0)
+    start = sim.particle_count
+    dt = sim.step()
+    d = sim.diagnostics
+    if not guard:
+        assert (d["leaked_count"], d["spilled_count"], d["particles"]) == (1, 0, start - 1)
+    else:
+        events = sim.take_guard_events()
+        assert dt == 0.0 and [event.cause for event in events] == ["leak"]
+        assert (d["leaked_count"], d["spilled_count"], d["particles"], d["rollbacks"]) == \
+            (0, 0, start, 1)

@@ -131,14 +131,19 @@ RIM_MARGIN_CELLS = 2.0
 # How far on from a wall face `projected_outward` looks (field cells): past off_interior's
 # near-wall half diagonal (0.87 cells), so that the probe tells cavity from exterior.
 PROBE_CELLS = 1.5
+# The name of the per-particle flag that `collide` keeps in the state (`ParticleState.carry`): 1 once
+# the particle has been over an open container's rim, 0 again when it is back in the cavity.
+OVER_RIM = "over_rim"
 
 
 @nb.njit(inline="always", cache=True)
-def escape_kind(z, opening):
-    """SPILLED for a particle off the interior at height z (m) at or above the rim of an open
-    container (`geometry.Opening`, RIM_MARGIN_CELLS), else LEAKED."""
+def escape_kind(z, over_rim, opening):
+    """SPILLED for a particle off the interior of an open container (`geometry.Opening`) at height
+    z (m) at or above its rim (RIM_MARGIN_CELLS), or anywhere once it has been over the rim
+    (`over_rim` set by `collide`: liquid that ran over the wall's top and down its outside face);
+    else LEAKED. In a closed container every escape is LEAKED."""
     rim_height, is_open, cell_size = opening
-    if is_open and z >= rim_height - RIM_MARGIN_CELLS * cell_size:
+    if is_open and (z >= rim_height - RIM_MARGIN_CELLS * cell_size or over_rim != 0.0):
         return SPILLED
     return LEAKED
 
@@ -161,7 +166,7 @@ def projected_outward(phi, inside, origin, cell_size, point, normal):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def collide(position, velocity, field, response, grid, interior, opening, escaped):
+def collide(position, velocity, field, response, grid, interior, opening, escaped, over_rim):
     """Apply the wall rule of `field` (a `geometry.FieldArrays`) with the `WallResponse` `response`
     to every particle (position, velocity: (3, N), in place); escaped[i] (uint8) then tells whether
     particle i stays (KEPT) or lies off the container's interior (as `count_outside` judges it, wall
@@ -169,13 +174,26 @@ def collide(position, velocity, field, response, grid, interior, opening, escape
     by `escape_kind` with the container's `geometry.Opening` `opening`; below the rim, a particle
     that the rule projects onto a wall's outer face (`projected_outward`) is LEAKED too, a step
     before it would be found off the interior. The grid's faces are no
-    walls: a particle past one is left where it is, for the caller to remove. Particles in a cell of
-    the neighbour grid `grid` (a `grid.GridGeometry`) marked in `interior` (`interior_cells`) are
-    skipped, unchanged and KEPT, without sampling phi, whose reads miss the cache within a step
-    (figures: docs/speed_notes.md, "The wall rule (`collide`, every solver's last pass) skips")."""
+    walls: a particle past one is left where it is, for the caller to remove.
+
+    over_rim (N,) is carried from step to step: set to 1 when the particle is seen in the rim band
+    of an open container (RIM_MARGIN_CELLS below the rim or higher) in wall material or where the
+    nearest field node is not inside (on the wall's top or beyond its outer face), and cleared to
+    0 when it is seen clearly in the cavity below that band. A particle that left over the rim is
+    then spilled wherever it leaves the interior, also when it slid down the wall's outer face
+    (where the near-wall rule counts it as inside) to below the band, while one that goes through
+    a wall below the band without having been over the rim stays LEAKED.
+
+    Particles in a cell of the neighbour grid `grid` (a `grid.GridGeometry`) marked in `interior`
+    (`interior_cells`) are skipped, unchanged and KEPT (over_rim cleared below the rim band),
+    without sampling phi, whose reads miss the cache within a step (figures: docs/speed_notes.md,
+    "The wall rule (`collide`, every solver's last pass) skips")."""
     phi, inside, origin, cell_size = field
     restitution, friction = response
     grid_origin, grid_inverse_cell_size, grid_dims = grid
+    rim_height, is_open, _ = opening
+    rim_band = rim_height - RIM_MARGIN_CELLS * cell_size
+    near_wall = 0.8660254037844386 * cell_size  # off_interior's half cell diagonal
     inverse_cell_size = 1.0 / cell_size
     upper_x = origin[0] + (phi.shape[0] - 1) * cell_size
     upper_y = origin[1] + (phi.shape[1] - 1) * cell_size
@@ -192,17 +210,26 @@ def collide(position, velocity, field, response, grid, interior, opening, escape
         if 0 <= cx < cells_x and 0 <= cy < cells_y and 0 <= cz < cells_z \
                 and interior[int(cx) + cells_x * (int(cy) + cells_y * int(cz))]:
             escaped[i] = KEPT
+            if z < rim_band:
+                over_rim[i] = 0.0
             continue
         # off the field's grid (or not a number): nothing is modelled there
         if not (lower_x <= x <= upper_x and lower_y <= y <= upper_y and lower_z <= z <= upper_z):
-            escaped[i] = escape_kind(z, opening)
+            escaped[i] = escape_kind(z, over_rim[i], opening)
             continue
         d, gx, gy, gz = sample_distance(phi, origin, inverse_cell_size, x, y, z)
+        ux = (x - lower_x) * inverse_cell_size
+        uy = (y - lower_y) * inverse_cell_size
+        uz = (z - lower_z) * inverse_cell_size
+        nearest_inside = inside[int(ux + 0.5), int(uy + 0.5), int(uz + 0.5)]
+        if z >= rim_band:
+            if is_open and (d < 0.0 or nearest_inside == 0):
+                over_rim[i] = 1.0
+        elif d > near_wall and nearest_inside == 1:
+            over_rim[i] = 0.0
         escaped[i] = KEPT
-        if off_interior(d, inside, (x - lower_x) * inverse_cell_size,
-                        (y - lower_y) * inverse_cell_size, (z - lower_z) * inverse_cell_size,
-                        cell_size):
-            escaped[i] = escape_kind(z, opening)
+        if off_interior(d, inside, ux, uy, uz, cell_size):
+            escaped[i] = escape_kind(z, over_rim[i], opening)
         if d < 0.0:
             g = math.sqrt(gx * gx + gy * gy + gz * gz)
             if g > 1e-12:
@@ -219,7 +246,7 @@ def collide(position, velocity, field, response, grid, interior, opening, escape
                 velocity[1, i] = vy
                 velocity[2, i] = vz
                 # more than half way through a wall below the rim, it lands on the wall's outer face
-                if escape_kind(z, opening) == LEAKED and projected_outward(
+                if escape_kind(z, over_rim[i], opening) == LEAKED and projected_outward(
                         phi, inside, origin, cell_size, (x + depth * nx, y + depth * ny,
                                                          z + depth * nz), (nx, ny, nz)):
                     escaped[i] = LEAKED
@@ -304,11 +331,12 @@ class CollisionBoundary:
     def guard(self, state):
         """Project particles behind a wall back and reflect their wall-ward velocity (in place);
         `escaped` (N,) then marks those that left the container's interior, SPILLED through its
-        opening or LEAKED through a wall (`collide`)."""
+        opening or LEAKED through a wall (`collide`, with the state's carried OVER_RIM flags)."""
         if self.escaped.shape != (state.count,):
             self.escaped = np.zeros(state.count, dtype=np.uint8)
         collide(state.position, state.velocity, self.distance_field.arrays, self.response,
-                self.grid.geometry, self.interior, self.distance_field.opening, self.escaped)
+                self.grid.geometry, self.interior, self.distance_field.opening, self.escaped,
+                state.carry(OVER_RIM))
 
 
 class LatticeBoundary(CollisionBoundary):
