@@ -90,7 +90,7 @@ def test_the_wall_rule_skips_only_cells_where_it_cannot_act(scene):
     for interior in (boundary.interior, np.zeros_like(boundary.interior)):
         p, v, outside = position.copy(), velocity.copy(), np.zeros(state.count, dtype=np.uint8)
         collide(p, v, field.arrays, WallResponse(0.3, 0.1), grid.geometry, interior, field.opening,
-                outside)
+                outside, np.zeros(state.count))
         results.append((p, v, outside))
     (p, v, outside), (p0, v0, outside0) = results
     np.testing.assert_array_equal(p, p0)
@@ -109,7 +109,7 @@ def test_the_wall_rule_skips_only_cells_where_it_cannot_act(scene):
     collide(position.copy(), velocity.copy(),
             FieldArrays(np.ones_like(field.phi), np.zeros_like(field.inside), field.origin,
                         field.cell_size), WallResponse(0.3, 0.1), grid.geometry, boundary.interior,
-            field.opening, outside)
+            field.opening, outside, np.zeros(state.count))
     np.testing.assert_array_equal(outside != KEPT, ~skipped)
 
 
