@@ -250,7 +250,8 @@ class Simulation:
 
         Particles that end the step off the container's interior leave the run: through an open
         container's opening (off the interior at or above its rim, or above the distance field's
-        grid) they are counted in `spilled_count`, through a wall in `leaked_count` (a defect). A
+        grid, or anywhere once they have been over the rim, e.g. down the wall's outer face) they
+        are counted in `spilled_count`, through a wall in `leaked_count` (a defect). A
         particle still in wall material stays: the wall rule's projection can leave one there at a
         corner, where the trilinear field is inexact, and the next step's rule takes it out
         (docs/solver_design.md, "Simulation.step: spilled particles").
