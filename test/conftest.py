@@ -21,6 +21,31 @@ REPO = Path(__file__).resolve().parents[1]
 VENV_PREFIX = Path(sys.prefix)
 WAIT_S = 120.0  # generous: a loaded 2-core machine, first-run numba compilation, DDS discovery
 
+# The scenes whose kernels `pytest_sessionstart` compiles into Numba's cache: every solver, and the
+# wall models and container kinds the presets use.
+WARM_SCENES = [("tank", {"solver": solver, "particle_spacing": 0.03})
+               for solver in ("dfsph", "wcsph", "muller2003")] + [
+    ("glass", {"particle_spacing": 0.01}), ("sealed_tank", {"particle_spacing": 0.03}),
+    ("dam_break", None), ("l_tank", None)]
+
+
+def pytest_sessionstart(session):
+    """Compile the kernels into Numba's cache in a separate process before any test runs, so that
+    every test process (this one and the nodes it starts) loads the same cached machine code: a
+    freshly compiled kernel can differ from its cached copy in the last bits, and the tests that
+    compare a re-simulation with its recording to the bit would otherwise depend on which process
+    happened to compile first."""
+    script = ("import sys; sys.path.insert(0, sys.argv[1])\n"
+              "from sph_ros.simulation import Simulation\n"
+              "from sph_ros.nodes.runner import warm_up\n"
+              f"for scene, overrides in {WARM_SCENES!r}:\n"
+              "    warm_up(Simulation.from_scene(scene, overrides, guard=True))\n")
+    result = subprocess.run([sys.executable, "-W", "ignore", "-c", script, str(REPO)],
+                            capture_output=True, text=True, timeout=900)
+    if result.returncode != 0:
+        raise pytest.UsageError(f"compiling the kernels failed:\n{result.stderr[-4000:]}")
+
+
 # This process (the test-side nodes) keeps DDS traffic on the loopback as well.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")

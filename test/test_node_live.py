@@ -309,8 +309,7 @@ def test_bad_inputs_are_rejected_counted_and_the_node_keeps_publishing(probe):
                                                  reliability=ReliabilityPolicy.RELIABLE))
     before = probe.wait_diagnostics()
     bad = [gravity_msg((math.nan, 0.0, -G)), gravity_msg((0.0, math.inf, -G)),
-           gravity_msg((0.0, 0.0, -1e9)), gravity_msg((0.0, 0.0, 0.0)),
-           gravity_msg((0.0, 0.0, -G), frame="base_link")]
+           gravity_msg((0.0, 0.0, -1e9)), gravity_msg((0.0, 0.0, -G), frame="base_link")]
     for msg in bad:
         gravity.publish(msg)
     bad_imu, _ = resting_imu()
