@@ -14,7 +14,6 @@ import subprocess
 import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +25,7 @@ from sensor_msgs.msg import PointCloud2, TimeReference
 from std_msgs.msg import Header
 
 from conftest import RosProbe, ros_environment, wait_for
-from sph_ros.io.bag import (BagDamageWarning, BagError, BagReadError, BagWriter, Damage,
+from sph_ros.io.bag import (BagDamageWarning, BagError, BagWriter, Damage,
                             load_particles)
 from sph_ros.io.messages import ns_to_time_msg, seconds_to_ns
 from sph_ros.io.pointcloud import pack_particles, particle_values, unpack_particles

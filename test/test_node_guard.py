@@ -7,7 +7,6 @@ does not end it. The bag is read back with the mcap library and rosbags' CDR dec
 import random
 import signal
 import sys
-import threading
 import time
 
 import numpy as np

@@ -65,7 +65,6 @@ def measure_recording(arguments):
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     client = probe.create_client(SetBool, "/sim_node/record")
-    results = {}
     try:
         if not client.wait_for_service(timeout_sec=300):
             raise SystemExit("bench record: sim_node did not come up; see "
