@@ -36,9 +36,7 @@ FRAMES = 12
 T0 = 1_790_000_000_000_000_000
 CHUNK_SIZE = 30_000        # bytes: below one cloud of the recording, so each cloud ends a chunk
 SEED = 26
-RANDOM_CUTS = 14
-RANDOM_OVERWRITES = 14
-MAX_CASES = 56             # parametrised slots per kind; the offsets must fit in them
+CASES = 52                 # offsets per kind: every section boundary, then seeded random ones
 MAGIC = b"\x89MCAP0\r\n"
 CHUNK, FOOTER, DATA_END = 0x06, 0x02, 0x0F
 PARTICLES = "/particles"
@@ -156,10 +154,10 @@ def recording(tmp_path_factory):
             "summary_start": summary_start}
 
 
-def offsets(recording, count):
-    """Offsets across the file: the boundaries of the header, the chunks (first, middle, last:
-    opcode, length field, inside), the data end, the summary, the footer and the magic, then
-    `count` more from a seeded generator."""
+def offsets(recording, seed):
+    """CASES offsets across the file: the boundaries of the header, the chunks (first, middle,
+    last: opcode, length field, inside), the data end, the summary, the footer and the magic, then
+    as many more from a generator seeded with `seed` as make CASES."""
     data, records = recording["data"], recording["records"]
     chunk_starts = sorted(recording["chunks"])
     picked = [chunk_starts[0], chunk_starts[len(chunk_starts) // 2], chunk_starts[-1]]
@@ -172,8 +170,10 @@ def offsets(recording, count):
     found.update({recording["data_end"], recording["data_end"] + 1, recording["summary_start"],
                   recording["summary_start"] + 40, recording["footer"],
                   recording["footer"] + 9, len(data) - 8, len(data) - 1})
-    rng = np.random.default_rng(SEED + count)
-    found.update(int(o) for o in rng.integers(0, len(data), count))
+    assert len(found) <= CASES, len(found)
+    rng = np.random.default_rng(seed)
+    while len(found) < CASES:
+        found.add(int(rng.integers(0, len(data))))
     return sorted(found)
 
 
@@ -217,15 +217,11 @@ def check_load(recording, damaged, tmp_path, expected, damage_range):
     return frames
 
 
-@pytest.mark.parametrize("which", range(MAX_CASES))
+@pytest.mark.parametrize("which", range(CASES))
 def test_a_bag_cut_short_anywhere_gives_the_frames_before_the_cut(recording, tmp_path, which):
     """A bag cut at any offset gives at least the frames the mcap library reads before the cut,
     and names where it stopped."""
-    cuts = offsets(recording, RANDOM_CUTS)
-    assert len(cuts) <= MAX_CASES
-    if which >= len(cuts):
-        pytest.skip(f"{len(cuts)} cut offsets")
-    cut = cuts[which]
+    cut = offsets(recording, SEED + 1)[which]
     damaged = recording["data"][:cut]
     before = independent_count(damaged, recording["channel"])
     complete = sum(n for end, n in recording["chunks"].values() if end <= cut)
@@ -234,15 +230,11 @@ def test_a_bag_cut_short_anywhere_gives_the_frames_before_the_cut(recording, tmp
                (record_start(recording, cut) - 8, cut))
 
 
-@pytest.mark.parametrize("which", range(MAX_CASES))
+@pytest.mark.parametrize("which", range(CASES))
 def test_a_bag_overwritten_anywhere_gives_every_intact_chunk(recording, tmp_path, which):
     """Random bytes written at any offset lose at most the chunks they hit: every other frame is
     read, and the damage is named at the damaged record."""
-    places = offsets(recording, RANDOM_OVERWRITES)
-    assert len(places) <= MAX_CASES
-    if which >= len(places):
-        pytest.skip(f"{len(places)} overwrite offsets")
-    offset = places[which]
+    offset = offsets(recording, SEED + 2)[which]
     rng = np.random.default_rng(SEED * 1000 + offset)
     damaged = bytearray(recording["data"])
     width = int(rng.integers(1, 33))
