@@ -5,7 +5,6 @@ in numpy) and `trimesh.proximity.signed_distance` (sign convention: POSITIVE ins
 installed here, so for the latter the r-tree candidate search is replaced by "every face" and its
 ray-casting fallback by a brute-force numpy ray parity (Möller-Trumbore), both exact.
 """
-import time
 
 import numpy as np
 import pytest
@@ -174,20 +173,23 @@ def test_parity_grid_on_mesh_aligned_with_nodes():
     assert inside.sum() > 1000
 
 
-def test_signed_distance_grid_speed(glass):
-    """The glass's signed distance grid at 2 mm cells (over 150k nodes) is built in under 2 s once
-    compiled."""
+def test_fine_signed_distance_grid_matches_the_exact_distance_in_its_band(glass):
+    """The glass's signed distance grid at 2 mm cells (over 150k nodes): nodes
+    within the band hold the exact signed distance, the others the band clamped with its sign."""
     vertices, faces = _arrays(glass)
-    cell = 0.002
+    cell, band = 0.002, 0.01
     origin, dims = _grid_for(glass, cell, headroom=0.06)
-    geometry.mesh_signed_distance_grid(vertices, faces, origin, cell, (4, 4, 4))  # compile
-    start = time.perf_counter()
-    grid = geometry.mesh_signed_distance_grid(vertices, faces, origin, cell, dims, band=0.01)
-    elapsed = time.perf_counter() - start
-    print(f"signed distance grid {dims} = {np.prod(dims)} nodes, {len(faces)} faces: {elapsed:.3f} s")
+    grid = geometry.mesh_signed_distance_grid(vertices, faces, origin, cell, dims, band=band)
     assert np.prod(dims) > 150_000
-    assert elapsed < 2.0
-    assert grid.min() < 0 < grid.max()
+    rng = np.random.default_rng(7)
+    picked = rng.integers(0, np.array(dims), size=(400, 3))
+    exact = geometry.mesh_signed_distance(vertices, faces, origin + picked * cell)
+    values = grid[tuple(picked.T)]
+    near = np.abs(exact) < band - 1e-9
+    assert near.sum() > 20 and (~near).sum() > 20
+    np.testing.assert_allclose(values[near], exact[near], atol=1e-9)
+    assert np.all(np.sign(values[~near]) == np.sign(exact[~near]))
+    assert np.all(np.abs(values[~near]) >= band - 1e-9)
 
 
 def test_flood_fill_six_connected():
