@@ -313,14 +313,13 @@ def test_schema_table():
     assert "> 0 (m)" in describe("particle_spacing")
 
 
-def test_build_times(scenes):
-    """The presets build in seconds once compiled."""
+def test_a_preset_built_again_is_the_same_scene(scenes):
+    """Building a preset twice gives the same particles and the same distance field, bit for bit."""
     for name in ("tank", "glass"):
-        start = time.perf_counter()
-        build_scene(name)
-        elapsed = time.perf_counter() - start
-        print(f"build_scene({name!r}) again: {elapsed:.3f} s")
-        assert elapsed < 5.0
+        first, again = scenes[name], build_scene(name)
+        np.testing.assert_array_equal(first.positions, again.positions)
+        np.testing.assert_array_equal(first.distance_field.phi, again.distance_field.phi)
+        np.testing.assert_array_equal(first.distance_field.inside, again.distance_field.inside)
 
 
 def test_config_dir_source_tree_then_share(tmp_path, monkeypatch):
