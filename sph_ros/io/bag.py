@@ -932,11 +932,9 @@ class _McapFile:
             schemas, channels, counts, attachments, metadata = {}, {}, {}, [], []
             for _, record in self._walk([]):
                 kind = type(record).__name__
-                if kind == "Schema":
-                    schemas[record.id] = record
-                elif kind == "Channel":
-                    channels[record.id] = record
-                elif kind == "Message":
+                if _keep_definition(record, schemas, channels):
+                    continue
+                if kind == "Message":
                     counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
                 elif kind == "Attachment":
                     attachments.append(record)
@@ -1031,12 +1029,9 @@ class _McapFile:
                 if problem:
                     self._note(Damage(str(self.path), offset, "chunk", problem), found)
                 for position, item in enumerate(inner):
-                    kind = type(item).__name__
-                    if kind == "Schema":
-                        schemas[item.id] = item
-                    elif kind == "Channel":
-                        channels[item.id] = item
-                    elif kind == "Message":
+                    if _keep_definition(item, schemas, channels):
+                        continue
+                    if type(item).__name__ == "Message":
                         channel = channels.get(item.channel_id)
                         if channel is not None and wanted(channel, item):
                             heapq.heappush(heap, (item.log_time, loaded, position, item, offset))
@@ -1052,12 +1047,9 @@ class _McapFile:
             channels.update(self.summary.channels)
         orphans = {}
         for offset, record in self._walk(found):
-            kind = type(record).__name__
-            if kind == "Schema":
-                schemas[record.id] = record
-            elif kind == "Channel":
-                channels[record.id] = record
-            elif kind == "Message":
+            if _keep_definition(record, schemas, channels):
+                continue
+            if type(record).__name__ == "Message":
                 channel = channels.get(record.channel_id)
                 if channel is None:
                     orphans[record.channel_id] = orphans.get(record.channel_id, 0) + 1
@@ -1068,6 +1060,18 @@ class _McapFile:
             self._note(Damage(str(self.path), None, "channels",
                               f"messages whose channel record was in a damaged part are skipped "
                               f"({counts})"), found)
+
+
+def _keep_definition(record, schemas, channels):
+    """File a Schema or Channel record in its table by id; whether `record` was one."""
+    kind = type(record).__name__
+    if kind == "Schema":
+        schemas[record.id] = record
+    elif kind == "Channel":
+        channels[record.id] = record
+    else:
+        return False
+    return True
 
 
 class BagReader:
