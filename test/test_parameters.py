@@ -1,5 +1,5 @@
 """sim_node's parameter table is the one source of the node's defaults and rules: the shipped params
-file and the README's table match it, and its checks are the scene schema's."""
+file and docs/parameters.md match it, and its checks are the scene schema's."""
 import math
 from pathlib import Path
 
@@ -24,13 +24,16 @@ def test_params_file_sets_every_parameter_to_its_default():
         assert values[name] == spec.default and type(values[name]) is type(spec.default), name
 
 
-def test_readme_parameter_table_is_the_generated_one():
-    """README.md's parameter table, between its two markers, is `python -m sph_ros.nodes.parameters --markdown`."""
-    text = (REPOSITORY / "README.md").read_text(encoding="utf-8")
-    begin, end = "<!-- parameters:begin -->\n", "<!-- parameters:end -->"
-    assert begin in text and end in text, "README.md lacks the parameter table's markers"
-    table = text.split(begin, 1)[1].split(end, 1)[0]
-    assert table.strip("\n") == markdown().strip("\n")
+def test_docs_parameters_is_the_generated_reference():
+    """docs/parameters.md is exactly what `python -m sph_ros.nodes.parameters --markdown` prints,
+    and the README points to it and names every parameter."""
+    committed = (REPOSITORY / "docs" / "parameters.md").read_text(encoding="utf-8")
+    assert committed == markdown(), \
+        "regenerate: python -m sph_ros.nodes.parameters --markdown > docs/parameters.md"
+    readme = (REPOSITORY / "README.md").read_text(encoding="utf-8")
+    assert "docs/parameters.md" in readme
+    for spec in NODE_PARAMETERS:
+        assert f"`{spec.name}`" in readme, spec.name
 
 
 def test_every_parameter_is_a_schema_key_with_a_valid_default():

@@ -4,8 +4,8 @@ scene keys, and one validator used at start (declaration) and at run time (set_p
 Every parameter is a scene-schema `Key` (type, default, range, choices, unit, description; the
 frame-id rule is a Key option), so node parameters and scene keys are checked by the same
 `Key.check`. This table is the one source of the node's defaults: config/sim_node.yaml and the
-README's parameter table (`python -m sph_ros.nodes.parameters --markdown`) are checked against it
-by test/test_parameters.py.
+parameter reference docs/parameters.md (`python -m sph_ros.nodes.parameters --markdown`) are
+checked against it by test/test_parameters.py.
 
 Numbers are declared with dynamic typing so that `publish_rate:=30` (an integer) is accepted for a
 float parameter; the type, range and choices are then checked here, and a refusal always names the
@@ -173,7 +173,7 @@ def _override_spec(name, key):
                                              description=text), optional=True)
 
 
-# ---- the README's parameter table ------------------------------------------------------------------
+# ---- the parameter reference (docs/parameters.md) -----------------------------------------------------
 
 def _default_text(value):
     if isinstance(value, bool):
@@ -184,8 +184,14 @@ def _default_text(value):
 
 
 def markdown():
-    """The node's parameters as the README's Markdown table (`--markdown`)."""
-    rows = ["| parameter | type | default | range | description |", "|---|---|---|---|---|"]
+    """The node's parameters as a Markdown document with one table (`--markdown`,
+    docs/parameters.md)."""
+    rows = ["# sim_node's parameters", "",
+            "Generated from `sph_ros/nodes/parameters.py` by `python -m sph_ros.nodes.parameters "
+            "--markdown > docs/parameters.md`; config/sim_node.yaml holds the same defaults. Each "
+            "parameter has a descriptor (description and range); a bad value is refused with the "
+            "reason, at start with exit 2, at run time in the `set_parameters` result.", "",
+            "| parameter | type | default | range | description |", "|---|---|---|---|---|"]
     for spec in NODE_PARAMETERS:
         key = spec.key
         rule = key.range_text().removeprefix("in ") or ("a frame id" if key.frame_name else "")
@@ -203,7 +209,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m sph_ros.nodes.parameters",
                                      description="Print sim_node's parameters.")
     parser.add_argument("--markdown", action="store_true", required=True,
-                        help="as the README's Markdown table")
+                        help="as Markdown (docs/parameters.md)")
     parser.parse_args(argv)
     print(markdown(), end="")
 
