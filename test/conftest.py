@@ -268,7 +268,7 @@ class RosProbe:
 
 
 # ---- sim_node helpers --------------------------------------------------------------------------
-# A coarse tank keeps node tests quick on 2 cores; one numba thread leaves a core to the test side.
+# A coarse tank keeps node tests quick; one numba thread leaves a core to the test side.
 FAST_SCENE = ("-p", "scene_overrides.particle_spacing:=0.02", "-p", "scene_overrides.time_step:=0.001")
 
 

@@ -1,7 +1,7 @@
 """sim_node as a real process: built with colcon in a temporary workspace, resolved the way `ros2 run`
 resolves it, started with the shipped params file, and talked to from an rclpy test node.
 
-One node serves the whole module (each start costs seconds on 2 cores); every test sets up the
+One node serves the whole module (a start builds the scene and loads the kernels); every test sets up the
 state it needs (pause, reset, gravity) itself. The last test stops it with SIGINT.
 """
 import math

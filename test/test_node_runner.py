@@ -144,7 +144,7 @@ def test_snapshots_are_paced_by_the_snapshot_period_and_follow_its_changes():
 
 def test_statistics_report_the_state():
     """statistics() reports the simulated time, steps and the simulation's figures."""
-    # the seed's model with its viscosity (without it this tank blows up at 0.18 s)
+    # the seed's model with its viscosity (without it this tank blows up)
     sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
                                          "time_step": 0.001, "viscosity": 0.002})
     runner = SolverRunner(sim, real_time_factor=0.0)
@@ -163,7 +163,7 @@ def test_a_blown_up_run_halts_keeps_the_last_snapshot_and_a_reset_resumes_it():
     """Without the guard, a run that blows up halts: the reason goes to on_halted and to the
     statistics, the thread stays, stepping stops, due snapshots repeat the last good one, and a
     reset starts the run over."""
-    # the seed's model without its viscosity blows up on this tank (at 0.18 s)
+    # the seed's model without its viscosity blows up on this tank within a second
     sim = Simulation.from_scene("tank", {"solver": "muller2003", "particle_spacing": 0.02,
                                          "time_step": 0.001, "viscosity": 0.0})
     rec = Recorder()

@@ -1,7 +1,7 @@
 """sim_node records a run with tilts, an IMU, a reset and a `~/record` stop/start; the bags are
 read back with independent readers (rosbags' AnyReader and type system, the mcap library) and
 compared with what the node published, re-simulated exactly with `replay --resimulate`, and loaded
-with the Python API. One node serves the module (a start costs seconds on 2 cores); SIGINT ends it
+with the Python API. One node serves the module (a start builds the scene and loads the kernels); SIGINT ends it
 and closes the second bag.
 """
 import math

@@ -55,7 +55,7 @@ def particle_records(position, velocity, density, pressure, rotation=None, parti
         rotation = np.asarray(rotation, dtype=np.float64)
         if rotation.shape != (3, 3):
             raise ValueError(f"rotation must be 3x3, got {rotation.shape}")
-        # Column by column (numpy's matmul of an (N,3) by a 3x3 is several times slower here).
+        # Column by column: numpy's matmul of an (N,3) by a 3x3 goes through a slow generic path.
         for row in range(3):
             columns[:, row] = (rotation[row, 0] * position[:, 0] + rotation[row, 1] * position[:, 1]
                                + rotation[row, 2] * position[:, 2])
@@ -96,7 +96,7 @@ def records_to_cloud(records, header):
     cloud.is_bigendian = False
     cloud.point_step = POINT_STEP
     cloud.row_step = POINT_STEP * count
-    # every word: faster than the strided float columns, and an id word is finite as float32
+    # every word at once rather than the strided float columns: an id word is finite as float32
     # (MAX_PARTICLE_ID)
     cloud.is_dense = bool(np.isfinite(records.view("<f4")).all())
     data = array.array("B")  # the message's own uint8[] type: assigning it skips per-byte checks
