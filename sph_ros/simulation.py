@@ -24,6 +24,7 @@ from .core.kernels import KERNELS, lattice_gradient_norm
 from .core.solvers import SolverParameters
 from .core.solvers.dfsph import DFSPH, DFSPHParameters
 from .core.solvers.muller2003 import Muller2003, Muller2003Parameters
+from .core.solvers.pbf import PBF, PBFParameters
 from .core.solvers.wcsph import WCSPH, WCSPHParameters
 from .core.state import ParticleState
 from .core.timestep import TimeStepControl, max_norm
@@ -114,6 +115,15 @@ def dfsph_parameters(config):
         relaxation=settings["relaxation"])
 
 
+def pbf_parameters(config):
+    settings = config["pbf"]
+    return PBFParameters(
+        **common_parameters(config, 0.0), gradient_norm=gradient_norm(config),
+        **{name: settings[name] for name in (
+            "min_iterations", "max_iterations", "density_tolerance", "relaxation", "tensile_k",
+            "tensile_n", "tensile_dq", "xsph", "vorticity", "warm_start")})
+
+
 @dataclass(frozen=True)
 class SolverKind:
     """One entry of SOLVERS: the solver class, its parameter class, and the function that builds
@@ -129,6 +139,7 @@ SOLVERS = {
     "muller2003": SolverKind(Muller2003, Muller2003Parameters, muller2003_parameters),
     "wcsph": SolverKind(WCSPH, WCSPHParameters, wcsph_parameters),
     "dfsph": SolverKind(DFSPH, DFSPHParameters, dfsph_parameters),
+    "pbf": SolverKind(PBF, PBFParameters, pbf_parameters),
 }
 
 

@@ -307,7 +307,7 @@ def test_schema_table():
         assert text.startswith(name + ": ") and key.rule_text() in text
     assert SCHEMA["particle_spacing"].default is REQUIRED
     assert SCHEMA["effective_radius"].default is COMPUTED
-    assert SCHEMA["solver"].choices == SOLVERS == ("muller2003", "wcsph", "dfsph")
+    assert SCHEMA["solver"].choices == SOLVERS == ("muller2003", "wcsph", "dfsph", "pbf")
     assert "wall" in SCHEMA["container.sdf_cell_size"].description
     assert describe("restitution").endswith("[a number in [0, 1]; default 0]")
     assert "> 0 (m)" in describe("particle_spacing")

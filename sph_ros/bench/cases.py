@@ -22,7 +22,7 @@ from ..core.diagnostics import compression, density_error
 from ..simulation import Simulation
 
 G = 9.81
-SOLVERS = ("muller2003", "wcsph", "dfsph")
+SOLVERS = ("muller2003", "wcsph", "dfsph", "pbf")
 
 # Settings of the seed's model where a validation scene leaves them out (as the shipped tank's).
 MULLER2003_SETTINGS = {"gas_constant": 50.0, "viscosity": 0.002, "pressure_gradient": "monaghan"}
@@ -137,7 +137,7 @@ def _solver_overrides(solver, extra):
     overrides = {"solver": solver}
     if solver == "muller2003":
         overrides.update(MULLER2003_SETTINGS)
-    else:
+    elif solver != "pbf":  # pbf's viscosity is its XSPH term (scene key pbf.xsph)
         overrides["viscosity"] = WATER_VISCOSITY
     overrides.update(extra or {})
     return overrides

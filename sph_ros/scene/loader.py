@@ -472,8 +472,8 @@ def _solver_defaults(ctx, config):
             ctx.fail((key.name,), f"solver {solver} takes only {key.per_solver[solver]!r} here "
                                   f"({others} take the others), got {config[key.name]!r}")
     # figures: docs/scene_design.md, "boundary: dfsph refuses collision"
-    if solver == "dfsph" and config["boundary"] == "collision":
-        ctx.fail(("boundary",), "solver dfsph needs wall particles: 'particles' (its default) or "
+    if solver in ("dfsph", "pbf") and config["boundary"] == "collision":
+        ctx.fail(("boundary",), f"solver {solver} needs wall particles: 'particles' (its default) or "
                                 "'akinci'; with the seed's collision rule alone its pressure solve "
                                 "does not see the walls and the fluid leaks through the floor, got "
                                 "'collision'")

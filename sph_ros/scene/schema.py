@@ -17,7 +17,7 @@ from typing import Any, Callable
 from . import defaults
 
 # The solvers a scene may ask for; adding one is adding its name here (and its module in core/solvers).
-SOLVERS = ("muller2003", "wcsph", "dfsph")
+SOLVERS = ("muller2003", "wcsph", "dfsph", "pbf")
 # Kernel sets (core/kernels.py): muller2003 = poly6 density + spiky gradient (the seed's).
 KERNELS = ("muller2003", "cubic_spline", "wendland_c2")
 # Boundary methods (core/boundary.py): the seed's collision rule alone, or boundary particles too.
@@ -26,7 +26,7 @@ BOUNDARY_METHODS = ("collision", "particles", "akinci")
 CONTAINER_SHAPES = ("box", "glass", "mesh")
 FLUID_KINDS = ("box", "cylinder", "mesh")
 # Mappings of plain keys (dotted under their name), every child with its own default.
-GROUPS = ("terms", "dfsph")
+GROUPS = ("terms", "dfsph", "pbf")
 
 
 class _Marker:
@@ -360,11 +360,12 @@ _ALL = (
         required_when=("solver", "muller2003"),
         follows_solver=True, description="The seed's C in p = C (rho - rho_0) (solver muller2003)."),
     Key("viscosity", "float", COMPUTED, minimum=0.0, unit="m^2/s",
-        per_solver={"muller2003": REQUIRED, "wcsph": 0.0, "dfsph": 0.0},
-        follows_solver=True,
+        per_solver={"muller2003": REQUIRED, "wcsph": 0.0, "dfsph": 0.0, "pbf": 0.0},
+        fixed_for=("pbf",), follows_solver=True,
         description="Kinematic viscosity nu of the viscosity term. wcsph and dfsph need none to be "
                     "calm (their artificial viscosity damps them); the seed's model has no other "
-                    "damping, so a muller2003 scene gives one."),
+                    "damping, so a muller2003 scene gives one; pbf's viscosity is its XSPH term "
+                    "(pbf.xsph)."),
     Key("effective_radius", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
         formula=defaults.effective_radius,
         description="Kernel support radius h (the seed's R_eff); must exceed particle_spacing."),
@@ -399,17 +400,21 @@ _ALL = (
         description="The solver that steps the fluid: muller2003 (the seed's compressible model, "
                     "fast); wcsph (weakly compressible SPH, Becker & Teschner 2007: Tait equation of "
                     "state, density error about (v/c0)^2); dfsph (divergence-free SPH, Bender & "
-                    "Koschier 2017: iterates to a density tolerance, large time steps)."),
+                    "Koschier 2017: iterates to a density tolerance, large time steps); pbf "
+                    "(position-based fluids, Macklin & Müller 2013: a few Jacobi iterations of the "
+                    "density constraint on positions, the largest steps, for live scenes)."),
     # --- accurate solvers (issue 5) ------------------------------------------------------------------
     Key("kernel", "str", COMPUTED, choices=KERNELS,
-        per_solver={"muller2003": "muller2003", "wcsph": "cubic_spline", "dfsph": "cubic_spline"},
+        per_solver={"muller2003": "muller2003", "wcsph": "cubic_spline", "dfsph": "cubic_spline",
+                    "pbf": "cubic_spline"},
         fixed_for=("muller2003",),
         follows_solver=True, description="Smoothing kernels, support radius effective_radius: muller2003 (poly6 for "
                     "density, spiky for gradients; the seed's), cubic_spline (Monaghan's M4), "
                     "wendland_c2 (Wendland 1995). muller2003's viscosity always uses the viscosity "
                     "kernel's Laplacian."),
     Key("boundary", "str", COMPUTED, choices=BOUNDARY_METHODS,
-        per_solver={"muller2003": "collision", "wcsph": "particles", "dfsph": "particles"},
+        per_solver={"muller2003": "collision", "wcsph": "particles", "dfsph": "particles",
+                    "pbf": "particles"},
         fixed_for=("muller2003",),
         follows_solver=True, description="Wall model (wcsph, dfsph): collision (the seed's wall rule only: no wall "
                     "contribution to density, so the fluid near walls is under-dense; wcsph only, "
@@ -433,7 +438,8 @@ _ALL = (
                     "speed bound of every solver: a particle faster than c0 stops the run "
                     "(SimulationUnstable)."),
     Key("artificial_viscosity", "float", COMPUTED, minimum=0.0, maximum=10.0,
-        per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.1}, fixed_for=("muller2003",),
+        per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.1, "pbf": 0.0},
+        fixed_for=("muller2003", "pbf"),
         follows_solver=True, description="alpha of Monaghan's artificial viscosity (Monaghan 1992; c = speed_of_sound, "
                     "smoothing length effective_radius / 2), wcsph and dfsph; 0 switches the term "
                     "off (not computed)."),
@@ -442,7 +448,7 @@ _ALL = (
                     "only: the density is then integrated by the continuity equation with this "
                     "diffusive term (typical 0.1); 0: density by summation, term off."),
     Key("adaptive_time_step", "bool", COMPUTED,
-        per_solver={"muller2003": False, "wcsph": True, "dfsph": True},
+        per_solver={"muller2003": False, "wcsph": True, "dfsph": True, "pbf": True},
         follows_solver=True, description="Choose each step's dt as the largest that the CFL condition "
                     "cfl_factor h / (c0 + v_max) (dfsph: velocity only, cfl_factor h / v_max), the "
                     "force condition force_factor sqrt(h / a_max) and the viscous condition 0.125 h^2 / nu "
@@ -452,13 +458,13 @@ _ALL = (
         follows_solver=True, description="lambda of the CFL condition of the adaptive time step (with h the support "
                     "radius; 0.2 h is 0.4 particle spacings, SPlisHSPlasH's default)."),
     Key("force_factor", "float", COMPUTED, minimum=0.0, maximum=1.0, exclusive_minimum=True,
-        per_solver={"muller2003": 0.25, "wcsph": 0.25, "dfsph": 0.1},
+        per_solver={"muller2003": 0.25, "wcsph": 0.25, "dfsph": 0.1, "pbf": 0.25},
         follows_solver=True, description="lambda_F of the force condition dt <= lambda_F sqrt(h / a_max) of the adaptive "
                     "time step (a_max: the largest acceleration, gravity included). Lower it when "
                     "the pressure solve stalls or the flow rattles at large steps; dfsph's default "
                     "is lower for that reason (figures: docs/scene_design.md, force_factor)."),
     Key("neighbour_skin", "float", COMPUTED, minimum=0.0, maximum=1.0,
-        per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.0},
+        per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.0, "pbf": 0.0},
         follows_solver=True, description="Verlet skin of the neighbour lists, as a fraction of the support radius: lists "
                     "reach (1 + skin) h and are rebuilt only when a particle has moved skin h / 2; "
                     "0 searches every step. It trades longer lists for fewer searches, so it pays "
@@ -493,6 +499,36 @@ _ALL = (
                     "that keeps the update as stable on the rest lattice as the plain one (omega = "
                     "1) is for the cubic spline at effective_radius = 2 spacings; a wider support "
                     "with omega = 1 lets the fluid expand. Smaller values take more iterations."),
+    Key("pbf", "mapping", COMPUTED,
+        follows_solver=True, description="Settings of the pbf solver's density constraint (Macklin & Müller 2013)."),
+    Key("pbf.min_iterations", "int", 2, minimum=1,
+        follows_solver=True, description="Fewest Jacobi iterations of the density constraint per step."),
+    Key("pbf.max_iterations", "int", 4, minimum=1,
+        follows_solver=True, description="Most Jacobi iterations per step: the cost of a step is about one "
+                    "neighbour search plus two neighbour passes per iteration."),
+    Key("pbf.density_tolerance", "float", 0.005, minimum=0.0, exclusive_minimum=True,
+        follows_solver=True, description="Stop iterating once the average compression max(rho / rho_0 - 1, 0) is "
+                    "at most this (relative)."),
+    Key("pbf.relaxation", "float", 0.01, minimum=0.0, exclusive_minimum=True,
+        follows_solver=True, description="epsilon of the multipliers' denominator (eq. 11), as a fraction of a bulk "
+                    "particle's sum of squared constraint gradients: larger is softer and steadier."),
+    Key("pbf.tensile_k", "float", 0.0, minimum=0.0,
+        follows_solver=True, description="k of the tensile correction s_corr = -k (W / W(dq))^n (eq. 13), as a "
+                    "fraction of the multiplier of a unit compression of a bulk particle; 0: off."),
+    Key("pbf.tensile_n", "int", 4, minimum=1,
+        follows_solver=True, description="n of the tensile correction (eq. 13)."),
+    Key("pbf.tensile_dq", "float", 0.2, minimum=0.0, exclusive_minimum=True, maximum=1.0,
+        follows_solver=True, description="dq of the tensile correction (eq. 13), as a fraction of effective_radius."),
+    Key("pbf.xsph", "float", 0.01, minimum=0.0, maximum=1.0,
+        follows_solver=True, description="c of the XSPH viscosity (eq. 17): each step blends this share of the "
+                    "neighbours' kernel-weighted velocity difference into a particle's; 0: off."),
+    Key("pbf.vorticity", "float", 0.0, minimum=0.0, unit="m/s",
+        follows_solver=True, description="epsilon of the vorticity confinement (eq. 16), which gives back the swirl "
+                    "that the position solve and XSPH damp; 0: off (not computed)."),
+    Key("pbf.warm_start", "float", 0.5, minimum=0.0, maximum=1.0,
+        follows_solver=True, description="Share of the last step's summed multipliers that each step applies before "
+                    "its iterations, as dfsph's solves start from the last pressure; 0: each step "
+                    "starts from zero, as in the paper."),
     # --- per-solver settings ---------------------------------------------------------------------
     Key("solvers", "mapping", {},
         description="Settings for solvers other than the scene's own: a mapping of solver names, "
@@ -508,6 +544,8 @@ _ALL = (
         description="The per-solver keys for solver wcsph (see solvers)."),
     Key("solvers.dfsph", "mapping", {},
         description="The per-solver keys for solver dfsph (see solvers)."),
+    Key("solvers.pbf", "mapping", {},
+        description="The per-solver keys for solver pbf (see solvers)."),
 )
 
 SCHEMA = {key.name: key for key in _ALL}
