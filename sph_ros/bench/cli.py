@@ -26,35 +26,46 @@ def speed(arguments):
         cases = [c for c in SPEED_CASES if c[0] in arguments.case]
     elif arguments.quick:
         cases = cases[:2]
+    threads = arguments.threads or [None]
+    problem = machine.thread_count_problem(threads)
+    if problem:
+        print(f"bench speed: --threads: {problem}", file=sys.stderr)
+        return 2
     results = []
     host = machine.describe()
     if not arguments.json:
         print(f"machine: {machine.summary(host)}", flush=True)
-    for label, scene, overrides in cases:
+    for (label, scene, overrides), count in ((case, count) for case in cases for count in threads):
         # side by side with SPlisHSPlasH: the same simulated seconds from the same start
         window = arguments.peer_seconds if arguments.peer and scene == "splash_dam_break" else None
         try:
-            result = measure_speed(scene, overrides, min_seconds=arguments.seconds,
-                                   profile=arguments.profile, sim_seconds=window)
+            with machine.numba_threads(count):
+                result = measure_speed(scene, overrides, min_seconds=arguments.seconds,
+                                       profile=arguments.profile, sim_seconds=window)
         except SimulationUnstable as error:  # one case that blows up does not lose the others
             results.append({"case": label, "scene": scene, "error": str(error)})
             if not arguments.json:
                 print(f"{label:>12}  unstable: {error}", flush=True)
             continue
         result["case"] = label
+        result["threads"] = count or host["numba_threads"]
         results.append(result)
         if not arguments.json:
             iterations = ""
             if "density_iterations" in result:
-                iterations = (f"  iterations/step {result['density_iterations']:.1f} density "
-                              f"{result['divergence_iterations']:.1f} divergence")
+                iterations = f"  iterations/step {result['density_iterations']:.1f} density"
+                if "divergence_iterations" in result:
+                    iterations += f" {result['divergence_iterations']:.1f} divergence"
+            first = next(r for r in results if r.get("case") == label and "rtf" in r)
+            scaling = (f"  {count} threads: {result['rtf'] / first['rtf']:.2f}x the first count"
+                       if arguments.threads else "")
             print(f"{label:>12}  {result['particles']:>8d} particles  {result['solver']:<11}"
                   f"{result['particle_steps_per_s'] / 1e6:7.2f} M particle-steps/s  "
                   f"rtf {result['rtf']:6.3f}  density error {result['density_error_avg']:.4f} "
                   f"(compression {result['compression_avg']:.5f})"
                   f"{iterations}  compile {result['compile_s']:5.1f} s  (scene build "
                   f"{result['build_s']:.1f} s, {result['steps']} steps, peak memory "
-                  f"{result['peak_memory_mb']:.0f} MB)", flush=True)
+                  f"{result['peak_memory_mb']:.0f} MB){scaling}", flush=True)
             if arguments.profile:
                 print("              per step, ms: " + ", ".join(
                     f"{name} {ms:.2f}" for name, ms in result["profile_ms"].items()), flush=True)
@@ -198,6 +209,10 @@ def main(argv=None):
     speed_parser.add_argument("--profile", action="store_true",
                               help="also time each pass (neighbour search, density, forces, pressure "
                                    "solve, boundary, integration, message build) per step")
+    speed_parser.add_argument("--threads", action="append", type=int, metavar="N",
+                              help="run each case at N Numba threads (repeatable: the same case at "
+                                   "each count, with its speed against the first count's); N from "
+                                   "1 to the cores Numba has (NUMBA_NUM_THREADS)")
     speed_parser.add_argument("--peer", action="store_true",
                               help="also time SPlisHSPlasH's DamBreakModel with ../shared/peers (after "
                                    "ours, in the same run; use with --scene splash_dam_break)")

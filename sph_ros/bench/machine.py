@@ -1,6 +1,7 @@
 """The machine a figure comes from: CPU model and clock, vector extension, cores and Numba threads.
 Machines that look alike differ in speed (see docs/speed_notes.md), so every figure is printed with
 its machine."""
+import contextlib
 import os
 import platform
 
@@ -45,3 +46,27 @@ def summary(machine=None):
     clock = f", {m['mhz']} MHz" if m["mhz"] else ""
     return (f"{m['cpu']} ({m['llvm_cpu']}, {m['vector'] or 'no AVX'}{clock}), {m['cores']} cores, "
             f"{m['numba_threads']} Numba threads, load {m['load_average']}")
+
+
+def thread_count_problem(counts):
+    """Why the Numba thread counts `counts` (None: the default) cannot be used, or ''."""
+    most = numba.config.NUMBA_NUM_THREADS
+    bad = [count for count in counts if count is not None and not 1 <= count <= most]
+    if bad:
+        return (f"{bad[0]} threads: allowed 1 to {most} (the cores Numba was started with; "
+                f"NUMBA_NUM_THREADS raises the limit)")
+    return ""
+
+
+@contextlib.contextmanager
+def numba_threads(count):
+    """Run the block's kernels on `count` Numba threads (None: as they are), then restore."""
+    if count is None:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(count)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)

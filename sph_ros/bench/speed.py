@@ -112,8 +112,9 @@ def measure_speed(scene, overrides, min_seconds=3.0, min_steps=10, profile=False
         sim.diagnostics["compression_avg"],
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
-    if solver.name == "dfsph":
+    if solver.name in ("dfsph", "pbf"):
         result["density_iterations"] = iterations[0] / steps
+    if solver.name == "dfsph":
         result["divergence_iterations"] = iterations[1] / steps
     if profile:
         from .profile import profile_steps
