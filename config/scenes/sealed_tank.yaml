@@ -15,7 +15,7 @@ viscosity: 0.0
 gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
-# dfsph as the tank (docs/scene_design.md, "The tank preset"); these per-solver keys are dfsph's.
+# dfsph as tank_accurate (docs/scene_design.md, "The tank preset"); these per-solver keys are dfsph's.
 solver: dfsph
 dfsph:
   density_tolerance: 0.002

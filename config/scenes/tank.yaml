@@ -1,4 +1,7 @@
-# The default scene: an open box tank, a third full of water (container frame, z up, metres).
+# The default scene, made for the live node: an open box tank, a third full of water, with the
+# fastest settings that keep the average compression under 1% at rest and under a 10-degree roll
+# (docs/live_solver_study.md). tank_accurate is the same tank at dfsph's accurate settings.
+# Container frame, z up, metres.
 name: tank
 container:
   shape: box
@@ -17,16 +20,18 @@ viscosity: 0.0
 gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
-# dfsph keeps the density within 1% (issue 6's bound) at 5 ms steps, faster and more accurate here
-# than the seed's muller2003 at its 1 ms step (solver: muller2003 takes the settings of
-# solvers.muller2003 below). The per-solver keys at the top level (viscosity, dfsph, force_factor)
-# are dfsph's.
+# dfsph with steps up to 10 ms and a 0.8% tolerance met by as few as one iteration of each solve:
+# the fewest pressure iterations per simulated second that keep the compression under 1%; pbf, the
+# solver built for large steps, needs more work per second for the same compression on this tank
+# (docs/live_solver_study.md). The per-solver keys at the top level (viscosity, dfsph, force_factor,
+# time_step_max) are dfsph's; solvers.muller2003 below holds the seed model's.
 solver: dfsph
-# A compression of 0.2% on average instead of dfsph's 0.1% default: fewer iterations per step for a
-# larger (still well within 1%) density error, and as calm; longer steps are not calm.
 dfsph:
-  density_tolerance: 0.002
-force_factor: 0.25              # 0.25 sqrt(h / g) = 11 ms: the 5 ms cap (time_step_max) binds at rest
+  density_tolerance: 0.008
+  min_iterations: 1
+  min_divergence_iterations: 1
+time_step_max: 0.01
+force_factor: 0.25              # 0.25 sqrt(h / g) = 11 ms: the 10 ms cap binds at rest
 solvers:
   # The seed's model, for `solver: muller2003`: C = 50 m^2/s^2 (sound speed 7 m/s), a fixed 1 ms step
   # (CFL: 0.4 h / sqrt(C) = 1.1 ms), Monaghan's pressure form (see the README's finding) and an

@@ -91,7 +91,8 @@ def node(arguments):
     from .node import measure_node
 
     host = machine.describe()
-    result = measure_node(arguments.scene, arguments.seconds, arguments.publish_rate)
+    result = measure_node(arguments.scene, arguments.seconds, arguments.publish_rate,
+                          roll_amplitude=arguments.roll_amplitude, period=arguments.period)
     result["machine"] = host
     if arguments.json:
         print(json.dumps(result))
@@ -100,7 +101,10 @@ def node(arguments):
         print(f"sim_node {result['scene']}: {result['particles']} particles, achieved real-time factor "
               f"{result['real_time_factor_achieved']:.3f}, {result['steps_per_second']:.1f} steps/s "
               f"(dt {result['dt_s'] * 1e3:.2f} ms), {result['clouds_per_second']:.1f} clouds/s received, "
-              f"density error avg {result['density_error_avg']:.4f}")
+              f"density error avg {result['density_error_avg']:.4f}, compression avg "
+              f"{result['compression_avg']:.4f}"
+              + (f", under a {result['roll_amplitude_deg']:g} degree roll of period "
+                 f"{result['roll_period_s']:g} s" if result["roll_amplitude_deg"] else ", at rest"))
     return 0
 
 
@@ -253,6 +257,11 @@ def main(argv=None):
     node_parser.add_argument("--scene", default="tank", help="preset name or YAML path (default tank)")
     node_parser.add_argument("--seconds", type=float, default=20.0, help="measuring window, s (default 20)")
     node_parser.add_argument("--publish-rate", type=float, default=30.0, help="Hz (default 30)")
+    node_parser.add_argument("--roll-amplitude", type=float, default=0.0, metavar="DEG",
+                             help="roll the container sinusoidally by this many degrees while "
+                                  "measuring, as `tilt --roll-amplitude` (default 0: at rest)")
+    node_parser.add_argument("--period", type=float, default=1.0, metavar="S",
+                             help="period of that roll, s (default 1)")
     node_parser.add_argument("--json", action="store_true", help="print one JSON object")
     node_parser.set_defaults(run=node)
     record_parser = commands.add_parser(

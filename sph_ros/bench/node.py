@@ -8,11 +8,21 @@ import sys
 import time
 
 
-def measure_node(scene="tank", seconds=20.0, publish_rate=30.0, domain_id=None):
-    """Run sim_node on `scene` for `seconds` after its first diagnostics; return the figures."""
+ROLL_INPUT_RATE_HZ = 100.0  # how often the probe publishes the rolled gravity, as `tilt` does
+
+
+def measure_node(scene="tank", seconds=20.0, publish_rate=30.0, domain_id=None, roll_amplitude=0.0,
+                 period=1.0):
+    """Run sim_node on `scene` for `seconds` after its first diagnostics; return the figures. With
+    `roll_amplitude` (degrees) the probe rolls the container sinusoidally with `period` (s) through
+    `gravity`, as `tilt --roll-amplitude A --period T` does, from the start of the window."""
+    import numpy as np
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3, Vector3Stamped
     from sensor_msgs.msg import PointCloud2
+
+    from ..nodes.tilt import Motion, parse_args
 
     executable = shutil.which("sim_node", path=os.path.dirname(sys.executable) + os.pathsep
                               + os.environ.get("PATH", ""))
@@ -41,20 +51,40 @@ def measure_node(scene="tank", seconds=20.0, publish_rate=30.0, domain_id=None):
             raise RuntimeError("sim_node published no diagnostics within 120 s")
         start = time.monotonic()
         first = len(samples)
+        if roll_amplitude:
+            motion = Motion(parse_args(["--roll-amplitude", str(roll_amplitude),
+                                        "--period", str(period)]))
+            publisher = node.create_publisher(Vector3Stamped, "gravity", 10)
+
+            def publish_gravity():
+                force = motion.body_force(time.monotonic() - start)
+                message = Vector3Stamped(vector=Vector3(x=float(force[0]), y=float(force[1]),
+                                                        z=float(force[2])))
+                message.header.stamp = node.get_clock().now().to_msg()
+                publisher.publish(message)
+
+            node.create_timer(1.0 / ROLL_INPUT_RATE_HZ, publish_gravity)
         while time.monotonic() - start < seconds:
             rclpy.spin_once(node, timeout_sec=0.1)
         window = [values for t, values in samples[first:]]
         received = [t for t in clouds if t >= start]
         last = window[-1]
+
+        def mean(key):
+            return float(np.mean([float(values[key]) for values in window]))
+
         return {
             "scene": scene,
             "particles": int(last["particles"]),
-            "real_time_factor_achieved": float(last["real_time_factor_achieved"]),
-            "steps_per_second": float(last["steps_per_second"]),
-            "dt_s": float(last["dt_s"]),
-            "density_error_avg": float(last["density_error_avg"]),
+            "real_time_factor_achieved": mean("real_time_factor_achieved"),
+            "steps_per_second": mean("steps_per_second"),
+            "dt_s": mean("dt_s"),
+            "density_error_avg": mean("density_error_avg"),
+            "compression_avg": mean("compression_avg"),
             "clouds_per_second": len(received) / seconds,
             "seconds": seconds,
+            "roll_amplitude_deg": roll_amplitude,
+            "roll_period_s": period if roll_amplitude else None,
         }
     finally:
         node.destroy_node()

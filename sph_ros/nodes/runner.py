@@ -47,6 +47,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..io.messages import seconds_to_ns
@@ -54,15 +55,70 @@ from ..io.messages import seconds_to_ns
 MAX_LAG_S = 0.25          # wall seconds behind the target before the debt is dropped
 MAX_SLEEP_S = 0.05        # longest single wait while ahead or paused (requests wake it earlier)
 STATS_WINDOW_S = 1.0      # window of the achieved real-time factor and steps per second
+COST_PROBE_S = 0.3        # wall seconds of steps timed at start for the expected cost (a short wait)
 
 
-def warm_up(sim):
+@dataclass(frozen=True)
+class CostEstimate:
+    """What a step of the scene costs on this machine, measured over its first steps from the
+    initial state: wall seconds per step, the simulated seconds of a step, and their ratio, the
+    real-time factor to expect."""
+
+    wall_per_step_s: float
+    dt_s: float
+
+    @property
+    def real_time_factor(self):
+        return self.dt_s / self.wall_per_step_s if self.wall_per_step_s > 0.0 else float("inf")
+
+
+SOLVER_NAMES = {"muller2003": "the seed's model, Müller et al. 2003",
+                "wcsph": "weakly compressible SPH, Becker & Teschner 2007",
+                "dfsph": "divergence-free SPH, Bender & Koschier 2017",
+                "pbf": "position-based fluids, Macklin & Müller 2013"}
+
+
+def solver_summary(sim, estimate):
+    """One line for the log at start: the solver, its step and tolerance, and what a step costs
+    here (`CostEstimate`, or None)."""
+    config = sim.scene.config
+    name = config["solver"]
+    if config["adaptive_time_step"]:
+        step = f"adaptive steps up to {config['time_step_max'] * 1e3:g} ms"
+    else:
+        step = f"fixed {config['time_step'] * 1e3:g} ms steps"
+    tolerance = ""
+    if name in ("dfsph", "pbf"):
+        tolerance = f", density tolerance {config[name]['density_tolerance'] * 100:g}%"
+    text = f"solver {name} ({SOLVER_NAMES.get(name, name)}): {step}{tolerance}"
+    if estimate is not None:
+        text += (f"; expected cost, from its first steps on this machine: "
+                 f"{estimate.wall_per_step_s * 1e3:.1f} ms per {estimate.dt_s * 1e3:.2f} ms step, a "
+                 f"real-time factor of about {estimate.real_time_factor:.2f} on "
+                 f"{numba.get_num_threads()} Numba threads")
+    return text
+
+
+def warm_up(sim, measure_s=0.0):
     """What sim_node does to a fresh simulation before going live: one step, the diagnostics and the
-    state (compiling every kernel), then a reset. `replay --resimulate` starts the same way."""
+    state (compiling every kernel), then, for `measure_s` > 0, steps for about that many wall
+    seconds to time them, then a reset. `replay --resimulate` starts the same way. Returns the
+    `CostEstimate` (None without a measurement)."""
     sim.step()
     sim.diagnostics
     sim.state
+    estimate = None
+    if measure_s > 0.0:
+        steps, wall, simulated = 0, 0.0, 0.0
+        while wall < measure_s or steps < 3:
+            started = time.perf_counter()
+            dt = sim.step()
+            wall += time.perf_counter() - started
+            simulated += dt
+            steps += 1
+        estimate = CostEstimate(wall / steps, simulated / steps)
     sim.reset()
+    return estimate
 
 
 @dataclass
@@ -146,6 +202,7 @@ class SolverRunner:
         self._go = threading.Event()
         self._build_error = None
         self.warm_up_s = 0.0
+        self.expected_cost = None  # the warm-up's `CostEstimate`
         self._clock = clock
         self._callbacks = callbacks or RunnerCallbacks()
         self._last_snapshot = None     # the last one handed out, re-sent while halted
@@ -279,7 +336,7 @@ class SolverRunner:
         try:
             sim = self._factory()
             started = time.monotonic()
-            warm_up(sim)
+            self.expected_cost = warm_up(sim, COST_PROBE_S)
             self.warm_up_s = time.monotonic() - started
             self._sim = sim
         except Exception as error:

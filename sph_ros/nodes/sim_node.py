@@ -96,7 +96,7 @@ from .inputs import InputRejected, parse_gravity, parse_imu
 from .parameters import (NODE_PARAMETERS, OVERRIDE_PREFIX, check_value, cross_check, descriptor,
                          scene_override_specs)
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
-from .runner import RunnerCallbacks, SolverRunner
+from .runner import RunnerCallbacks, SolverRunner, solver_summary
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
@@ -167,6 +167,7 @@ class SimNode(Node):
             f"scene {self.sim.scene.name!r}: {self.sim.particle_count} particles"
             + (f", overrides {overrides}" if overrides else "")
             + f"; solver ready in {self.runner.warm_up_s:.1f} s")
+        self.get_logger().info(solver_summary(self.sim, self.runner.expected_cost))
 
         self._orientation = np.eye(3)          # container -> world, from the IMU
         self._marker_orientation = None        # orientation of the last published world marker
@@ -515,6 +516,7 @@ class SimNode(Node):
             "particles": str(s.get("particles", self.sim.particle_count)),
             "density_error_avg": repr(float(s.get("density_error_avg", float("nan")))),
             "density_error_max": repr(float(s.get("density_error_max", float("nan")))),
+            "compression_avg": repr(float(s.get("compression_avg", float("nan")))),
             "kinetic_energy_j": repr(float(s.get("kinetic_energy", float("nan")))),
             "particles_outside": str(s.get("outside_count", 0)),
             "particles_spilled": str(s.get("spilled_count", 0)),
