@@ -25,7 +25,7 @@ def speed(arguments):
             return 2
         cases = [c for c in SPEED_CASES if c[0] in arguments.case]
     elif arguments.quick:
-        cases = cases[:2]
+        cases = cases[:3]
     threads = arguments.threads or [None]
     problem = machine.thread_count_problem(threads)
     if problem:
@@ -205,7 +205,8 @@ def main(argv=None):
     speed_parser.add_argument("--json", action="store_true", help="print one JSON object {cases: [...]}")
     speed_parser.add_argument("--scene", help="only this scene (a preset name or YAML path)")
     speed_parser.add_argument("--seconds", type=float, default=3.0, help="wall seconds per case (default 3)")
-    speed_parser.add_argument("--quick", action="store_true", help="only the first two cases")
+    speed_parser.add_argument("--quick", action="store_true",
+                              help="only the first three cases (the tank: live, accurate, pbf)")
     speed_parser.add_argument("--case", action="append", metavar="LABEL",
                               help="only this case of the list (repeatable), e.g. --case 1M")
     speed_parser.add_argument("--terms", action="store_true",

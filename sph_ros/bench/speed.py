@@ -14,10 +14,10 @@ DEEP_TANK_FLUID = [{"box": {"min": [-0.2, -0.1, 0.0], "max": [0.2, 0.1, 0.15]}}]
 _DEEP_WATER = {"fluid": DEEP_TANK_FLUID, "dfsph.density_tolerance": 0.001, **_TANK_FIELD}
 
 
-# (label, scene, overrides): the default tank, then the tank refined from 12k to 1M particles (spacings
-# that divide its 0.4 x 0.2 x 0.15 m of water, `_DEEP_WATER`, so the wall particles continue the
-# lattice), the 50k tank with each solver, and SPlisHSPlasH's dam break (`--peer` times SPlisHSPlasH
-# itself)
+# (label, scene, overrides): the default (live) tank, the accurate one and the tank on pbf, then the
+# tank refined from 12k to 1M particles (spacings that divide its 0.4 x 0.2 x 0.15 m of water,
+# `_DEEP_WATER`, so the wall particles continue the lattice), the 50k tank with each solver, and
+# SPlisHSPlasH's dam break (`--peer` times SPlisHSPlasH itself)
 def _refined_tank(cells_along_x, solver="muller2003"):
     """The tank with `cells_along_x` particles across its 0.4 m, its fixed time step (muller2003) or
     its largest step (dfsph) scaled with the spacing (the CFL limit ~ h), since a refined tank
@@ -33,6 +33,8 @@ def _refined_tank(cells_along_x, solver="muller2003"):
 
 SPEED_CASES = [
     ("tank", "tank", _TANK_FIELD),
+    ("tank accurate", "tank_accurate", _TANK_FIELD),
+    ("tank pbf", "tank", {**_TANK_FIELD, "solver": "pbf"}),
     ("12k", "tank", _refined_tank(40)),
     ("50k", "tank", _refined_tank(64)),
     ("50k wcsph", "tank", _refined_tank(64, "wcsph")),
