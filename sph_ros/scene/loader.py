@@ -477,6 +477,11 @@ def _solver_defaults(ctx, config):
                                 "'akinci'; with the seed's collision rule alone its pressure solve "
                                 "does not see the walls and the fluid leaks through the floor, got "
                                 "'collision'")
+    if solver in ("dfsph", "pbf") and \
+            config[solver]["min_iterations"] > config[solver]["max_iterations"]:
+        ctx.fail((solver, "min_iterations"), f"must not exceed {solver}.max_iterations "
+                                             f"({config[solver]['max_iterations']}), got "
+                                             f"{config[solver]['min_iterations']}")
     if config["time_step_min"] > config["time_step_max"]:
         ctx.fail(("time_step_min",), f"must not exceed time_step_max ({config['time_step_max']:g} "
                                      f"s), got {config['time_step_min']:g}")

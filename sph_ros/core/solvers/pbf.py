@@ -151,9 +151,13 @@ class PBF:
         drift(state.position, state.velocity, dt)
 
     def solve_density(self, state):
-        """The warm start, then Jacobi iterations of the density constraint until the average
-        compression is below the tolerance (at least min_iterations, at most max_iterations); the
-        summed corrections in `total_correction`, the summed multipliers in state.pbf_multiplier."""
+        """The warm start, then Jacobi iterations of the density constraint: at least
+        min_iterations, and more, up to max_iterations, while the average compression exceeds the
+        tolerance. Each iteration evaluates the density and multipliers at the current positions and
+        corrects the positions; an evaluation that finds the tolerance met ends the solve without a
+        correction, so state.density is the last one evaluated (one correction behind when the
+        iterations run out). The summed corrections go to `total_correction`, the summed multipliers
+        to state.pbf_multiplier."""
         p = self.parameters
         lists, walls = neighbour_arguments(self.neighbours, self.boundary)
         constants = fluid_constants(p)
@@ -169,15 +173,14 @@ class PBF:
         self.density_iterations = 0
         while self.density_iterations < p.max_iterations:
             position_passes.density_multipliers(p.kernel, state.position, lists, walls, constants,
-                                                settings, state.density,
-                                                self.multiplier, summed)
-            self.density_iterations += 1
+                                                settings, state.density, self.multiplier, summed)
             self.solver_error = compression(state.density, p.rest_density)
-            if self.density_iterations > p.min_iterations and self.solver_error <= p.density_tolerance:
-                # this pass's multipliers are not applied: take them back out of the sum
-                summed -= self.multiplier
+            if self.density_iterations >= p.min_iterations and \
+                    self.solver_error <= p.density_tolerance:
+                summed -= self.multiplier  # evaluated, not applied
                 break
             self._correct(state, lists, walls, constants, settings)
+            self.density_iterations += 1
 
     def _correct(self, state, lists, walls, constants, settings):
         position_passes.position_corrections(self.parameters.kernel, state.position, lists, walls,
