@@ -9,7 +9,8 @@ import pytest
 
 from sph_ros.bench import cli
 from sph_ros.bench.speed import DEEP_TANK_FLUID
-from sph_ros.bench.report import (COLUMNS, markdown_table, pareto_front, plan, run_plan,
+from sph_ros.bench.cases import SOLVERS
+from sph_ros.bench.report import (COLUMNS, markdown_table, pareto_front, plan, run_plan, takes,
                                   write_report)
 
 
@@ -70,9 +71,10 @@ def test_quick_plan_is_small_and_covers_every_case_and_solver():
     """The quick plan is small and covers every case and solver; the full plan holds the
     variants."""
     runs = plan(quick=True)
+    assert "pbf" in SOLVERS
     assert {(case, solver) for case, solver, _, _ in runs} == {
-        (c, s) for c in ("hydrostatic", "dam_break", "sloshing") for s in ("muller2003", "wcsph", "dfsph")}
-    assert len(runs) <= 15
+        (c, s) for c in ("hydrostatic", "dam_break", "sloshing") for s in SOLVERS}
+    assert len(runs) <= 5 * len(SOLVERS)
     full = plan()
     assert any(o.get("cfl_factor") for _, _, _, o in full)
     assert any(o.get("kernel") == "wendland_c2" for _, _, _, o in full)
@@ -80,6 +82,22 @@ def test_quick_plan_is_small_and_covers_every_case_and_solver():
     assert [(c, s, r) for c, s, r, o in full if o.get("effective_radius")] == [("sloshing", "dfsph", 30)]
     # the seed's wall rule instead of wall particles: wcsph only (dfsph's scenes refuse it)
     assert [(c, s) for c, s, _, o in full if o.get("boundary") == "collision"] == [("hydrostatic", "wcsph")]
+    # pbf's artificial viscosity is fixed at 0 (its viscosity is XSPH): no such variant for it,
+    # but the time-step and kernel variants it takes
+    pbf = [o for _, s, _, o in full if s == "pbf" and o]
+    assert pbf and not any("artificial_viscosity" in o for o in pbf)
+    assert {o.get("kernel") for o in pbf} >= {"wendland_c2", "muller2003"}
+    assert any(o.get("artificial_viscosity") for _, s, _, o in full if s == "dfsph")
+
+
+def test_a_variant_is_planned_only_for_the_solvers_that_take_its_values():
+    """`takes` asks the schema: a value other than the one a key is fixed at for a solver is
+    refused, the fixed value itself and keys fixed for other solvers are not."""
+    assert not takes("pbf", {"artificial_viscosity": 0.03})
+    assert takes("pbf", {"artificial_viscosity": 0.0, "cfl_factor": 0.4})
+    assert takes("dfsph", {"artificial_viscosity": 0.03})
+    assert not takes("muller2003", {"kernel": "wendland_c2"})
+    assert not takes("pbf", {"viscosity": 0.001}) and takes("wcsph", {"viscosity": 0.001})
 
 
 def test_accuracy_json(capsys):
@@ -92,6 +110,22 @@ def test_accuracy_json(capsys):
     assert case["case"] == "dam_break" and case["solver"] == "dfsph" and case["particles"] == 8 * 4 * 8
     assert case["error_metric"] == "front_error_shifted"
     assert 0.0 <= case["error"] < 0.3 and case["sim_s"] == pytest.approx(3.3 / (9.81 / 0.05715) ** 0.5, rel=0.02)
+
+
+def test_every_solver_of_the_cases_is_a_choice_of_accuracy_report_and_stability(capsys):
+    """`bench accuracy`, `report` and `stability` take every solver of the validation cases (pbf
+    included) from one list, so a new solver is not left out of a command."""
+    from sph_ros.bench import stability
+
+    assert set(SOLVERS) <= set(stability.SOLVERS)
+    assert cli.main(["accuracy", "--json", "--case", "dam_break", "--solver", "pbf",
+                     "--resolution", "8"]) == 0
+    (case,) = json.loads(capsys.readouterr().out)["cases"]
+    assert case["solver"] == "pbf" and case["particles"] == 8 * 4 * 8
+    for command in ("accuracy", "report"):
+        with pytest.raises(SystemExit):
+            cli.main([command, "--solver", "sph2000"])
+        assert "'pbf'" in capsys.readouterr().err  # the choices the refusal lists
 
 
 def test_speed_json_and_profile(capsys):

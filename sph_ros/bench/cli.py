@@ -227,7 +227,9 @@ def main(argv=None):
     speed_parser.set_defaults(run=speed)
 
     def common(sub):
-        sub.add_argument("--solver", action="append", choices=("muller2003", "wcsph", "dfsph"),
+        from .cases import SOLVERS  # the validation runs' solvers: a new solver joins the choices
+
+        sub.add_argument("--solver", action="append", choices=SOLVERS,
                          help="only this solver (repeatable; default all)")
         sub.add_argument("--set", action="append", metavar="KEY=VALUE",
                          help="scene override for every run, e.g. --set artificial_viscosity=0.05")

@@ -10,6 +10,7 @@ import math
 import time
 from pathlib import Path
 
+from ..scene.schema import SCHEMA
 from ..simulation import SimulationUnstable
 from .cases import SLOSH_DEPTH, SOLVERS, run_case
 from .machine import summary as machine_summary
@@ -18,8 +19,9 @@ from .machine import summary as machine_summary
 # sloshing) or per column side a (dam break).
 QUICK_RESOLUTIONS = {"hydrostatic": (10,), "dam_break": (10, 16, 24), "sloshing": (10,)}
 FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), "sloshing": (10, 20)}
-# variants at one resolution (full report, the adaptive solvers, or only those named): time-step
-# factors, kernels, artificial viscosity, the seed's wall rule instead of wall particles, and dfsph's
+# variants at one resolution (full report, the adaptive solvers that take every value the variant
+# sets, or only those named): time-step factors, kernels, artificial viscosity, the seed's wall rule
+# instead of wall particles, and dfsph's
 # sloshing tank at 30 layers with Wendland C2 over 3 spacings: at the default 2 spacings the
 # frequency error climbs to a plateau as the tank is refined, and a wider support removes it
 # (docs/sloshing_study.md, section 10)
@@ -27,7 +29,7 @@ VARIANTS = [
     ("dam_break", 16, {"cfl_factor": 0.1}), ("dam_break", 16, {"cfl_factor": 0.4}),
     ("dam_break", 16, {"kernel": "wendland_c2"}), ("dam_break", 16, {"kernel": "muller2003"}),
     ("dam_break", 16, {"artificial_viscosity": 0.03}),
-    ("hydrostatic", 10, {"boundary": "collision"}, ("wcsph",)),  # dfsph refuses it (loader)
+    ("hydrostatic", 10, {"boundary": "collision"}, ("wcsph",)),  # dfsph and pbf refuse it (loader)
     ("sloshing", 10, {"artificial_viscosity": 0.03}),
     ("sloshing", 30, {"kernel": "wendland_c2", "effective_radius": round(3 * SLOSH_DEPTH / 30, 9)},
      ("dfsph",)),
@@ -40,6 +42,17 @@ COLUMNS = ("case", "solver", "kernel", "boundary", "particles", "spacing", "reso
            "metrics", "overrides")
 
 
+def takes(solver, overrides):
+    """Whether `solver`'s scenes accept every value of `overrides`: a key the schema fixes for it
+    (Key.fixed_for, e.g. pbf's artificial_viscosity) takes its one value only, so a variant that
+    sets another would be refused by the loader rather than measured."""
+    for name, value in overrides.items():
+        key = SCHEMA.get(name)
+        if key is not None and solver in key.fixed_for and value != key.per_solver[solver]:
+            return False
+    return True
+
+
 def plan(quick=False, solvers=SOLVERS, cases=None):
     """The list of runs (case, solver, resolution, overrides) of the report."""
     resolutions = QUICK_RESOLUTIONS if quick else FULL_RESOLUTIONS
@@ -50,9 +63,11 @@ def plan(quick=False, solvers=SOLVERS, cases=None):
         for solver in solvers:
             for resolution in levels:
                 runs.append((case, solver, resolution, {}))
-            if not quick and solver != "muller2003":
+            # variants are the adaptive solvers' (the seed's fixed-step model has none)
+            if not quick and SCHEMA["adaptive_time_step"].per_solver[solver]:
                 runs += [(case, solver, level, dict(extra)) for name, level, extra, *only in VARIANTS
-                         if name == case and solver in (only[0] if only else (solver,))]
+                         if name == case and solver in (only[0] if only else (solver,))
+                         and takes(solver, extra)]
     return runs
 
 
@@ -151,7 +166,7 @@ def plot_case(results, case, path):
     if not runs:
         return False
     figure, axes = plt.subplots(figsize=(6.4, 4.4))
-    markers = {"muller2003": "s", "wcsph": "o", "dfsph": "^"}
+    markers = {"muller2003": "s", "wcsph": "o", "dfsph": "^", "pbf": "D"}
     for solver in sorted({r["solver"] for r in runs}):
         mine = sorted((r for r in runs if r["solver"] == solver and not _variant(r)),
                       key=lambda r: r["wall_per_sim_s"])
