@@ -10,7 +10,7 @@ import pytest
 from sph_ros.bench import hard_cases as hc
 from sph_ros.bench.cases import linear_sloshing_frequency, read_reference
 
-SOLVERS = ("muller2003", "wcsph", "dfsph")
+SOLVERS = ("muller2003", "wcsph", "dfsph", "pbf")
 # small scenes: three layers of particles in each tank
 SPACING = {"tank": 0.03, "sealed_tank": 0.03, "bottle": 0.01}
 
