@@ -1,6 +1,7 @@
 """Each solver's validation cases at a small resolution (the `bench accuracy` runs), with their
 errors bounded so that a regression fails the build. The bounds sit about 1.5-2x above what these
-resolutions give (printed with -s; figures: docs/solver_design.md, "Validation tests"); the issue's
+resolutions give (pbf's a little above, within the issue's 5% targets; printed with -s; figures:
+docs/solver_design.md, "Validation tests", and docs/stability_study.md for pbf); the issue's
 targets are stated where they apply."""
 import math
 
@@ -19,12 +20,12 @@ def report(result):
 
 @pytest.fixture(scope="module")
 def hydrostatic():
-    return {solver: run_case("hydrostatic", solver, 10) for solver in ("wcsph", "dfsph")}
+    return {solver: run_case("hydrostatic", solver, 10) for solver in ("wcsph", "dfsph", "pbf")}
 
 
 @pytest.fixture(scope="module")
 def dam_break():
-    return {solver: run_case("dam_break", solver, 16) for solver in ("wcsph", "dfsph")}
+    return {solver: run_case("dam_break", solver, 16) for solver in ("wcsph", "dfsph", "pbf")}
 
 
 # ---- the reference data and the error measures themselves -----------------------------------------
@@ -94,15 +95,34 @@ def test_dfsph_hydrostatic(hydrostatic):
     assert r["compression_avg"] < 0.0012  # its tolerance: 0.1% average
 
 
+def test_pbf_hydrostatic(hydrostatic):
+    """The settled pbf column's bottom pressure, pressure slope, surface height and spurious speeds
+    are hydrostatic within bounds, and its density at rest is held near its tolerance."""
+    r = hydrostatic["pbf"]
+    report(r)
+    m = r["metrics"]
+    # as dfsph's, the settled column's bottom pressure moves with rounding
+    assert m["bottom_pressure_error"] < 0.02
+    assert m["pressure_slope_error"] < 0.08
+    # the layer beside a wall, pushed by its own multiplier alone, reads up to twice its
+    # hydrostatic pressure (pbf.py), which the every-particle profile error holds
+    assert m["profile_l2_error"] < 0.5
+    assert m["surface_height_error"] < 0.06
+    assert m["spurious_speed"] < 0.12
+    assert r["compression_avg"] < 0.006  # its tolerance: 0.5% average
+    assert r["density_error_avg"] < 0.015
+
+
 # ---- 2. dam break ---------------------------------------------------------------------------------
 
 # (front error with the best time shift, without it, residual height) per solver at a/16, with a
 # margin over the runs, which lead the experiment: its floor had friction, ours is free slip
 # (docs/solver_design.md, "Validation tests")
-DAM_BREAK_BOUNDS = {"wcsph": (0.05, 0.15, 0.06), "dfsph": (0.035, 0.10, 0.05)}
+DAM_BREAK_BOUNDS = {"wcsph": (0.05, 0.15, 0.06), "dfsph": (0.035, 0.10, 0.05),
+                    "pbf": (0.05, 0.16, 0.11)}
 
 
-@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph", "pbf"])
 def test_dam_break_front_and_height(dam_break, solver):
     """Martin & Moyce's square column at a/16 (1024 particles) keeps each solver's front error, with
     and without the best time shift, its front position at T = 3.04 and its residual height within
@@ -125,6 +145,14 @@ def test_dfsph_holds_its_tolerance_in_the_dam_break(dam_break):
     assert r["compression_max"] < 0.03
 
 
+def test_pbf_holds_its_tolerance_in_the_dam_break(dam_break):
+    """pbf, which stops iterating at a few iterations whether or not it reached its tolerance,
+    still holds its average compression tolerance through the dam break."""
+    r = dam_break["pbf"]
+    assert r["compression_avg"] < 0.006
+    assert r["compression_max"] < 0.15
+
+
 # ---- 3. sloshing ----------------------------------------------------------------------------------
 
 def test_dfsph_sloshing_frequency():
@@ -140,6 +168,28 @@ def test_dfsph_sloshing_frequency():
     assert 0.0 < m["damping_ratio"] < 0.2
     assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
     assert m["fit_residual"] < 0.1
+
+
+def test_pbf_sloshing_frequency():
+    """The 10-layer sloshing tank's first mode (pbf), over four tilts that differ by rounding, is
+    within 5% of linear theory on average (the issue's target), damped, of the released tilt's
+    amplitude, with no particle out of the tank."""
+    # one 800-particle run's frequency moves with rounding by about as much as the margin to the
+    # target, so the bound is on the mean (docs/stability_study.md, "pbf in the report and the
+    # hard cases")
+    frequency_errors = []
+    for k in range(4):
+        r = run_case("sloshing", "pbf", 10, tilt_deg=4.0 * (1.0 + k * 1e-5))
+        report(r)
+        m = r["metrics"]
+        assert m["frequency_error"] < 0.07
+        assert m["escaped"] == 0
+        assert 0.0 < m["damping_ratio"] < 0.2
+        assert m["amplitude"] == pytest.approx(m["expected_amplitude"], rel=0.3)
+        assert m["fit_residual"] < 0.1
+        assert r["compression_avg"] < 0.006  # its tolerance: 0.5% average
+        frequency_errors.append(m["frequency_error"])
+    assert np.mean(frequency_errors) < 0.05
 
 
 def test_dfsph_sloshing_stays_in_the_tank_at_a_tight_tolerance():
