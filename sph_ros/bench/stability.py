@@ -12,11 +12,11 @@ import json
 import sys
 import time
 
+from ..scene.schema import SOLVERS  # every solver a scene may name: a new one joins the matrix
 from . import machine
 from .hard_cases import CASE_NAMES, LONG_STEPS, make_cases, run_hard_case
 
 SCENES = ("tank", "glass", "l_tank", "sealed_tank", "bottle")
-SOLVERS = ("muller2003", "wcsph", "dfsph")
 # particle_spacing (m) of each scene in the matrix: a cell takes seconds. A scene not listed runs
 # at its own spacing.
 SPACINGS = {"tank": 0.02, "glass": 0.008, "l_tank": 0.0125, "sealed_tank": 0.02, "bottle": 0.008}
