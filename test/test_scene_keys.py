@@ -50,9 +50,10 @@ def test_per_solver_defaults_are_the_loaded_values(solver):
 
 def test_per_solver_words_group_the_solvers():
     """The words of a per-solver default name each value once, with its solvers."""
-    assert SCHEMA["neighbour_skin"].default_words() == "default 0 for muller2003 and dfsph, 0.1 for wcsph"
+    assert SCHEMA["neighbour_skin"].default_words() == (
+        "default 0 for muller2003 and dfsph and pbf, 0.1 for wcsph")
     assert SCHEMA["boundary"].default_words().startswith(
-        "default collision for muller2003, particles for wcsph and dfsph")
+        "default collision for muller2003, particles for wcsph and dfsph and pbf")
 
 
 def test_fixed_values_are_refused_with_the_reason():

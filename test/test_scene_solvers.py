@@ -12,7 +12,7 @@ from sph_ros.scene.schema import SOLVERS
 from sph_ros.simulation import Simulation
 
 # particle_spacing of each preset's small run (a few hundred to 1500 particles); None: its own
-SPACING = {"tank": 0.02, "sealed_tank": 0.02, "glass": 0.007, "l_tank": 0.0125, "bottle": 0.006,
+SPACING = {"tank": 0.02, "tank_accurate": 0.02, "sealed_tank": 0.02, "glass": 0.007, "l_tank": 0.0125, "bottle": 0.006,
            "dam_break": None, "hydrostatic": 0.01, "sloshing": 0.01, "splash_dam_break": 0.1}
 # scenes whose fluid is released to flow (the others start at rest)
 DAM_BREAKS = ("dam_break", "splash_dam_break")
@@ -80,9 +80,10 @@ def test_the_tank_takes_the_seed_models_settings_from_its_section():
     section = load_scene("tank")["solvers"]["muller2003"]
     assert {key: seed[key] for key in section} == section
     assert seed["force_factor"] == 0.25 and seed["kernel"] == "muller2003"
-    assert seed["dfsph"]["density_tolerance"] == 0.001  # the default: the tank's 0.002 is dfsph's
+    assert seed["dfsph"]["density_tolerance"] == 0.001  # the default: the tank's 0.004 is dfsph's
     # the resolved scene keeps dfsph's settings for a run of dfsph, and loads back to the same
-    assert seed["solvers"]["dfsph"]["dfsph"] == {"density_tolerance": 0.002}
+    assert seed["solvers"]["dfsph"]["dfsph"] == {"density_tolerance": 0.004, "min_iterations": 1,
+                                                  "min_divergence_iterations": 1}
     assert "muller2003" not in seed["solvers"]
     assert load_scene(seed) == seed
 

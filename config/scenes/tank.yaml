@@ -20,18 +20,19 @@ viscosity: 0.0
 gravity: [0.0, 0.0, -9.81]
 restitution: 0.0
 friction: 0.0
-# dfsph with steps up to 10 ms and a 0.8% tolerance met by as few as one iteration of each solve:
-# the fewest pressure iterations per simulated second that keep the compression under 1%; pbf, the
-# solver built for large steps, needs more work per second for the same compression on this tank
-# (docs/live_solver_study.md). The per-solver keys at the top level (viscosity, dfsph, force_factor,
-# time_step_max) are dfsph's; solvers.muller2003 below holds the seed model's.
+# dfsph with steps up to 6 ms and a 0.4% tolerance met by as few as one iteration of each solve:
+# the fewest pressure iterations per simulated second that keep the resting surface calm (longer
+# steps or a looser tolerance make it fizz); pbf, the solver built for large steps, needs more work
+# per second for the same compression on this tank (docs/live_solver_study.md). The per-solver keys
+# at the top level (viscosity, dfsph, force_factor, time_step_max) are dfsph's; solvers.muller2003
+# below holds the seed model's.
 solver: dfsph
 dfsph:
-  density_tolerance: 0.008
+  density_tolerance: 0.004
   min_iterations: 1
   min_divergence_iterations: 1
-time_step_max: 0.01
-force_factor: 0.25              # 0.25 sqrt(h / g) = 11 ms: the 10 ms cap binds at rest
+time_step_max: 0.006
+force_factor: 0.25              # 0.25 sqrt(h / g) = 11 ms: the 6 ms cap binds at rest
 solvers:
   # The seed's model, for `solver: muller2003`: C = 50 m^2/s^2 (sound speed 7 m/s), a fixed 1 ms step
   # (CFL: 0.4 h / sqrt(C) = 1.1 ms), Monaghan's pressure form (see the README's finding) and an

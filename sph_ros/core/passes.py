@@ -633,10 +633,12 @@ def dfsph_wall_hydrostatic(kind):
     return dfsph_wall_hydrostatic
 
 
-@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def stiffness_pressure(stiffness, density, rest_density, pressure):
-    """p_i = kappa_i rho_i^2 / rho_0: the pressure whose Monaghan-form force the stiffness gives."""
-    for i in nb.prange(density.shape[0]):
+    """p_i = kappa_i rho_i^2 / rho_0: the pressure whose Monaghan-form force the stiffness gives.
+    Serial and exact: a parallel loop's vectorised chunks and scalar remainders, which move with the
+    thread count, round the division differently."""
+    for i in range(density.shape[0]):
         pressure[i] = stiffness[i] * density[i] * density[i] / rest_density
 
 
