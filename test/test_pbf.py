@@ -138,17 +138,23 @@ def test_the_warm_start_lowers_the_resting_compression():
 
 
 def test_resting_pressure_is_hydrostatic_inside():
-    """The pressure taken from the summed multipliers, p = -G0 rho_0 sum(lambda) / dt^2, follows
-    rho_0 g (H - z) in the interior of a settled column (away from the walls, which push with the
-    particle's own multiplier)."""
+    """The pressure taken from the summed multipliers, p = -G0 rho_0 sum(lambda) / dt^2, averaged
+    over half a second, follows rho_0 g (H - z) in the interior of a settled column (away from the
+    walls, which push with the particle's own multiplier), and is never negative."""
     sim = Simulation.from_scene("hydrostatic", {"solver": "pbf", "particle_spacing": 0.01})
     sim.advance(1.5)
-    state = sim.state
-    x, y, z = state.position.T
     h = sim.scene.config["effective_radius"]
-    top = np.percentile(z, 99) + 0.5 * sim.scene.config["particle_spacing"]
-    half = 0.5 * (x.max() - x.min()) - h
-    interior = (np.abs(x) < half) & (np.abs(y) < half) & (z > h) & (z < top - h)
-    slope, _ = np.polyfit(z[interior], state.pressure[interior], 1)
-    assert -slope == pytest.approx(1000.0 * 9.81, rel=0.1)
-    assert (state.pressure >= 0.0).all()
+    slopes, bottoms = [], []
+    for _ in range(10):
+        sim.advance(0.05)
+        state = sim.state
+        x, y, z = state.position.T
+        top = np.percentile(z, 99) + 0.5 * sim.scene.config["particle_spacing"]
+        half = 0.5 * (x.max() - x.min()) - h
+        interior = (np.abs(x) < half) & (np.abs(y) < half) & (z > h) & (z < top - h)
+        slope, bottom = np.polyfit(z[interior], state.pressure[interior], 1)
+        slopes.append(slope)
+        bottoms.append(bottom / top)
+        assert (state.pressure >= 0.0).all()
+    assert -np.mean(slopes) == pytest.approx(1000.0 * 9.81, rel=0.1)
+    assert np.mean(bottoms) == pytest.approx(1000.0 * 9.81, rel=0.1)  # p(0) = rho_0 g H

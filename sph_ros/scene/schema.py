@@ -458,11 +458,12 @@ _ALL = (
         follows_solver=True, description="lambda of the CFL condition of the adaptive time step (with h the support "
                     "radius; 0.2 h is 0.4 particle spacings, SPlisHSPlasH's default)."),
     Key("force_factor", "float", COMPUTED, minimum=0.0, maximum=1.0, exclusive_minimum=True,
-        per_solver={"muller2003": 0.25, "wcsph": 0.25, "dfsph": 0.1, "pbf": 0.25},
+        per_solver={"muller2003": 0.25, "wcsph": 0.25, "dfsph": 0.1, "pbf": 0.1},
         follows_solver=True, description="lambda_F of the force condition dt <= lambda_F sqrt(h / a_max) of the adaptive "
                     "time step (a_max: the largest acceleration, gravity included). Lower it when "
-                    "the pressure solve stalls or the flow rattles at large steps; dfsph's default "
-                    "is lower for that reason (figures: docs/scene_design.md, force_factor)."),
+                    "the pressure solve stalls or the flow rattles at large steps; dfsph's and pbf's "
+                    "defaults are lower for that reason (figures: docs/scene_design.md, "
+                    "force_factor; docs/live_solver_study.md)."),
     Key("neighbour_skin", "float", COMPUTED, minimum=0.0, maximum=1.0,
         per_solver={"muller2003": 0.0, "wcsph": 0.1, "dfsph": 0.0, "pbf": 0.0},
         follows_solver=True, description="Verlet skin of the neighbour lists, as a fraction of the support radius: lists "
