@@ -158,3 +158,46 @@ def test_resting_pressure_is_hydrostatic_inside():
         assert (state.pressure >= 0.0).all()
     assert -np.mean(slopes) == pytest.approx(1000.0 * 9.81, rel=0.1)
     assert np.mean(bottoms) == pytest.approx(1000.0 * 9.81, rel=0.1)  # p(0) = rho_0 g H
+
+
+def _swirl_energy(vorticity):
+    """The kinetic energy (J) left after 0.3 s of the coarse pbf tank set spinning about its
+    vertical axis at 2 rad/s."""
+    sim = Simulation.from_scene("tank", {**COARSE_TANK, "pbf.vorticity": vorticity})
+    state = sim.raw_state
+    state.velocity[0] = -2.0 * state.position[1]
+    state.velocity[1] = 2.0 * state.position[0]
+    sim.advance(0.3)
+    return sim.diagnostics["kinetic_energy"]
+
+
+def test_vorticity_is_the_curl_of_a_rigid_rotation():
+    """eq. 15's omega of v = Omega x r (Omega = 2 rad/s about z) is curl v = 2 Omega inside the
+    fluid, and XSPH leaves a rigid rotation's interior unchanged to first order."""
+    sim = Simulation.from_scene("tank", COARSE_TANK)
+    sim.step()
+    solver, state = sim.solver, sim.raw_state
+    state.velocity[0] = -2.0 * state.position[1]
+    state.velocity[1] = 2.0 * state.position[0]
+    state.velocity[2] = 0.0
+    solver.neighbours.update(state)
+    lists, _ = neighbour_arguments(solver.neighbours, solver.boundary)
+    smoothed, vorticity = np.zeros_like(state.velocity), np.zeros_like(state.velocity)
+    position_passes.xsph_and_vorticity(solver.parameters.kernel, state.position, state.velocity,
+                                       state.density, lists, fluid_constants(solver.parameters),
+                                       0.01, smoothed, vorticity)
+    x, y, z = state.position
+    h = solver.parameters.support
+    inner = (np.abs(x) < 0.2 - h) & (np.abs(y) < 0.1 - h) & (z > h) & (z < 0.1 - h)  # full supports
+    assert inner.sum() > 20
+    assert np.median(vorticity[2, inner]) == pytest.approx(4.0, rel=0.05)
+    assert np.abs(vorticity[:2, inner]).max() < 0.05
+    np.testing.assert_allclose(smoothed[:, inner], state.velocity[:, inner], atol=1e-3)
+
+
+def test_vorticity_confinement_gives_back_swirl():
+    """Vorticity confinement (eqs. 15-16) gives back rotation that the position solve and XSPH
+    damp: a spinning tank keeps more kinetic energy with it, the more the larger epsilon."""
+    without, weak, strong = (_swirl_energy(epsilon) for epsilon in (0.0, 0.2, 0.5))
+    assert without < weak < strong
+    assert weak > 1.1 * without

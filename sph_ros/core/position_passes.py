@@ -179,7 +179,8 @@ def velocities_from_corrections(velocity, total, inverse_dt):
 def xsph_and_vorticity(kind):
     """XSPH viscosity dv_i = c sum_j (m / rho_j) (v_j - v_i) W_ij (Macklin & Müller 2013, eq. 17;
     Schechter & Bridson 2012) into `smoothed` (the new velocity), and the vorticity
-    omega_i = sum_j (m / rho_j) (v_j - v_i) x grad_i W_ij (eq. 15) into `vorticity` (1/s)."""
+    omega_i = sum_j (m / rho_j) (v_j - v_i) x grad_j W_ij (eq. 15), the SPH curl of v, into
+    `vorticity` (1/s)."""
     @nb.njit(**_PARALLEL)
     def xsph_and_vorticity(position, velocity, density, lists, fluid_constants, xsph, smoothed,
                            vorticity):
@@ -213,10 +214,10 @@ def xsph_and_vorticity(kind):
                 sx += volume * w * ux
                 sy += volume * w * uy
                 sz += volume * w * uz
-                # u x grad W, grad W = f r
-                ox += volume * f * (uy * rz - uz * ry)
-                oy += volume * f * (uz * rx - ux * rz)
-                oz += volume * f * (ux * ry - uy * rx)
+                # omega_i = sum_j V (v_i - v_j) x grad_i W_ij = -sum_j V u x (f r): the SPH curl
+                ox -= volume * f * (uy * rz - uz * ry)
+                oy -= volume * f * (uz * rx - ux * rz)
+                oz -= volume * f * (ux * ry - uy * rx)
             smoothed[0, i] = vxi + xsph * sx
             smoothed[1, i] = vyi + xsph * sy
             smoothed[2, i] = vzi + xsph * sz
