@@ -238,8 +238,14 @@ def test_independent_reader_gets_the_published_messages(run):
     for segment in (times[:resets[0]], times[resets[0]:]):
         buckets = [t // period for t in segment]
         assert buckets == sorted(set(buckets)), "two frames in one recording period"
-    published = sorted(refs.values())
-    assert len(times) < len(published), "no thinning: the node published no more than recorded"
+    # thinned: over the stamps the probe received (it may match the node late, or miss the end),
+    # fewer clouds were recorded than published
+    last_received = max(refs)
+    recorded_in_window = [s for s in (time_msg_to_ns(c.header.stamp) for _, c in messages["/particles"])
+                          if first_received <= s <= last_received]
+    assert len(recorded_in_window) >= 10
+    assert len(recorded_in_window) < len(refs), \
+        "no thinning: the node published no more than recorded"
     # /clock carries the simulated time of every recorded frame
     clock = {time_msg_to_ns(m.clock) for _, m in messages["/clock"]}
     assert set(times) <= clock
