@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import wait_for
-from sph_ros.nodes.runner import RunnerCallbacks, SolverRunner
+from sph_ros.nodes.runner import RunnerCallbacks, SolverRunner, warm_up
 from sph_ros.simulation import Simulation, SimulationUnstable
 
 
@@ -264,3 +264,18 @@ def test_a_building_runner_builds_warms_up_and_steps_in_its_own_thread():
         SolverRunner.building(broken)
     idle = SolverRunner.building(lambda: Simulation.from_scene("tank", {"particle_spacing": 0.02}))
     assert idle.stop(5.0) and not idle.running
+
+
+def test_warm_up_times_the_first_steps_and_survives_a_scene_that_fails_early():
+    """The warm-up's cost estimate is the measured wall time per step and the step's simulated
+    time; a scene that blows up within the measurement gives no estimate, and the run still
+    starts from its initial state."""
+    sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
+    estimate = warm_up(sim, 0.05)
+    assert estimate.dt_s == pytest.approx(sim.scene.config["time_step_max"])
+    assert 0.0 < estimate.wall_per_step_s < 10.0
+    assert estimate.real_time_factor == pytest.approx(estimate.dt_s / estimate.wall_per_step_s)
+    assert sim.time == 0.0 and sim.step_count == 0
+    failing = Simulation.from_scene("tank", {"particle_spacing": 0.02, "speed_of_sound": 0.08})
+    assert warm_up(failing, 0.5) is None
+    assert failing.time == 0.0 and failing.step_count == 0

@@ -51,6 +51,7 @@ import numba
 import numpy as np
 
 from ..io.messages import seconds_to_ns
+from ..simulation import SimulationUnstable
 
 MAX_LAG_S = 0.25          # wall seconds behind the target before the debt is dropped
 MAX_SLEEP_S = 0.05        # longest single wait while ahead or paused (requests wake it earlier)
@@ -110,13 +111,16 @@ def warm_up(sim, measure_s=0.0):
     estimate = None
     if measure_s > 0.0:
         steps, wall, simulated = 0, 0.0, 0.0
-        while wall < measure_s or steps < 3:
-            started = time.perf_counter()
-            dt = sim.step()
-            wall += time.perf_counter() - started
-            simulated += dt
-            steps += 1
-        estimate = CostEstimate(wall / steps, simulated / steps)
+        try:
+            while wall < measure_s or steps < 3:
+                started = time.perf_counter()
+                dt = sim.step()
+                wall += time.perf_counter() - started
+                simulated += dt
+                steps += 1
+            estimate = CostEstimate(wall / steps, simulated / steps)
+        except SimulationUnstable:  # a scene that fails this early is the run's to report, live
+            estimate = None
     sim.reset()
     return estimate
 
