@@ -87,9 +87,9 @@ def test_hard_case_survives(case, scene, solver):
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_bottle_flip_keeps_every_particle(solver):
     """The 3 g flip in the closed bottle (a neck, a non-convex cavity): every particle stays. dfsph's
-    mirrored walls shoot jets where the liquid hits the shoulder and neck, and whether one reaches the
-    speed bound depends on the last bits of the arithmetic (docs/stability_design.md, section 5): its
-    run may end paused by the guard, but only on the speed bound, with nothing leaked or lost."""
+    mirrored walls shoot jets where the liquid hits the shoulder and neck, which may reach the speed
+    bound (docs/stability_design.md, section 5): its run may end paused by the guard, but only on the
+    speed bound, with nothing leaked or lost."""
     result = hc.run_hard_case(hc.Flip(3.0, rest=0.1, flipped=0.3, after=0.2), "bottle", solver,
                               spacing=SPACING["bottle"])
     if solver == "dfsph" and result["outcome"] == "paused":

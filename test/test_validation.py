@@ -1,8 +1,7 @@
 """Each solver's validation cases at a small resolution (the `bench accuracy` runs), with their
-errors bounded so that a regression fails the build. The bounds sit about 1.5-2x above what these
-resolutions give (pbf's a little above, within the issue's 5% targets; printed with -s; figures:
-docs/solver_design.md, "Validation tests", and docs/stability_study.md for pbf); the issue's
-targets are stated where they apply."""
+errors bounded so that a regression fails the build. The bounds sit above what these resolutions
+give (pbf's within its 5% targets; printed with -s; figures: docs/solver_design.md, "Validation
+tests", and docs/stability_study.md for pbf); the targets are stated where they apply."""
 import math
 
 import numpy as np
@@ -101,7 +100,7 @@ def test_pbf_hydrostatic(hydrostatic):
     r = hydrostatic["pbf"]
     report(r)
     m = r["metrics"]
-    # as dfsph's, the settled column's bottom pressure moves with rounding
+    # as dfsph's, the settled column's bottom pressure is sensitive to rounding
     assert m["bottom_pressure_error"] < 0.02
     assert m["pressure_slope_error"] < 0.08
     # the layer beside a wall, pushed by its own multiplier alone, reads up to twice its
@@ -174,9 +173,8 @@ def test_pbf_sloshing_frequency():
     """The 10-layer sloshing tank's first mode (pbf), over four tilts that differ by rounding, is
     within 5% of linear theory on average (the issue's target), damped, of the released tilt's
     amplitude, with no particle out of the tank."""
-    # one 800-particle run's frequency moves with rounding by about as much as the margin to the
-    # target, so the bound is on the mean (docs/stability_study.md, "pbf in the report and the
-    # hard cases")
+    # a single coarse run's frequency is sensitive to rounding, so the target bounds the mean
+    # (docs/stability_study.md, "pbf in the report and the hard cases")
     frequency_errors = []
     for k in range(4):
         r = run_case("sloshing", "pbf", 10, tilt_deg=4.0 * (1.0 + k * 1e-5))

@@ -26,7 +26,8 @@ import numpy as np
 from .. import kernels, position_passes
 from ..grid import NeighbourSearch
 from ..passes import fluid_constants, neighbour_arguments
-from ..timestep import drift, kick, max_norm, max_norm_shifted, mean
+from ..diagnostics import compression
+from ..timestep import drift, kick, max_norm
 from . import SolverParameters
 
 
@@ -74,7 +75,6 @@ class PBF:
                                           parameters.neighbour_skin * parameters.support, boundary)
         spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
         self.bulk_gradient = bulk_constraint_gradient(parameters.kernel, parameters.support, spacing)
-        self._shift = np.zeros(3)
         self.reset()
 
     def reset(self):
@@ -141,9 +141,8 @@ class PBF:
     # ---- the passes -------------------------------------------------------------------------------
     def choose_time_step(self, state, body_acceleration):
         """Velocity CFL and the force condition on the body force (the adaptive step's rules)."""
-        self._shift[:] = body_acceleration
         return self.parameters.time_step.step(max_norm(state.velocity),
-                                              max_norm_shifted(self._no_acceleration, self._shift))
+                                              float(np.linalg.norm(body_acceleration)))
 
     def predict(self, state, body_acceleration, dt):
         """v* = v + dt g, x* = x + dt v* (alg. 1, lines 2-3)."""
@@ -174,7 +173,7 @@ class PBF:
         while self.density_iterations < p.max_iterations:
             position_passes.density_multipliers(p.kernel, state.position, lists, walls, constants,
                                                 settings, state.density, self.multiplier, summed)
-            self.solver_error = compression(state.density, p.rest_density)
+            self.solver_error = compression(state.density, p.rest_density)[0]
             if self.density_iterations >= p.min_iterations and \
                     self.solver_error <= p.density_tolerance:
                 summed -= self.multiplier  # evaluated, not applied
@@ -202,7 +201,3 @@ class PBF:
                                                   self.vorticity, lists, constants,
                                                   dt * p.vorticity, state.velocity)
 
-
-def compression(density, rest_density):
-    """Average of max(rho / rho_0 - 1, 0) (the constraint's clamped error)."""
-    return float(mean(np.maximum(density / rest_density - 1.0, 0.0)))
