@@ -520,7 +520,7 @@ _ALL = (
         follows_solver=True, description="n of the tensile correction (eq. 13)."),
     Key("pbf.tensile_dq", "float", 0.2, minimum=0.0, exclusive_minimum=True, maximum=1.0,
         follows_solver=True, description="dq of the tensile correction (eq. 13), as a fraction of effective_radius."),
-    Key("pbf.xsph", "float", 0.01, minimum=0.0, maximum=1.0,
+    Key("pbf.xsph", "float", 0.02, minimum=0.0, maximum=1.0,
         follows_solver=True, description="c of the XSPH viscosity (eq. 17): each step blends this share of the "
                     "neighbours' kernel-weighted velocity difference into a particle's; 0: off."),
     Key("pbf.vorticity", "float", 0.0, minimum=0.0, unit="m/s",
