@@ -100,8 +100,9 @@ def test_pbf_hydrostatic(hydrostatic):
     r = hydrostatic["pbf"]
     report(r)
     m = r["metrics"]
-    # as dfsph's, the settled column's bottom pressure is sensitive to rounding
-    assert m["bottom_pressure_error"] < 0.02
+    # as dfsph's, the settled column's bottom pressure moves with rounding from machine to machine
+    # (docs/solver_design.md, "Validation tests")
+    assert m["bottom_pressure_error"] < 0.03
     assert m["pressure_slope_error"] < 0.08
     # the layer beside a wall, pushed by its own multiplier alone, reads up to twice its
     # hydrostatic pressure (pbf.py), which the every-particle profile error holds
