@@ -20,7 +20,7 @@ export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 
 SCENE ?= tank
 
-.PHONY: venv run test bench lock clean
+.PHONY: venv system run test bench lock clean
 
 venv: $(STAMP)
 
@@ -37,6 +37,21 @@ $(DEV_STAMP): $(STAMP) requirements-dev.txt
 	$(BIN)/python -m pip install --quiet -r requirements.txt -r requirements-dev.txt
 	touch $(DEV_STAMP)
 
+# What the tests need from Debian: Chromium for the viewer's browser test, POV-Ray for the render
+# test. Installed with apt-get (as root, or through sudo) when either is missing.
+DEBIAN_PACKAGES := chromium povray
+system:
+	@missing=""; command -v chromium >/dev/null || missing="$$missing chromium"; \
+	command -v povray >/dev/null || missing="$$missing povray"; \
+	if [ -n "$$missing" ]; then \
+	  if ! command -v apt-get >/dev/null; then \
+	    echo "make test needs the Debian packages:$$missing (no apt-get here: install them by hand)"; exit 1; fi; \
+	  if [ "$$(id -u)" = 0 ]; then SUDO=""; elif command -v sudo >/dev/null; then SUDO=sudo; else \
+	    echo "make test needs the Debian packages:$$missing; run as root or install sudo"; exit 1; fi; \
+	  echo "installing$$missing with apt-get"; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null; \
+	fi
+
 $(UV):
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "uv==$(UV_VERSION)"
@@ -50,7 +65,7 @@ lock: $(UV)
 run: $(STAMP)
 	$(BIN)/sim_node --ros-args -p scene:=$(SCENE) $(ROS_ARGS)
 
-test: $(DEV_STAMP)
+test: $(DEV_STAMP) system
 	ROS_DOMAIN_ID=43 $(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 bench: $(STAMP)
