@@ -25,7 +25,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
     ]
-    + data_tree("config"),
+    + data_tree("config")
+    + data_tree("launch"),
     package_data={PACKAGE: []},
     install_requires=["setuptools"],
     zip_safe=False,
@@ -41,6 +42,8 @@ setup(
             "sim_node = sph_ros.nodes.sim_node:main",
             "tilt = sph_ros.nodes.tilt:main",
             "replay = sph_ros.nodes.replay:main",
+            "view = sph_ros.nodes.view:main",
+            "render = sph_ros.nodes.render:main",
         ],
     },
 )
