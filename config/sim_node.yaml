@@ -10,6 +10,10 @@
     frame_id: container          # the container frame
     output_frame: container      # container | world (points rotated by the IMU orientation)
     world_frame: world
+    publish_tf: true             # /tf world_frame -> frame_id from the IMU orientation (apt ROS)
+    publish_surface: false       # the liquid's surface as a Marker on `surface`
+    surface_rate: 2.0            # Hz, most surfaces per wall second
+    povray_dir: povray           # where ~/save_povray writes POV-Ray scenes
     reliability: reliable        # reliable (RViz default) | best_effort
     max_acceleration: 100.0      # m/s^2, longer gravity/IMU vectors are rejected
     publish_clock: false         # true: /clock + simulated-time stamps (use_sim_time graphs)

@@ -12,7 +12,7 @@ from std_msgs.msg import Header
 from sph_ros.nodes.inputs import (InputRejected, parse_gravity, parse_imu, quaternion_from_rpy,
                                   quaternion_to_matrix)
 from sph_ros.nodes.parameters import NODE_PARAMETERS, check_value, cross_check, descriptor
-from sph_ros.nodes.sim_node import rotation_to_quaternion
+from sph_ros.nodes.visual_outputs import rotation_to_quaternion
 
 
 def rx(a):

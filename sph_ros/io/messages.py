@@ -34,6 +34,9 @@ GRAVITY_TOPIC = "gravity"
 IMU_TOPIC = "imu"
 RESET_SERVICE = "~/reset"
 PAUSE_SERVICE = "~/pause"
+SAVE_POVRAY_SERVICE = "~/save_povray"
+SURFACE_TOPIC = "surface"
+TF_TOPIC = "/tf"
 
 SIM_TIME_SOURCE = "sph_ros/sim_time"
 

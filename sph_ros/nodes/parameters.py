@@ -88,6 +88,18 @@ NODE_PARAMETERS = (
     _parameter("world_frame", "str", "world", "Name of the fixed world frame (gravity inputs in it "
                "are rotated into the container; world output is stamped with it).",
                frame_name=True),
+    _parameter("publish_tf", "bool", True, "With output_frame 'container', publish the "
+               "world_frame -> frame_id transform of the IMU's orientation on /tf once an IMU "
+               "orientation has come (where tf2_msgs is installed; the pip route logs the static "
+               "transform to publish instead). Turn it off where the robot's own TF tree holds "
+               "the container frame."),
+    _parameter("publish_surface", "bool", False, "Publish the liquid's surface, reconstructed "
+               "from the particles (splashsurf), as a Marker TRIANGLE_LIST on `surface`, in a "
+               "thread of its own at surface_rate."),
+    _parameter("surface_rate", "float", 2.0, "Most surfaces published per wall second.",
+               minimum=0.1, maximum=30.0, unit="Hz"),
+    _parameter("povray_dir", "str", "povray", "Directory where ~/save_povray writes POV-Ray "
+               "scenes of the current particles (created when missing)."),
     _parameter("reliability", "str", "reliable", "QoS reliability of particles and "
                "particles/sim_time: 'reliable' (RViz's default) or 'best_effort' "
                "(REP 2003 sensor data). Read at start.", read_only=True,

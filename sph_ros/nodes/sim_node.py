@@ -81,7 +81,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Quaternion, Vector3Stamped
+from geometry_msgs.msg import Point, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, PointCloud2, TimeReference
@@ -97,6 +97,7 @@ from .parameters import (NODE_PARAMETERS, OVERRIDE_PREFIX, check_value, cross_ch
                          scene_override_specs)
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 from .runner import RunnerCallbacks, SolverRunner, solver_summary
+from .visual_outputs import SurfacePublisher, TransformOutput, quaternion_msg, save_povray
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
@@ -112,24 +113,6 @@ def traceback_text(error):
 
 class StartupError(Exception):
     """The node cannot start; the message says why (bad parameter, bad scene)."""
-
-
-def rotation_to_quaternion(matrix):
-    """(x, y, z, w) of a rotation matrix (Shepperd's method)."""
-    m = np.asarray(matrix, dtype=np.float64)
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0.0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        return ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
-    i = int(np.argmax([m[0, 0], m[1, 1], m[2, 2]]))
-    j, k = (i + 1) % 3, (i + 2) % 3
-    s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-    q = [0.0, 0.0, 0.0, 0.0]
-    q[i] = 0.25 * s
-    q[j] = (m[j, i] + m[i, j]) / s
-    q[k] = (m[k, i] + m[i, k]) / s
-    q[3] = (m[k, j] - m[j, k]) / s
-    return tuple(q)
 
 
 class SimNode(Node):
@@ -170,6 +153,8 @@ class SimNode(Node):
         self.get_logger().info(solver_summary(self.sim, self.runner.expected_cost))
 
         self._orientation = np.eye(3)          # container -> world, from the IMU
+        self._orientation_known = False        # an IMU message has given an orientation
+        self._last_snapshot = None             # the latest published state (~/save_povray)
         self._marker_orientation = None        # orientation of the last published world marker
         self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0}
         self._solver_error = None
@@ -193,6 +178,13 @@ class SimNode(Node):
                                                       status_qos)
         self._clock_pub = (self.create_publisher(Clock, layout.CLOCK_TOPIC, status_qos)
                            if v["publish_clock"] else None)
+        self._surface_pub = self.create_publisher(Marker, layout.SURFACE_TOPIC, QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        self._surface = None
+        self._set_surface(v["publish_surface"])
+        self._transform = TransformOutput(self)
+        if v["publish_tf"] and not self._transform.available:
+            self.get_logger().info(self._transform.missing_reason(v["world_frame"], v["frame_id"]))
 
         topics = RecordedTopics.resolved(self.resolve_topic_name)
         self.recording = RunRecording(
@@ -210,6 +202,7 @@ class SimNode(Node):
         self.create_service(Trigger, layout.RESET_SERVICE, self._on_reset)
         self.create_service(SetBool, layout.PAUSE_SERVICE, self._on_pause)
         self.create_service(SetBool, RECORD_SERVICE, self._on_record)
+        self.create_service(Trigger, layout.SAVE_POVRAY_SERVICE, self._on_save_povray)
 
         self._marker_points = self._container_points(self.sim.scene)
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
@@ -309,6 +302,8 @@ class SimNode(Node):
             self.recording.set_record_rate(self._record_rate())
         if "record_flush_s" in names:
             self.recording.set_flush_s(self._values["record_flush_s"])
+        if names & {"publish_surface", "surface_rate"}:
+            self._set_surface(self._values["publish_surface"])
         if "record" in names:
             if self._values["record"]:
                 self._start_recording(self._values["record"])
@@ -324,6 +319,7 @@ class SimNode(Node):
         stopped = self.runner.stop(timeout)
         if not stopped:
             self.get_logger().error(f"solver thread did not stop within {timeout} s")
+        self._set_surface(False)
         self.recording.stop()
         self.destroy_node()
         return stopped
@@ -406,6 +402,7 @@ class SimNode(Node):
                 return
             if orientation is not None:
                 self._orientation = orientation
+                self._orientation_known = True
         self.runner.set_gravity(force)
 
     def _on_reset(self, request, response):
@@ -414,6 +411,33 @@ class SimNode(Node):
         response.message = ("reset: particles and simulated time return to the scene's initial "
                             "state before the next step")
         return response
+
+    def _on_save_povray(self, request, response):
+        with self._output_lock:
+            snapshot = self._last_snapshot
+        if snapshot is None:
+            response.success, response.message = False, "no particles published yet"
+            return response
+        try:
+            path = save_povray(self._values["povray_dir"], snapshot, self.sim.scene)
+        except OSError as error:
+            response.success = False
+            response.message = (f"parameter povray_dir {self._values['povray_dir']!r}: cannot "
+                                f"write the scene: {error}")
+            return response
+        response.success, response.message = True, path
+        return response
+
+    def _set_surface(self, on):
+        """Start, retune or stop the surface thread to match publish_surface / surface_rate."""
+        if on and self._surface is None:
+            self._surface = SurfacePublisher(self._surface_pub, self._values["surface_rate"],
+                                             self._log)
+        elif on:
+            self._surface.set_rate(self._values["surface_rate"])
+        elif self._surface is not None:
+            self._surface.stop()
+            self._surface = None
 
     def _on_pause(self, request, response):
         self.runner.set_paused(request.data)
@@ -473,6 +497,14 @@ class SimNode(Node):
         self._particles_pub.publish(cloud)
         self.recording.frame(snapshot.time_ns, layout.ns_to_time_msg(snapshot.time_ns), sim_time,
                              cloud)
+        self._last_snapshot = snapshot
+        v = self._values
+        if (v["publish_tf"] and self._transform.available and self._orientation_known
+                and v["output_frame"] == "container"):
+            self._transform.publish(self._orientation, stamp, v["world_frame"], v["frame_id"])
+        if self._surface is not None:
+            self._surface.offer(snapshot.position, self.sim.scene.config["particle_spacing"],
+                                header, rotation)
         if rotation is not None and (self._marker_orientation is None
                                      or not np.array_equal(self._marker_orientation, rotation)):
             self._publish_container(stamp)
@@ -485,8 +517,7 @@ class SimNode(Node):
         marker.id = 0
         marker.type = Marker.TRIANGLE_LIST
         marker.action = Marker.ADD
-        x, y, z, w = rotation_to_quaternion(rotation) if rotation is not None else (0., 0., 0., 1.)
-        marker.pose.orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+        marker.pose.orientation = quaternion_msg(rotation)
         marker.scale.x = marker.scale.y = marker.scale.z = 1.0
         marker.color = ColorRGBA(r=0.6, g=0.8, b=1.0, a=0.25)
         marker.points = self._marker_points
