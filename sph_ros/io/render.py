@@ -65,10 +65,12 @@ def field_values(values, field):
 
 
 def value_range(frames, field, percentiles=(0.5, 99.5)):
-    """(low, high) of `field` over every particle of every frame of `frames` (ParticleFrames),
-    in the field's SI unit: the given percentiles, so that a few outliers do not wash out the
-    colours of the rest; a range of zero width is widened so the colour bar stays readable."""
-    data = frames.data.reshape(-1, frames.data.shape[-1])
+    """(low, high) of `field` over every particle of every frame of `frames` (ParticleFrames, or
+    its `data` array (frames, particles, 8) or a part of it), in the field's SI unit: the given
+    percentiles, so that a few outliers do not wash out the colours of the rest; a range of zero
+    width is widened so the colour bar stays readable."""
+    data = np.asarray(getattr(frames, "data", frames))
+    data = data.reshape(-1, data.shape[-1])
     values = field_values(data, field)
     values = values[np.isfinite(values)]
     if values.size == 0:
@@ -287,11 +289,14 @@ class FrameRenderer:
         self.norm = Normalize(vmin=float(value_range[0]), vmax=float(value_range[1]))
         self.cmap = colormaps[cmap]
         label, unit = FIELDS[field]
-        colorbar_axes = self.figure.add_axes((0.86, 0.12, 0.025, 0.72))
+        colorbar_axes = self.figure.add_axes((0.85, 0.12, 0.025, 0.72))
         bar = self.figure.colorbar(ScalarMappable(norm=self.norm, cmap=self.cmap),
                                    cax=colorbar_axes, extend="both")
-        bar.set_label(f"{label} ({unit}), {self.norm.vmin:.4g} to {self.norm.vmax:.4g}")
+        bar.set_label(f"{label} ({unit})", fontsize=9)
         bar.ax.tick_params(labelsize=7)
+        # the range in words as well: the ticks need not land on its ends
+        self.figure.text(0.875, 0.9, f"{self.norm.vmin:.4g} to {self.norm.vmax:.4g} {unit}",
+                         ha="center", va="center", fontsize=7)
         self._back = None
         self._front = None
         self._outline = None
