@@ -114,6 +114,24 @@ def test_marker_triangles_merge_into_the_scenes_closed_mesh():
     assert mesh.volume == pytest.approx(expected.volume, rel=1e-9)
 
 
+def test_a_posed_marker_is_moved_by_its_pose():
+    """A world-frame marker carries the container's orientation in its pose: a quarter turn about
+    z and a shift move every vertex with it."""
+    from sph_ros.io.render import marker_mesh
+    from sph_ros.scene import build_scene
+
+    scene = build_scene("tank", {"particle_spacing": SPACING})
+    marker = container_marker(scene, ns_to_time_msg(0))
+    half = np.sqrt(0.5)
+    marker.pose.orientation.z, marker.pose.orientation.w = half, half
+    marker.pose.position.z = 1.0
+    vertices, faces = marker_mesh(marker)
+    expected = scene.container_vertices[:, [1, 0, 2]] * [-1.0, 1.0, 1.0] + [0.0, 0.0, 1.0]
+    order = lambda v: v[np.lexsort(np.round(v, 9).T)]
+    np.testing.assert_allclose(order(vertices), order(expected), atol=1e-9)
+    assert len(faces) == len(scene.container_faces)
+
+
 def test_pictures_show_the_liquid_on_the_side_where_the_particles_are(tank_bag, tmp_path, capsys):
     import imageio.v3 as iio
 

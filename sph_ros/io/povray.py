@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 # Blob spheres of radius 1.75 spacings and strength 1: this threshold puts the surface of a resting
-# lattice half a spacing beyond its outer particles, so the blob holds the particles' volume (N s^3);
-# the derivation and the cost of other radii are in docs/render_design.md.
+# lattice half a spacing beyond its outer particles, so the blob holds the particles' volume
+# (N s^3); the derivation and the cost of other radii are in docs/render_design.md.
 BLOB_RADIUS_FACTOR = 1.75
 BLOB_THRESHOLD = 2.55
 DEFAULT_ELEVATION = 25.0
@@ -48,7 +48,7 @@ class PovrayNotFound(PovrayError):
 
 
 def _vec(p):
-    """A container-frame point (x, y, z) as a POV-Ray vector <x, z, y> (see the module docstring)."""
+    """A container-frame point (x, y, z) in m as a POV-Ray vector <x, z, y> (module docstring)."""
     return f"<{p[0]:.6g},{p[2]:.6g},{p[1]:.6g}>"
 
 

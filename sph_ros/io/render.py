@@ -109,7 +109,8 @@ def merge_vertices(corners, tolerance=MERGE_TOLERANCE):
     vertices = corners[first]
     faces = inverse.reshape(-1, 3).astype(np.int64)
     # a triangle whose corners merged into fewer than three vertices has no area
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    keep = ((faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
+            & (faces[:, 0] != faces[:, 2]))
     return vertices, faces[keep]
 
 
@@ -200,8 +201,9 @@ def read_render_input(bag, start=None, end=None):
     with BagReader(bag) as reader:
         frames = load_particles(reader, start=start, end=end)
         if len(frames) == 0:
-            span = "" if start is None and end is None else \
-                f" between {start if start is not None else 0} s and {end if end is not None else 'the end'}"
+            first = f"{start:g} s" if start is not None else "the start"
+            last = f"{end:g} s" if end is not None else "the end"
+            span = "" if start is None and end is None else f" from {first} to {last}"
             raise RenderError(f"{reader.path}: no particle frame{span}")
         topics = [t.name for t in reader.topics().values() if t.type == MARKER_TYPE
                   and t.name.rstrip("/").endswith(CONTAINER_TOPIC_SUFFIX)]
