@@ -1,0 +1,245 @@
+"""The `view` executable in a real browser (headless Chromium, WebGL in software, driven by
+playwright): live, the page draws the particles of a running sim_node where the liquid is, its
+pitch slider tilts the liquid toward the low side and its buttons pause, resume and reset the node;
+on a bag recorded by that node the time slider moves the frame; a missing bag or a port in use
+exit 2 with one line naming it.
+
+One sim_node (the coarse test tank, recording) and one viewer serve the module; the bag test plays
+the recording of the live test. Pixels count as liquid when they are coloured: the background, the
+grey container and the shadows are not.
+"""
+import io
+import math
+import re
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from geometry_msgs.msg import Vector3Stamped
+from std_srvs.srv import SetBool
+
+from conftest import FAST_SCENE, VENV_PREFIX, NodeProcess, SimProbe, ros_environment, wait_for
+
+DOMAIN = 80
+G = 9.81
+PITCH_DEG = 20.0
+VIEWPORT = {"width": 800, "height": 500}
+BROWSER_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
+                "--enable-unsafe-swiftshader"]
+PAGE_WAIT_S = 60.0   # a software-rendered page on a loaded 2-core machine
+
+
+def executable(name):
+    """The venv's console script (what `make run` starts), or the module when it is not installed."""
+    script = VENV_PREFIX / "bin" / name
+    return [str(script)] if script.is_file() else [sys.executable, "-m", f"sph_ros.nodes.{name}"]
+
+
+def start_view(log_dir, *args, name="view"):
+    process = NodeProcess(executable("view") + ["--port", "0", *args],
+                          ros_environment(DOMAIN), log_dir, name)
+    found = wait_for(lambda: re.search(r"^view: (http://127\.0\.0\.1:\d+)$", process.output(), re.M)
+                     or (not process.alive() and "exited"), timeout=60, what="the viewer's address")
+    assert found != "exited", process.output()
+    return process, found.group(1)
+
+
+def stop(process):
+    process.signal(2)
+    try:
+        assert process.wait(15) == 0, process.output()
+    finally:
+        process.kill()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path="/usr/bin/chromium",
+                                             args=BROWSER_ARGS)
+        yield browser
+        browser.close()
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    """(sim_node, viewer, its address, probe, bag path): the node records from its start."""
+    folder = tmp_path_factory.mktemp("view")
+    bag = folder / "run"
+    node = NodeProcess(executable("sim_node") + ["--ros-args", *FAST_SCENE, "-p", "publish_rate:=10",
+                                                 "-p", f"record:={bag}", "-p", "record_rate:=5"],
+                       ros_environment(DOMAIN, NUMBA_NUM_THREADS=1), folder, "sim_node")
+    viewer = probe = None
+    try:
+        probe = SimProbe(DOMAIN, name="view_probe")
+        probe.wait_cloud(timeout=120, what="the first cloud")
+        viewer, url = start_view(folder)
+        yield node, viewer, url, probe, bag
+    finally:
+        if viewer is not None:
+            stop(viewer)
+        if probe is not None:
+            probe.close()
+        stop(node)
+
+
+def open_page(browser, url):
+    page = browser.new_page(viewport=VIEWPORT)
+    page.goto(url, timeout=PAGE_WAIT_S * 1000)
+    # viser's notice that WebGL runs in software would cover a corner of the scene.
+    close = page.locator(".mantine-Notification-closeButton")
+    try:
+        close.first.click(timeout=PAGE_WAIT_S * 1000)
+    except Exception:   # no notice came (hardware WebGL)
+        pass
+    return page
+
+
+def liquid(page):
+    """(liquid mask (rows, columns) bool, screenshot RGB) of the scene left of the panel: the
+    coloured pixels (the colour map is saturated; background, container and shadows are grey)."""
+    from PIL import Image
+    rgb = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(np.int16)
+    panel = page.get_by_text("colour by").first.bounding_box()
+    saturated = rgb.max(axis=2) - rgb.min(axis=2) > 40
+    mask = np.zeros_like(saturated)
+    # Clear of the panel, and of the axes gizmo in the lower left corner.
+    mask[:-80, 80:int(panel["x"]) - 20] = saturated[:-80, 80:int(panel["x"]) - 20]
+    return mask, rgb
+
+
+def panel_text(page):
+    return page.locator("body").inner_text()
+
+
+def number_input(page, label):
+    """The number box beside the slider labelled `label`."""
+    slider_id = page.locator("label", has_text=label).first.get_attribute("for")
+    return page.locator(f'[id="{slider_id}"] + div input')
+
+
+def set_number(page, label, value):
+    box = number_input(page, label)
+    box.fill(str(value))
+    box.press("Enter")
+
+
+def test_live_page_draws_tilts_and_pauses(live, browser):
+    node, viewer, url, probe, _ = live
+    page = open_page(browser, url)
+    try:
+        # The first frame: liquid drawn, and the node's time and status in the panel.
+        rest = wait_for(lambda: (lambda m: m if m[0].sum() > 500 else None)(liquid(page)),
+                        timeout=PAGE_WAIT_S, interval=0.5, what="liquid pixels on the page")[0]
+        text = panel_text(page)
+        assert re.search(r"simulated time: \d+\.\d{3} s", text), text
+        assert "real-time factor:" in text and "/sim_node" in text, text
+        assert "m/s" in text, text   # the legend of the default field, speed
+        rows, columns = np.nonzero(rest)
+        middle = int(np.median(columns))
+        rest_right = int((columns > middle).sum())
+        rest_left = int((columns < middle).sum())
+
+        # The pitch slider publishes tilt's gravity; the liquid runs to +x, the right of the view.
+        gravity = probe.subscribe(Vector3Stamped, "gravity")
+        set_number(page, "pitch (deg)", PITCH_DEG)
+        msg = gravity.wait_count(1, timeout=30, what="gravity from the page")[-1]
+        pitch = math.radians(PITCH_DEG)
+        assert msg.header.frame_id == "container"
+        np.testing.assert_allclose([msg.vector.x, msg.vector.y, msg.vector.z],
+                                   [G * math.sin(pitch), 0.0, -G * math.cos(pitch)], atol=1e-9)
+
+        def tilted():
+            mask, _ = liquid(page)
+            _, cols = np.nonzero(mask)
+            right, left = int((cols > middle).sum()), int((cols < middle).sum())
+            return (right, left) if right > 1.5 * left * max(rest_right / rest_left, 1.0) else None
+        right, left = wait_for(tilted, timeout=PAGE_WAIT_S, interval=0.5,
+                               what=f"more liquid right of column {middle} than left "
+                               f"(at rest {rest_right} right, {rest_left} left)")
+        assert right > left
+
+        # Pause and Resume reach the node (its /diagnostics say so); Reset starts time over.
+        page.get_by_role("button", name="Pause").click()
+        probe.wait_diagnostics(lambda v: v["paused"] == "true", timeout=30, what="the node paused")
+        wait_for(lambda: "paused: true" in panel_text(page), timeout=30, what="'paused: true'")
+        page.get_by_role("button", name="Resume").click()
+        probe.wait_diagnostics(lambda v: v["paused"] == "false", timeout=30,
+                               what="the node running again")
+        before, _ = probe.wait_cloud(what="a cloud before the reset")
+        page.get_by_role("button", name="Reset").click()
+        probe.wait_cloud(lambda t, c: t < before, timeout=30, what="the simulated time reset")
+    finally:
+        page.close()
+
+
+@pytest.fixture(scope="module")
+def recorded_bag(live):
+    """The live node's recording, closed through its ~/record service after a few seconds."""
+    _, _, _, probe, bag = live
+    probe.wait_cloud(lambda t, c: t > 2e9, timeout=60, what="2 s of simulated time")
+    response = probe.call(SetBool, "/sim_node/record", SetBool.Request(data=False))
+    assert response.success, response.message
+    wait_for(lambda: (bag / "metadata.yaml").is_file(), timeout=30, what="the bag closed")
+    return bag
+
+
+def test_bag_page_time_slider_moves_the_frame(recorded_bag, browser, tmp_path):
+    from sph_ros.io.bag import load_particles
+    frames = load_particles(recorded_bag)
+    assert len(frames) > 5
+    viewer, url = start_view(tmp_path, str(recorded_bag), name="view_bag")
+    page = open_page(browser, url)
+    try:
+        first, _ = wait_for(lambda: (lambda m: m if m[0].sum() > 500 else None)(liquid(page)),
+                            timeout=PAGE_WAIT_S, interval=0.5, what="the bag's first frame")
+        text = panel_text(page)
+        assert f"frame 1 of {len(frames)}" in text, text
+        assert re.search(rf"{len(frames)} frames over \d+\.\d{{3}} s", text), text
+
+        # The slider's time picks the frame: the fastest one, whose speeds the legend then spans.
+        speed = np.sqrt(frames.field("vx") ** 2 + frames.field("vy") ** 2 + frames.field("vz") ** 2)
+        k = int(np.nanargmax(np.nanmax(speed, axis=1)))
+        assert k > 0 and np.nanmax(speed[k]) > 0 and np.nanmax(speed[0]) == 0   # starts at rest
+        set_number(page, "time (s)", f"{(frames.log_time_ns[k] - frames.log_time_ns[0]) / 1e9:.3f}")
+        wait_for(lambda: f"frame {k + 1} of {len(frames)}" in panel_text(page),
+                 timeout=PAGE_WAIT_S, what=f"frame {k + 1} shown")
+        assert f"simulated time {frames.sim_time[k]:.3f} s" in panel_text(page)
+        shown = float(page.locator(".legend-max").inner_text())
+        assert shown == pytest.approx(float(np.nanmax(speed[k])), rel=1e-3)
+
+        def changed():
+            mask, _ = liquid(page)
+            return mask.sum() > 500 and (mask != first).sum() > 0.1 * first.sum()
+        wait_for(changed, timeout=PAGE_WAIT_S, interval=0.5, what=f"frame {k + 1} drawn")
+    finally:
+        page.close()
+        stop(viewer)
+
+
+def test_bad_input_exits_2_with_one_line(tmp_path):
+    missing = tmp_path / "no_such_bag"
+    result = subprocess.run(executable("view") + [str(missing)], capture_output=True, text=True,
+                            timeout=60, env=ros_environment(DOMAIN))
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(missing) in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    port = taken.getsockname()[1]
+    try:
+        result = subprocess.run(executable("view") + ["--port", str(port)], capture_output=True,
+                                text=True, timeout=60, env=ros_environment(DOMAIN))
+    finally:
+        taken.close()
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"127.0.0.1:{port}" in lines[0] and "in use" in lines[0], \
+        result.stderr
