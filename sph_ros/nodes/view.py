@@ -143,6 +143,10 @@ class Page:
             raise ViewError(f"cannot serve on {host}:{port}: in use")
         self.url = f"http://{host}:{self.server.get_port()}"
         self.server.scene.set_up_direction("+z")
+        # No environment map (its lighting shifts the colours off the legend, and a software WebGL
+        # takes seconds to prepare it) and no shadows (a translucent tank casts none worth seeing).
+        self.server.scene.configure_environment_map(None)
+        self.server.scene.configure_default_lights(cast_shadow=False)
         self.colours = Colours()
         self._lock = threading.Lock()    # the cloud, mesh and camera handles
         self._cloud = None
