@@ -11,6 +11,7 @@ grey container and the shadows are not.
 import io
 import math
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -34,7 +35,7 @@ PAGE_WAIT_S = 60.0   # a software-rendered page on a loaded 2-core machine
 
 
 def executable(name):
-    """The venv's console script (what `make run` starts), or the module when it is not installed."""
+    """The venv's console script (what `make run` starts), or the module when none is installed."""
     script = VENV_PREFIX / "bin" / name
     return [str(script)] if script.is_file() else [sys.executable, "-m", f"sph_ros.nodes.{name}"]
 
@@ -49,9 +50,12 @@ def start_view(log_dir, *args, name="view"):
 
 
 def stop(process):
-    process.signal(2)
+    """SIGINT: the process exits 0, and said nothing went wrong on its way."""
+    process.signal(signal.SIGINT)
     try:
         assert process.wait(15) == 0, process.output()
+        assert "Traceback" not in process.output() and "cannot draw" not in process.output(), \
+            process.output()
     finally:
         process.kill()
 
@@ -71,8 +75,9 @@ def live(tmp_path_factory):
     """(sim_node, viewer, its address, probe, bag path): the node records from its start."""
     folder = tmp_path_factory.mktemp("view")
     bag = folder / "run"
-    node = NodeProcess(executable("sim_node") + ["--ros-args", *FAST_SCENE, "-p", "publish_rate:=10",
-                                                 "-p", f"record:={bag}", "-p", "record_rate:=5"],
+    ros_args = [*FAST_SCENE, "-p", "publish_rate:=10", "-p", f"record:={bag}",
+                "-p", "record_rate:=5"]
+    node = NodeProcess(executable("sim_node") + ["--ros-args", *ros_args],
                        ros_environment(DOMAIN, NUMBA_NUM_THREADS=1), folder, "sim_node")
     viewer = probe = None
     try:
@@ -145,7 +150,7 @@ def test_live_page_draws_tilts_and_pauses(live, browser):
     try:
         # The first frame: liquid drawn, and the node's time and status in the panel.
         text = panel_text(page)
-        assert "real-time factor:" in text and "/sim_node" in text, text
+        assert "real-time factor:" in text and "sim_node: " in text, text
         assert "m/s" in text, text   # the legend of the default field, speed
         _, columns = np.nonzero(drawn(page))
         middle = int(np.median(columns))

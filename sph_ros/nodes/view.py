@@ -9,11 +9,12 @@ The page (viser's web client ships inside its wheel, so it works offline) shows 
 point cloud coloured by speed, pressure, density or height, with the colour range in SI units, and
 the container as a translucent mesh; z is up.
 
-Live mode is an rclpy node `view`: it subscribes to `particles` (best effort, which receives reliable
-and best-effort publishers alike), `particles/sim_time`, `container` (reliable, transient local) and
-`/diagnostics`; the panel shows the simulated time, the achieved real-time factor and the node's
-status; Pause, Resume and Reset call `/<node>/pause` and `/<node>/reset`; the roll and pitch sliders
-(degrees) publish `gravity` as `tilt --roll R --pitch P` does.
+Live mode is an rclpy node `view`: it subscribes to `particles` (best effort, which receives
+reliable and best-effort publishers alike), `particles/sim_time`, `container` (reliable, transient
+local) and `/diagnostics`; the panel shows the simulated time, the achieved real-time factor and
+the node's status; Pause, Resume and Reset call `<node>/pause` and `<node>/reset` (`--node`,
+relative names resolved in the viewer's namespace); the roll and pitch sliders (degrees) publish
+`gravity` as `tilt --roll R --pitch P` does.
 
 Bag mode needs no ROS graph: the frames come from `sph_ros.io.bag.load_particles` and the container
 from the bag's marker; a time slider (seconds since the first frame, as recorded) and Play/Pause
@@ -28,6 +29,7 @@ Exit status: 0 on Ctrl-C or SIGTERM; 2 when the bag cannot be read or the addres
 """
 import argparse
 import contextlib
+import errno
 import io
 import math
 import queue
@@ -37,7 +39,26 @@ import threading
 import time
 import warnings
 
+import matplotlib
 import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3, Vector3Stamped
+from sensor_msgs.msg import PointCloud2, TimeReference
+from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker
+
+from ..io import messages as layout
+from ..io.bag import BagDamageWarning, BagError, BagReader, load_particles
+from ..io.pointcloud import particle_values, unpack_particles
+from . import tilt
+from .inputs import quaternion_to_matrix
+from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 
 RENDER_HZ = 25.0
 STATUS_PERIOD_S = 0.25   # the panel's text changes at most this often: it is read, not watched
@@ -70,7 +91,6 @@ class Colours:
     """Values to colours through a matplotlib colour map, and the legend that explains them."""
 
     def __init__(self, name=COLORMAP):
-        import matplotlib
         samples = matplotlib.colormaps[name](np.linspace(0.0, 1.0, 256))[:, :3]
         self.lut = np.round(samples * 255).astype(np.uint8)
 
@@ -105,16 +125,6 @@ def marker_mesh(marker):
     return vertices, faces, wxyz, (p.x, p.y, p.z)
 
 
-def _rotate(wxyz, points):
-    w, x, y, z = wxyz
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    rotation = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    return points @ rotation.T
-
-
 def check_address(host, port):
     """ViewError unless `host`:`port` can be bound now (viser would quietly take the next port)."""
     probe = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET)
@@ -122,7 +132,7 @@ def check_address(host, port):
         probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server does
         probe.bind((host, port))
     except OSError as error:
-        reason = "in use" if error.errno == 98 else (error.strerror or str(error))
+        reason = "in use" if error.errno == errno.EADDRINUSE else (error.strerror or str(error))
         raise ViewError(f"cannot serve on {host}:{port}: {reason}") from None
     finally:
         probe.close()
@@ -133,7 +143,10 @@ class Page:
     and the camera framing it."""
 
     def __init__(self, host, port, title):
-        import viser
+        try:
+            import viser
+        except ImportError:
+            raise ViewError("viser is not installed (pip install viser)") from None
         check_address(host, port)
         # viser prints a banner of its own; the one address line is ours.
         with contextlib.redirect_stdout(io.StringIO()):
@@ -222,7 +235,8 @@ class Page:
                     receive_shadow=False, wxyz=wxyz, position=position)
                 self._mesh_vertices = vertices
         if len(vertices):
-            world = _rotate(wxyz, vertices) + np.asarray(position)
+            w, x, y, z = wxyz
+            world = vertices @ quaternion_to_matrix(x, y, z, w).T + np.asarray(position)
             self.frame(world.min(axis=0), world.max(axis=0), "container")
 
     def show_particles(self, values):
@@ -304,20 +318,9 @@ class LiveView:
     """The rclpy node and the page's live controls (see the module docstring)."""
 
     def __init__(self, page, target):
-        from rclpy.node import Node
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import Vector3Stamped
-        from sensor_msgs.msg import PointCloud2, TimeReference
-        from std_srvs.srv import SetBool, Trigger
-        from visualization_msgs.msg import Marker
-
-        from ..io import messages as layout
-        from . import tilt
-
         self.page = page
-        self.target = target.strip("/") or "sim_node"
+        # A relative name resolves in this node's namespace, as the topics do.
+        self.target = target.rstrip("/") or "sim_node"
         self.node = Node("view")
         self._lock = threading.Lock()    # the latest messages, shared with the render thread
         self._cloud = None
@@ -330,9 +333,7 @@ class LiveView:
         self._status = None              # (level, message, values) of the target's status
         self._notice = ""
         self._requests = queue.SimpleQueue()
-        self._layout = layout
         self._motion = tilt.Motion(tilt.parse_args([]))   # tilt's gravity of a roll and pitch
-        self._types = {"SetBool": SetBool, "Trigger": Trigger, "Vector3Stamped": Vector3Stamped}
 
         best_effort = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
         node = self.node
@@ -347,14 +348,13 @@ class LiveView:
         self._gravity_pub = node.create_publisher(
             Vector3Stamped, layout.GRAVITY_TOPIC,
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        service = lambda name: f"/{self.target}/{name.removeprefix('~/')}"   # noqa: E731
-        self._pause = node.create_client(SetBool, service(layout.PAUSE_SERVICE))
-        self._reset = node.create_client(Trigger, service(layout.RESET_SERVICE))
+        self._pause = node.create_client(SetBool, self._service(layout.PAUSE_SERVICE))
+        self._reset = node.create_client(Trigger, self._service(layout.RESET_SERVICE))
         # The page's requests wake the executor through this (thread-safe) guard condition.
         self._wake = node.create_guard_condition(self._serve_requests)
 
         gui = page.server.gui
-        self.status = gui.add_markdown(f"waiting for `/{self.target}` ...")
+        self.status = gui.add_markdown(f"waiting for `{self.target}` ...")
         with gui.add_folder("simulation"):
             pause = gui.add_button("Pause", icon="player-pause")
             resume = gui.add_button("Resume", icon="player-play")
@@ -372,6 +372,10 @@ class LiveView:
         self._status_shown = None
         self._status_time = 0.0
 
+    def _service(self, private_name):
+        """The target's service of a `~/name` (its private name there)."""
+        return f"{self.target}/{private_name.removeprefix('~/')}"
+
     # ---- ROS callbacks (executor thread): store, never draw ----
     def _on_cloud(self, msg):
         with self._lock:
@@ -380,9 +384,9 @@ class LiveView:
             self._cloud_wall = time.monotonic()
 
     def _on_sim_time(self, msg):
-        stamp = self._layout.time_msg_to_ns(msg.header.stamp)
+        stamp = layout.time_msg_to_ns(msg.header.stamp)
         with self._lock:
-            self._sim_times[stamp] = self._layout.time_msg_to_ns(msg.time_ref)
+            self._sim_times[stamp] = layout.time_msg_to_ns(msg.time_ref)
             while len(self._sim_times) > 20:
                 del self._sim_times[next(iter(self._sim_times))]
 
@@ -411,20 +415,17 @@ class LiveView:
             if request[0] == "gravity":
                 self._publish_gravity()
             elif request[0] == "pause":
-                self._call(self._pause, self._types["SetBool"].Request(data=request[1]),
+                self._call(self._pause, SetBool.Request(data=request[1]),
                            "pause" if request[1] else "resume")
             elif request[0] == "reset":
-                self._call(self._reset, self._types["Trigger"].Request(), "reset")
+                self._call(self._reset, Trigger.Request(), "reset")
 
     def _publish_gravity(self):
-        from geometry_msgs.msg import Vector3
-        from std_msgs.msg import Header
-
         self._motion.offset = {"roll": float(self.roll.value), "pitch": float(self.pitch.value)}
         g = self._motion.body_force(0.0)
         header = Header(stamp=self.node.get_clock().now().to_msg(),
                         frame_id=self._motion.args.frame)
-        self._gravity_pub.publish(self._types["Vector3Stamped"](
+        self._gravity_pub.publish(Vector3Stamped(
             header=header, vector=Vector3(x=float(g[0]), y=float(g[1]), z=float(g[2]))))
 
     def _call(self, client, request, what):
@@ -458,11 +459,10 @@ class LiveView:
             self.page.show_container(*marker_mesh(marker))
         redraw = self.page.dirty.is_set()
         if cloud is not None and (seen != self._cloud_drawn or redraw):
-            from ..io.pointcloud import particle_values, unpack_particles
             self.page.dirty.clear()
             self.page.show_particles(particle_values(unpack_particles(cloud)))
             self._cloud_drawn = seen
-            self._cloud_sim_ns = sim_times.get(self._layout.time_msg_to_ns(cloud.header.stamp))
+            self._cloud_sim_ns = sim_times.get(layout.time_msg_to_ns(cloud.header.stamp))
         now = time.monotonic()
         if now - self._status_time >= STATUS_PERIOD_S:
             self._status_time = now
@@ -476,10 +476,10 @@ class LiveView:
             status, notice, wall = self._status, self._notice, self._cloud_wall
         lines = []
         if status is None:
-            lines.append(f"`/{self.target}`: no status on /diagnostics yet")
+            lines.append(f"`{self.target}`: no status on /diagnostics yet")
         else:
             level, message, values = status
-            lines.append(f"`/{self.target}`: **{level}** {message}")
+            lines.append(f"`{self.target}`: **{level}** {message}")
         sim_ns = self._cloud_sim_ns
         if sim_ns is None and status is not None:
             sim_ns = int(status[2].get("simulated_time_ns", "0") or 0)
@@ -503,12 +503,8 @@ class LiveView:
 
 
 def run_live(args, ros_argv):
-    import rclpy
-
-    from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
-
     with ros_initialised(ros_argv):
-        page = Page(args.host, args.port, f"sph_ros: /{args.node.strip('/')}")
+        page = Page(args.host, args.port, f"sph_ros: {args.node}")
         view = renderer = None
         try:
             view = LiveView(page, args.node)
@@ -531,11 +527,6 @@ def run_live(args, ros_argv):
 # ---- bag mode ----------------------------------------------------------------------------------
 def load_bag(path):
     """(ParticleFrames, container Marker or None) of a bag; ViewError naming the path."""
-    from rclpy.serialization import deserialize_message
-    from visualization_msgs.msg import Marker
-
-    from ..io.bag import BagDamageWarning, BagError, BagReader, load_particles
-
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", BagDamageWarning)
@@ -576,7 +567,7 @@ class BagView:
         log = np.maximum.accumulate(frames.log_time_ns - frames.log_time_ns[0])
         self.times = log / 1e9
         gui = page.server.gui
-        last = float(self.times[-1])
+        last = math.ceil(float(self.times[-1]) * 1e3) / 1e3   # on the slider's millisecond steps
         self.status = gui.add_markdown(
             f"bag `{path}`: {len(frames)} frames over {last:.3f} s, simulated time "
             f"{np.nanmin(frames.sim_time):.3f} to {np.nanmax(frames.sim_time):.3f} s")
@@ -592,7 +583,7 @@ class BagView:
         if marker is not None:
             page.show_container(*marker_mesh(marker))
 
-    def _toggle(self):
+    def _toggle(self):  # viser's thread; the render thread reads `playing` next tick
         self.playing = not self.playing
         self._wall = None
         if self.playing and self.slider.value >= float(self.times[-1]):
@@ -684,8 +675,7 @@ def parse_args(argv):
 
 def main(argv=None):
     argv = sys.argv if argv is None else argv
-    from rclpy.utilities import remove_ros_args
-    args = parse_args(remove_ros_args(argv)[1:])
+    args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     try:
         return run_bag(args) if args.bag is not None else run_live(args, argv)
     except ViewError as error:
