@@ -61,8 +61,16 @@ lock: $(UV)
 	$(LOCK) requirements.in -o requirements.txt
 	$(LOCK) requirements-dev.in -o requirements-dev.txt
 
-# The live node; extra ROS arguments in ROS_ARGS, e.g. ROS_ARGS="-p output_frame:=world".
+# The live node and its web viewer (http://127.0.0.1:$(VIEW_PORT)); extra ROS arguments in
+# ROS_ARGS, e.g. ROS_ARGS="-p output_frame:=world"; VIEW=false starts the node alone.
+VIEW ?= true
+VIEW_PORT ?= 8080
 run: $(STAMP)
+	@if [ "$(VIEW)" = true ]; then \
+	  $(BIN)/view --port $(VIEW_PORT) & viewer=$$!; \
+	  trap 'kill $$viewer 2>/dev/null; wait $$viewer 2>/dev/null' EXIT; \
+	fi; \
+	echo "$(BIN)/sim_node --ros-args -p scene:=$(SCENE) $(ROS_ARGS)"; \
 	$(BIN)/sim_node --ros-args -p scene:=$(SCENE) $(ROS_ARGS)
 
 test: $(DEV_STAMP) system
