@@ -102,7 +102,7 @@ def open_page(browser, url, ready):
     # viser's notice that WebGL runs in software would cover a corner of the scene.
     close = page.locator(".mantine-Notification-closeButton")
     if close.count():
-        close.first.click()
+        close.first.click(force=True)
     return page
 
 
@@ -144,6 +144,11 @@ def set_number(page, label, value):
     box.press("Enter")
 
 
+def click(page, button):
+    # Forced: the actionability checks wait for animation frames, which software WebGL makes slow.
+    page.get_by_role("button", name=button).click(force=True)
+
+
 def test_live_page_draws_tilts_and_pauses(live, browser):
     node, viewer, url, probe, _ = live
     page = open_page(browser, url, r"simulated time: \d+\.\d{3} s")
@@ -176,14 +181,14 @@ def test_live_page_draws_tilts_and_pauses(live, browser):
                  f"(at rest {rest_right} right, {rest_left} left)")
 
         # Pause and Resume reach the node (its /diagnostics say so); Reset starts time over.
-        page.get_by_role("button", name="Pause").click()
+        click(page, "Pause")
         probe.wait_diagnostics(lambda v: v["paused"] == "true", timeout=30, what="the node paused")
         wait_for(lambda: "paused: true" in panel_text(page), timeout=30, what="'paused: true'")
-        page.get_by_role("button", name="Resume").click()
+        click(page, "Resume")
         probe.wait_diagnostics(lambda v: v["paused"] == "false", timeout=30,
                                what="the node running again")
         before, _ = probe.wait_cloud(what="a cloud before the reset")
-        page.get_by_role("button", name="Reset").click()
+        click(page, "Reset")
         probe.wait_cloud(lambda t, c: t < before, timeout=30, what="the simulated time reset")
     finally:
         page.close()
