@@ -216,16 +216,18 @@ def test_bag_page_time_slider_moves_the_frame(recorded_bag, browser, tmp_path):
         text = panel_text(page)
         assert re.search(rf"{len(frames)} frames over \d+\.\d{{3}} s", text), text
 
-        # The slider's time picks the frame: the fastest one, whose speeds the legend then spans.
+        # The colours span the bag's range (0.5th to 99.5th percentile), the same in every frame.
         speed = np.sqrt(frames.field("vx") ** 2 + frames.field("vy") ** 2 + frames.field("vz") ** 2)
+        high = float(np.percentile(speed[np.isfinite(speed)], 99.5))
+        assert float(page.locator(".legend-max").inner_text()) == pytest.approx(high, rel=1e-3)
+
+        # The slider's time picks the frame: the fastest one.
         k = int(np.nanargmax(np.nanmax(speed, axis=1)))
         assert np.nanmax(speed[k]) > np.nanmax(speed[0])   # the run starts at rest
         set_number(page, "time (s)", f"{(frames.log_time_ns[k] - frames.log_time_ns[0]) / 1e9:.3f}")
         wait_for(lambda: f"frame {k + 1} of {len(frames)}" in panel_text(page),
                  timeout=PAGE_WAIT_S, what=f"frame {k + 1} shown")
         assert f"simulated time {frames.sim_time[k]:.3f} s" in panel_text(page)
-        shown = float(page.locator(".legend-max").inner_text())
-        assert shown == pytest.approx(float(np.nanmax(speed[k])), rel=1e-3)
 
         def changed():
             mask, _ = liquid(page)

@@ -56,14 +56,14 @@ from visualization_msgs.msg import Marker
 from ..io import messages as layout
 from ..io.bag import BagDamageWarning, BagError, BagReader, load_particles
 from ..io.pointcloud import particle_values, unpack_particles
+from ..io.render import FIELDS, field_values, marker_mesh, value_range
 from . import tilt
-from .inputs import quaternion_to_matrix
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 
 RENDER_HZ = 25.0
 STATUS_PERIOD_S = 0.25   # the panel's text changes at most this often: it is read, not watched
 STALE_S = 3.0            # no cloud for this long is said in the panel
-COLORMAP = "viridis"
+COLORMAP = "viridis"     # as `render`'s previews
 # Neutral glass: a tinted container would blend with the colour map and misread the legend.
 CONTAINER_RGB = (170, 170, 170)
 CONTAINER_OPACITY = 0.18
@@ -71,14 +71,6 @@ CAMERA_DIRECTION = np.array([0.35, -1.0, 0.6])   # from the target: in front (-y
 # The framed box sits left of centre by this fraction of its size, clear of the panel on the right.
 CAMERA_SHIFT = 0.2
 POINT_SIZE = 0.8   # of the particle spacing: neighbours touch without hiding each other
-
-# The colour fields: label -> (unit, values of the (N, 8) x y z vx vy vz density pressure rows).
-FIELDS = {
-    "speed": ("m/s", lambda v: np.sqrt(v[:, 3] ** 2 + v[:, 4] ** 2 + v[:, 5] ** 2)),
-    "pressure": ("Pa", lambda v: v[:, 7]),
-    "density": ("kg/m^3", lambda v: v[:, 6]),
-    "height": ("m", lambda v: v[:, 2]),
-}
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
 
@@ -94,35 +86,29 @@ class Colours:
         samples = matplotlib.colormaps[name](np.linspace(0.0, 1.0, 256))[:, :3]
         self.lut = np.round(samples * 255).astype(np.uint8)
 
-    def __call__(self, values):
-        """(N, 3) uint8 colours of `values` scaled over their own finite range, and (lo, hi)."""
-        finite = values[np.isfinite(values)]
-        lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 0.0)
+    def __call__(self, values, span=None):
+        """(N, 3) uint8 colours of `values` over `span` (lo, hi), by default their own finite
+        range, and that (lo, hi)."""
+        if span is None:
+            finite = values[np.isfinite(values)]
+            span = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 0.0)
+        lo, hi = span
         span = hi - lo if hi > lo else 1.0
         index = np.nan_to_num((values - lo) * (255.0 / span), nan=0.0)
         return self.lut[np.clip(index, 0, 255).astype(np.intp)], (lo, hi)
 
-    def legend(self, field, unit, lo, hi):
+    def legend(self, field, lo, hi):
+        label, unit = FIELDS[field]
         stops = ", ".join(f"rgb({r},{g},{b})" for r, g, b in self.lut[::32].tolist()
                           + [self.lut[-1].tolist()])
         return (f'<div style="font-size:0.85em;padding:0 0.75em">'
-                f'<div>colour: {field} ({unit})</div>'
+                f'<div>colour: {label} ({unit})</div>'
                 f'<div style="height:0.8em;border-radius:3px;'
                 f'background:linear-gradient(to right, {stops})"></div>'
                 f'<div style="display:flex;justify-content:space-between">'
                 f'<span class="legend-min">{lo:.4g}</span><span class="legend-max">{hi:.4g}</span>'
                 f'</div></div>')
 
-
-def marker_mesh(marker):
-    """(vertices (3k, 3), faces (k, 3), wxyz, position) of a TRIANGLE_LIST marker."""
-    vertices = np.array([(p.x, p.y, p.z) for p in marker.points], dtype=np.float64).reshape(-1, 3)
-    vertices = vertices[:len(vertices) // 3 * 3] * np.array(
-        [marker.scale.x or 1.0, marker.scale.y or 1.0, marker.scale.z or 1.0])
-    faces = np.arange(len(vertices), dtype=np.uint32).reshape(-1, 3)
-    q, p = marker.pose.orientation, marker.pose.position
-    wxyz = (q.w, q.x, q.y, q.z) if (q.w, q.x, q.y, q.z) != (0.0, 0.0, 0.0, 0.0) else (1, 0, 0, 0)
-    return vertices, faces, wxyz, (p.x, p.y, p.z)
 
 
 def check_address(host, port):
@@ -172,7 +158,7 @@ class Page:
         self._legend_text = None
         gui = self.server.gui
         self.field = gui.add_dropdown("colour by", tuple(FIELDS), initial_value="speed")
-        self.legend = gui.add_html(self.colours.legend("speed", FIELDS["speed"][0], 0.0, 0.0))
+        self.legend = gui.add_html(self.colours.legend("speed", 0.0, 0.0))
         self.dirty = threading.Event()   # the field changed: draw the current frame again
         self.field.on_update(lambda _: self.dirty.set())
         self.server.on_client_connect(self._on_client)
@@ -220,31 +206,27 @@ class Page:
         for client in self.server.get_clients().values():
             self._point_camera(client, framing)
 
-    def show_container(self, vertices, faces, wxyz, position):
+    def show_container(self, marker):
+        """Draw a container Marker (TRIANGLE_LIST, in the particles' frame) as a mesh."""
+        vertices, faces = marker_mesh(marker)
         with self._lock:
-            same = self._mesh is not None and np.array_equal(self._mesh_vertices, vertices)
-            if same:
-                self._mesh.wxyz = wxyz
-                self._mesh.position = position
-            else:
-                if self._mesh is not None:
-                    self._mesh.remove()
-                self._mesh = self.server.scene.add_mesh_simple(
-                    "/container", vertices, faces, color=CONTAINER_RGB,
-                    opacity=CONTAINER_OPACITY, side="double", cast_shadow=False,
-                    receive_shadow=False, wxyz=wxyz, position=position)
-                self._mesh_vertices = vertices
+            if self._mesh is not None and np.array_equal(self._mesh_vertices, vertices):
+                return
+            if self._mesh is not None:
+                self._mesh.remove()
+            self._mesh = self.server.scene.add_mesh_simple(
+                "/container", vertices, faces, color=CONTAINER_RGB, opacity=CONTAINER_OPACITY,
+                side="double", flat_shading=True, cast_shadow=False, receive_shadow=False)
+            self._mesh_vertices = vertices
         if len(vertices):
-            w, x, y, z = wxyz
-            world = vertices @ quaternion_to_matrix(x, y, z, w).T + np.asarray(position)
-            self.frame(world.min(axis=0), world.max(axis=0), "container")
+            self.frame(vertices.min(axis=0), vertices.max(axis=0), "container")
 
-    def show_particles(self, values):
-        """Draw the (N, 8) particle rows (m, m/s, kg/m^3, Pa), coloured by the chosen field."""
+    def show_particles(self, values, span=None):
+        """Draw the (N, 8) particle rows (m, m/s, kg/m^3, Pa), coloured by the chosen field over
+        `span` (lo, hi) in its unit, by default the frame's own range."""
         values = values[np.isfinite(values[:, :3]).all(axis=1)]
         field = self.field.value
-        unit, of = FIELDS[field]
-        colours, (lo, hi) = self.colours(of(values).astype(np.float64))
+        colours, (lo, hi) = self.colours(field_values(values, field).astype(np.float64), span)
         points = np.ascontiguousarray(values[:, :3], dtype=np.float32)
         with self._lock:
             count = len(points)
@@ -262,7 +244,7 @@ class Page:
                 with self.server.atomic():
                     self._cloud.points = points
                     self._cloud.colors = colours
-        legend = self.colours.legend(field, unit, lo, hi)
+        legend = self.colours.legend(field, lo, hi)
         if legend != self._legend_text:
             self._legend_text = legend
             self.legend.content = legend
@@ -456,7 +438,7 @@ class LiveView:
             self._marker = None
             sim_times = dict(self._sim_times)
         if marker is not None:
-            self.page.show_container(*marker_mesh(marker))
+            self.page.show_container(marker)
         redraw = self.page.dirty.is_set()
         if cloud is not None and (seen != self._cloud_drawn or redraw):
             self.page.dirty.clear()
@@ -526,24 +508,23 @@ def run_live(args, ros_argv):
 
 # ---- bag mode ----------------------------------------------------------------------------------
 def load_bag(path):
-    """(ParticleFrames, container Marker or None) of a bag; ViewError naming the path."""
+    """(ParticleFrames, [(log time ns, serialized container Marker)]) of a bag; ViewError naming
+    the path. A world-frame run records the marker again whenever the container turned."""
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", BagDamageWarning)
             frames = load_particles(path)
         for warning in caught:
             print(f"view: {warning.message}", file=sys.stderr, flush=True)
-        marker = None
+        markers = []
         with BagReader(path) as reader:
-            topics = [t.name for t in reader.topics().values()
-                      if t.type == "visualization_msgs/msg/Marker"
-                      and t.name.rstrip("/").endswith("container")]
+            topics = sorted((t.name for t in reader.topics().values()
+                             if t.type == "visualization_msgs/msg/Marker"
+                             and t.name.rstrip("/").endswith(layout.CONTAINER_TOPIC)), key=len)
             if topics:
                 try:
-                    for message in reader.messages(topics=topics[:1]):
-                        marker = deserialize_message(message.data, Marker)
-                        break
-                except BagError:   # damage was reported with the frames
+                    markers = [(m.log_time, m.data) for m in reader.messages(topics=topics[:1])]
+                except BagError:   # damage: load_particles has said so; the markers read are kept
                     pass
     except BagError as error:
         raise ViewError(f"cannot read bag {path}: {error}") from None
@@ -551,17 +532,19 @@ def load_bag(path):
         raise ViewError(f"cannot read bag {path}: {error.strerror or error}") from None
     if len(frames) == 0:
         raise ViewError(f"cannot read bag {path}: it holds no particle frames")
-    return frames, marker
+    return frames, markers
 
 
 class BagView:
-    """The page's player of a bag's frames: a time slider and Play/Pause.
+    """The page's player of a bag's frames: a time slider and Play/Pause. Colours span a field's
+    range over the whole bag (`sph_ros.io.render.value_range`), so they mean the same in every
+    frame.
 
     The slider runs over the time since the first frame as recorded (log time), which always goes
     forward, also across a reset that starts the simulated time again, and plays at the pace of the
     recording, as `replay` does; each frame's simulated time is shown beside it."""
 
-    def __init__(self, page, path, frames, marker):
+    def __init__(self, page, path, frames, markers):
         self.page = page
         self.frames = frames
         log = np.maximum.accumulate(frames.log_time_ns - frames.log_time_ns[0])
@@ -579,9 +562,11 @@ class BagView:
         self.playing = False
         self._shown = None
         self._wall = None
+        self._spans = {}   # field -> its range over the bag, found when first shown
+        self._markers = markers
+        self._marker_times = np.array([log for log, _ in markers], dtype=np.int64)
+        self._marker_shown = None
         self.play.on_click(lambda _: self._toggle())
-        if marker is not None:
-            page.show_container(*marker_mesh(marker))
 
     def _toggle(self):  # viser's thread; the render thread reads `playing` next tick
         self.playing = not self.playing
@@ -612,19 +597,36 @@ class BagView:
         if index != self._shown or self.page.dirty.is_set():
             self.page.dirty.clear()
             _, values = self.frames.frame(index)
-            self.page.show_particles(values)
+            field = self.page.field.value
+            if field not in self._spans:
+                self._spans[field] = value_range(self.frames, field)
+            self.page.show_particles(values, self._spans[field])
+            self._show_container(index)
             self._shown = index
             self.frame_text.content = (f"frame {index + 1} of {len(self.times)}, simulated time "
                                        f"{self.frames.sim_time[index]:.3f} s")
 
 
+    def _show_container(self, index):
+        """The latest container marker recorded at or before frame `index` (else the first)."""
+        if not self._markers:
+            return
+        i = max(int(np.searchsorted(self._marker_times, self.frames.log_time_ns[index],
+                                    side="right")) - 1, 0)
+        if i != self._marker_shown:
+            self._marker_shown = i
+            marker = deserialize_message(self._markers[i][1], Marker)
+            if marker.type == Marker.TRIANGLE_LIST and marker.action == Marker.ADD:
+                self.page.show_container(marker)
+
+
 def run_bag(args):
-    frames, marker = load_bag(args.bag)
+    frames, markers = load_bag(args.bag)
     page = Page(args.host, args.port, f"sph_ros: {args.bag}")
     renderer = None
     stop = threading.Event()
     try:
-        view = BagView(page, args.bag, frames, marker)
+        view = BagView(page, args.bag, frames, markers)
         renderer = Renderer(view.draw)
         renderer.start()
         print(f"view: {page.url}", flush=True)
@@ -658,9 +660,9 @@ def port_number(text):
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="view", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="ROS arguments go after --ros-args.")
+    usage = "\n\n".join(__doc__.split("\n\n")[:2])   # the title and the example commands
+    parser = argparse.ArgumentParser(prog="view", description=usage,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", nargs="?", default=None,
                         help="a recorded bag (directory or .mcap) to play instead of the live node")
     parser.add_argument("--node", default="sim_node",
