@@ -1,16 +1,19 @@
 """The `view` executable in a real browser (headless Chromium, WebGL in software, driven by
 playwright): live, the page draws the particles of a running sim_node where the liquid is, its
 pitch slider tilts the liquid toward the low side and its buttons pause, resume and reset the node;
-on a bag recorded by that node the time slider moves the frame; a missing bag or a port in use
-exit 2 with one line naming it.
+on a bag recorded by that node the time slider moves the frame (to the liquid run the other way);
+a missing bag or a port in use exit 2 with one line naming it.
 
 One sim_node (the coarse test tank, recording) and one viewer serve the module; the bag test plays
-the recording of the live test. Pixels count as liquid when they are coloured: the background, the
-grey container and the shadows are not.
+the recording of the live test. Pixels count as liquid when they are coloured: the background and
+the grey container are not. Without Debian's chromium (`make test` installs it) the browser tests
+are skipped.
 """
+import contextlib
 import io
 import math
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -19,10 +22,12 @@ import sys
 import numpy as np
 import pytest
 
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import Vector3, Vector3Stamped
+from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from conftest import FAST_SCENE, VENV_PREFIX, NodeProcess, SimProbe, ros_environment, wait_for
+from sph_ros.io.bag import load_particles
 from sph_ros.io.pointcloud import unpack_particles
 
 DOMAIN = 80
@@ -32,6 +37,9 @@ VIEWPORT = {"width": 960, "height": 540}
 BROWSER_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
                 "--enable-unsafe-swiftshader"]
 PAGE_WAIT_S = 60.0   # a software-rendered page on a loaded 2-core machine
+CHROMIUM = shutil.which("chromium")
+needs_chromium = pytest.mark.skipif(CHROMIUM is None,
+                                    reason="chromium is not installed (Debian package chromium)")
 
 
 def executable(name):
@@ -43,9 +51,15 @@ def executable(name):
 def start_view(log_dir, *args, name="view"):
     process = NodeProcess(executable("view") + ["--port", "0", *args],
                           ros_environment(DOMAIN), log_dir, name)
-    found = wait_for(lambda: re.search(r"^view: (http://127\.0\.0\.1:\d+)$", process.output(), re.M)
-                     or (not process.alive() and "exited"), timeout=60, what="the viewer's address")
-    assert found != "exited", process.output()
+    try:
+        found = wait_for(lambda: re.search(r"^view: (http://127\.0\.0\.1:\d+)$",
+                                           process.output(), re.M)
+                         or (not process.alive() and "exited"), timeout=60,
+                         what="the viewer's address")
+        assert found != "exited", f"the viewer exited: {process.output()}"
+    except BaseException:
+        process.kill()
+        raise
     return process, found.group(1)
 
 
@@ -64,8 +78,7 @@ def stop(process):
 def browser():
     from playwright.sync_api import sync_playwright
     with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path="/usr/bin/chromium",
-                                             args=BROWSER_ARGS)
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
         yield browser
         browser.close()
 
@@ -77,20 +90,19 @@ def live(tmp_path_factory):
     bag = folder / "run"
     ros_args = [*FAST_SCENE, "-p", "publish_rate:=10", "-p", f"record:={bag}",
                 "-p", "record_rate:=5"]
-    node = NodeProcess(executable("sim_node") + ["--ros-args", *ros_args],
-                       ros_environment(DOMAIN, NUMBA_NUM_THREADS=1), folder, "sim_node")
-    viewer = probe = None
-    try:
+    with contextlib.ExitStack() as cleanup:   # each process is ended, whatever ending another did
+        node = NodeProcess(executable("sim_node") + ["--ros-args", *ros_args],
+                           ros_environment(DOMAIN, NUMBA_NUM_THREADS=1), folder, "sim_node")
+        cleanup.callback(stop, node)
         probe = SimProbe(DOMAIN, name="view_probe")
-        probe.wait_cloud(timeout=120, what="the first cloud")
+        cleanup.callback(probe.close)
+        try:
+            probe.wait_cloud(timeout=120, what="the first cloud")
+        except AssertionError:
+            raise AssertionError("no cloud from sim_node; its output:\n" + node.output())
         viewer, url = start_view(folder)
+        cleanup.callback(stop, viewer)
         yield node, viewer, url, probe, bag
-    finally:
-        if viewer is not None:
-            stop(viewer)
-        if probe is not None:
-            probe.close()
-        stop(node)
 
 
 def open_page(browser, url, ready):
@@ -149,8 +161,10 @@ def click(page, button):
     page.get_by_role("button", name=button).click(force=True)
 
 
+@needs_chromium
 def test_live_page_draws_tilts_and_pauses(live, browser):
     node, viewer, url, probe, _ = live
+    gravity = probe.subscribe(Vector3Stamped, "gravity")   # matched while the page loads
     page = open_page(browser, url, r"simulated time: \d+\.\d{3} s")
     try:
         # The first frame: liquid drawn, and the node's time and status in the panel.
@@ -162,7 +176,8 @@ def test_live_page_draws_tilts_and_pauses(live, browser):
         rest_right, rest_left = int((columns > middle).sum()), int((columns < middle).sum())
 
         # The pitch slider publishes tilt's gravity; the liquid runs to +x, the right of the view.
-        gravity = probe.subscribe(Vector3Stamped, "gravity")
+        wait_for(lambda: probe.node.count_publishers("/gravity") > 0, timeout=30,
+                 what="the viewer's gravity publisher")
         set_number(page, "pitch (deg)", PITCH_DEG)
         msg = gravity.wait_count(1, timeout=30, what="gravity from the page")[-1]
         pitch = math.radians(PITCH_DEG)
@@ -196,46 +211,59 @@ def test_live_page_draws_tilts_and_pauses(live, browser):
 
 @pytest.fixture(scope="module")
 def recorded_bag(live):
-    """The live node's recording, closed through its ~/record service after a few seconds."""
-    _, _, _, probe, bag = live
-    probe.wait_cloud(lambda t, c: t > 2e9, timeout=60, what="2 s of simulated time")
+    """The live node's recording, the liquid run to -x by a pitch of -20 degrees from here at its
+    end, closed through the node's ~/record service."""
+    node, _, _, probe, bag = live
+    pitch = math.radians(-PITCH_DEG)
+    gravity = probe.publisher(Vector3Stamped, "gravity")
+    gravity.publish(Vector3Stamped(header=Header(frame_id="container"), vector=Vector3(
+        x=G * math.sin(pitch), y=0.0, z=-G * math.cos(pitch))))
+    tilted, _ = probe.wait_cloud(lambda t, cloud: unpack_particles(cloud)["x"].mean() < -0.03,
+                                 timeout=60, what="the liquid's centre 3 cm toward -x")
+    probe.wait_cloud(lambda t, cloud: t > tilted + 1e9, timeout=60, what="a second later")
     response = probe.call(SetBool, "/sim_node/record", SetBool.Request(data=False))
-    assert response.success, response.message
-    wait_for(lambda: (bag / "metadata.yaml").is_file(), timeout=30, what="the bag closed")
+    assert response.success and f"bag {bag} closed" in response.message, \
+        f"{response.message}\n{node.output()}"
+    assert (bag / "metadata.yaml").is_file(), f"{sorted(bag.parent.iterdir())}\n{node.output()}"
     return bag
 
 
+@needs_chromium
 def test_bag_page_time_slider_moves_the_frame(recorded_bag, browser, tmp_path):
-    from sph_ros.io.bag import load_particles
     frames = load_particles(recorded_bag)
     assert len(frames) > 5
-    viewer, url = start_view(tmp_path, str(recorded_bag), name="view_bag")
-    page = open_page(browser, url, f"frame 1 of {len(frames)}")
-    try:
-        first = drawn(page)
+    with contextlib.ExitStack() as cleanup:
+        viewer, url = start_view(tmp_path, str(recorded_bag), name="view_bag")
+        cleanup.callback(stop, viewer)
+        page = open_page(browser, url, f"frame 1 of {len(frames)}")
+        cleanup.callback(page.close)
         text = panel_text(page)
         assert re.search(rf"{len(frames)} frames over \d+\.\d{{3}} s", text), text
+        _, columns = np.nonzero(drawn(page))
+        middle = int(np.median(columns))
+        first_right, first_left = int((columns > middle).sum()), int((columns < middle).sum())
 
         # The colours span the bag's range (0.5th to 99.5th percentile), the same in every frame.
         speed = np.sqrt(frames.field("vx") ** 2 + frames.field("vy") ** 2 + frames.field("vz") ** 2)
         high = float(np.percentile(speed[np.isfinite(speed)], 99.5))
         assert float(page.locator(".legend-max").inner_text()) == pytest.approx(high, rel=1e-3)
 
-        # The slider's time picks the frame: the fastest one.
-        k = int(np.nanargmax(np.nanmax(speed, axis=1)))
-        assert np.nanmax(speed[k]) > np.nanmax(speed[0])   # the run starts at rest
+        # The slider at a frame's time shows that frame: the one with the liquid furthest toward
+        # -x, the left of the view.
+        k = int(np.argmin(np.nanmean(frames.field("x"), axis=1)))
+        assert np.nanmean(frames.field("x")[k]) < -0.03
         set_number(page, "time (s)", f"{(frames.log_time_ns[k] - frames.log_time_ns[0]) / 1e9:.3f}")
         wait_for(lambda: f"frame {k + 1} of {len(frames)}" in panel_text(page),
                  timeout=PAGE_WAIT_S, what=f"frame {k + 1} shown")
         assert f"simulated time {frames.sim_time[k]:.3f} s" in panel_text(page)
 
-        def changed():
-            mask, _ = liquid(page)
-            return mask.sum() >= 300 and (mask != first).sum() > 0.1 * first.sum()
-        wait_for(changed, timeout=PAGE_WAIT_S, interval=0.25, what=f"frame {k + 1} drawn")
-    finally:
-        page.close()
-        stop(viewer)
+        def tilted():
+            _, cols = np.nonzero(liquid(page)[0])
+            right, left = int((cols > middle).sum()), int((cols < middle).sum())
+            return left > 1.5 * right * max(first_left / first_right, 1.0)
+        wait_for(tilted, timeout=PAGE_WAIT_S, interval=0.25,
+                 what=f"more liquid left of column {middle} than right "
+                 f"(first frame {first_left} left, {first_right} right)")
 
 
 def test_bad_input_exits_2_with_one_line(tmp_path):

@@ -42,6 +42,7 @@ import warnings
 import matplotlib
 import numpy as np
 import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -63,6 +64,7 @@ from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 RENDER_HZ = 25.0
 STATUS_PERIOD_S = 0.25   # the panel's text changes at most this often: it is read, not watched
 STALE_S = 3.0            # no cloud for this long is said in the panel
+CLOUD_FRAME_S = 2.0      # without a container marker by then, the camera frames the cloud
 COLORMAP = "viridis"     # as `render`'s previews
 # Neutral glass: a tinted container would blend with the colour map and misread the legend.
 CONTAINER_RGB = (170, 170, 170)
@@ -184,8 +186,13 @@ class Page:
         except (AssertionError, ValueError):   # the client has not reported its camera yet
             pass
 
+    @property
+    def framed(self):
+        return self._framed_by is not None
+
     def frame(self, lo, hi, source):
-        """Point the camera at the box lo..hi (m); a container's framing replaces a cloud's."""
+        """Point the camera at the box lo..hi (m) once; a container's framing replaces a cloud's
+        (the fallback of a run without a container)."""
         with self._lock:
             if self._framed_by == "container" or (self._framed_by and source != "container"):
                 return
@@ -223,7 +230,7 @@ class Page:
 
     def show_particles(self, values, span=None):
         """Draw the (N, 8) particle rows (m, m/s, kg/m^3, Pa), coloured by the chosen field over
-        `span` (lo, hi) in its unit, by default the frame's own range."""
+        `span` (lo, hi) in its unit, by default the frame's own range; the points drawn (m)."""
         values = values[np.isfinite(values[:, :3]).all(axis=1)]
         field = self.field.value
         colours, (lo, hi) = self.colours(field_values(values, field).astype(np.float64), span)
@@ -248,8 +255,7 @@ class Page:
         if legend != self._legend_text:
             self._legend_text = legend
             self.legend.content = legend
-        if count and self._framed_by is None:
-            self.frame(points.min(axis=0), points.max(axis=0), "cloud")
+        return points
 
     @staticmethod
     def _spacing(points):
@@ -309,6 +315,7 @@ class LiveView:
         self._cloud_seen = 0             # how many clouds came (the render thread draws the latest)
         self._cloud_drawn = 0
         self._cloud_wall = None
+        self._first_cloud_wall = None    # when the first cloud came (the camera's fallback)
         self._cloud_sim_ns = None        # the simulated time of the cloud drawn last
         self._marker = None
         self._sim_times = {}             # stamp ns -> simulated time ns of the recent clouds
@@ -336,7 +343,7 @@ class LiveView:
         self._wake = node.create_guard_condition(self._serve_requests)
 
         gui = page.server.gui
-        self.status = gui.add_markdown(f"waiting for `{self.target}` ...")
+        # Text of changing height goes below the controls, so that they stay where they are.
         with gui.add_folder("simulation"):
             pause = gui.add_button("Pause", icon="player-pause")
             resume = gui.add_button("Resume", icon="player-play")
@@ -346,6 +353,7 @@ class LiveView:
                                        initial_value=0.0)
             self.pitch = gui.add_slider("pitch (deg)", min=-45.0, max=45.0, step=0.5,
                                         initial_value=0.0)
+        self.status = gui.add_markdown(f"waiting for `{self.target}` ...")
         pause.on_click(lambda _: self._request("pause", True))
         resume.on_click(lambda _: self._request("pause", False))
         reset.on_click(lambda _: self._request("reset"))
@@ -442,8 +450,14 @@ class LiveView:
         redraw = self.page.dirty.is_set()
         if cloud is not None and (seen != self._cloud_drawn or redraw):
             self.page.dirty.clear()
-            self.page.show_particles(particle_values(unpack_particles(cloud)))
+            points = self.page.show_particles(particle_values(unpack_particles(cloud)))
             self._cloud_drawn = seen
+            # Framed by the container, which comes with the first clouds; by them without one.
+            now = time.monotonic()
+            self._first_cloud_wall = self._first_cloud_wall or now
+            late = now - self._first_cloud_wall > CLOUD_FRAME_S
+            if not self.page.framed and len(points) and late:
+                self.page.frame(points.min(axis=0), points.max(axis=0), "cloud")
             self._cloud_sim_ns = sim_times.get(layout.time_msg_to_ns(cloud.header.stamp))
         now = time.monotonic()
         if now - self._status_time >= STATUS_PERIOD_S:
@@ -493,10 +507,7 @@ def run_live(args, ros_argv):
             renderer = Renderer(view.draw)
             renderer.start()
             print(f"view: {page.url}", flush=True)
-            rclpy.spin(view.node)
-        except SHUTDOWN_ERRORS as error:
-            if not is_shutdown_signal(error):
-                raise
+            spin(view.node)
         finally:
             if renderer is not None:
                 renderer.stop()
@@ -504,6 +515,25 @@ def run_live(args, ros_argv):
                 view.node.destroy_node()
             page.stop()
     return 0
+
+
+def spin(node):
+    """rclpy.spin until a signal, except that a RuntimeError in one take or callback is reported
+    and the viewer goes on: rclpy's take can fail to convert a message under heavy load ("Unable
+    to convert call argument"), and one lost message is no reason to close the page."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            try:
+                executor.spin_once(timeout_sec=0.5)
+            except SHUTDOWN_ERRORS as error:
+                if is_shutdown_signal(error) or not isinstance(error, RuntimeError):
+                    return
+                print(f"view: skipped a message or callback: {error}", file=sys.stderr,
+                      flush=True)
+    finally:
+        executor.shutdown()
 
 
 # ---- bag mode ----------------------------------------------------------------------------------
@@ -551,14 +581,14 @@ class BagView:
         self.times = log / 1e9
         gui = page.server.gui
         last = math.ceil(float(self.times[-1]) * 1e3) / 1e3   # on the slider's millisecond steps
-        self.status = gui.add_markdown(
-            f"bag `{path}`: {len(frames)} frames over {last:.3f} s, simulated time "
-            f"{np.nanmin(frames.sim_time):.3f} to {np.nanmax(frames.sim_time):.3f} s")
         self.slider = gui.add_slider("time (s)", min=0.0, max=max(last, 1e-3), step=1e-3,
                                      initial_value=0.0,
                                      hint="seconds since the first frame, as recorded")
         self.play = gui.add_button("Play", icon="player-play")
         self.frame_text = gui.add_markdown("")
+        self.status = gui.add_markdown(
+            f"bag `{path}`: {len(frames)} frames over {last:.3f} s, simulated time "
+            f"{np.nanmin(frames.sim_time):.3f} to {np.nanmax(frames.sim_time):.3f} s")
         self.playing = False
         self._shown = None
         self._wall = None
@@ -600,8 +630,10 @@ class BagView:
             field = self.page.field.value
             if field not in self._spans:
                 self._spans[field] = value_range(self.frames, field)
-            self.page.show_particles(values, self._spans[field])
+            points = self.page.show_particles(values, self._spans[field])
             self._show_container(index)
+            if not self.page.framed and len(points):
+                self.page.frame(points.min(axis=0), points.max(axis=0), "cloud")
             self._shown = index
             self.frame_text.content = (f"frame {index + 1} of {len(self.times)}, simulated time "
                                        f"{self.frames.sim_time[index]:.3f} s")
