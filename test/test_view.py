@@ -288,3 +288,26 @@ def test_bad_input_exits_2_with_one_line(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and f"127.0.0.1:{port}" in lines[0] and "in use" in lines[0], \
         result.stderr
+
+
+@needs_chromium
+def test_bag_screenshot_saves_the_page_at_the_chosen_time(recorded_bag, tmp_path):
+    """`view BAG --screenshot PNG --at S` saves the page at that time of the bag and exits 0: the
+    liquid's pixels at the frame run furthest toward -x lie left of those at the first frame."""
+    from PIL import Image
+    frames = load_particles(recorded_bag)
+    k = int(np.argmin(np.nanmean(frames.field("x"), axis=1)))
+    centres = []
+    for name, at in (("first", 0.0), ("tilted", (frames.log_time_ns[k] - frames.log_time_ns[0]) / 1e9)):
+        path = tmp_path / f"{name}.png"
+        result = subprocess.run(executable("view") + [str(recorded_bag), "--port", "0",
+                                                      "--screenshot", str(path), "--at", f"{at:.3f}"],
+                                capture_output=True, text=True, timeout=180,
+                                env=ros_environment(DOMAIN))
+        assert result.returncode == 0, result.stdout + result.stderr
+        rgb = np.asarray(Image.open(path).convert("RGB")).astype(np.int16)
+        scene = rgb[:-80, 80:700]   # left of the panel, clear of the axes gizmo
+        _, columns = np.nonzero(scene.max(axis=2) - scene.min(axis=2) > 40)
+        assert len(columns) > 300, f"{name}: {len(columns)} liquid pixels"
+        centres.append(float(columns.mean()))
+    assert centres[1] < centres[0] - 10, centres

@@ -3,6 +3,7 @@
     view                                # live: serves http://127.0.0.1:8080 for the sim_node here
     view --node sim2 --port 8081        # another node's services, another port (0: any free one)
     view runs/tilt1                     # play a bag (directory or .mcap) with a time slider
+    view runs/tilt1 --screenshot v.png --at 50   # the page at 50 s of the bag, as a PNG
     view --ros-args -r __ns:=/robot     # ROS arguments go after --ros-args
 
 The page (viser's web client ships inside its wheel, so it works offline) shows the particles as a
@@ -659,10 +660,18 @@ def run_bag(args):
     stop = threading.Event()
     try:
         view = BagView(page, args.bag, frames, markers)
+        if args.at is not None:
+            view.slider.value = min(max(args.at, 0.0), float(view.slider.max))
+        elif args.screenshot:
+            view.slider.value = float(view.slider.max)
         renderer = Renderer(view.draw)
         renderer.start()
         print(f"view: {page.url}", flush=True)
-        _wait_for_signal(stop)
+        if args.screenshot:
+            screenshot(page.url, args.screenshot, view.frame_text)
+            print(f"view: {args.screenshot}", flush=True)
+        else:
+            _wait_for_signal(stop)
     except KeyboardInterrupt:
         pass
     finally:
@@ -670,6 +679,46 @@ def run_bag(args):
             renderer.stop()
         page.stop()
     return 0
+
+
+SCREENSHOT_SIZE = (1100, 620)
+# Software WebGL (a machine without a GPU) draws the first frames late; the picture waits this long
+# after the page reports its frame.
+SCREENSHOT_SETTLE_S = 6.0
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
+                 "--enable-unsafe-swiftshader"]
+
+
+def screenshot(url, path, frame_text, timeout_s=120.0):
+    """Save the page at `url` as the PNG `path`, seen by headless Chromium (the system's, driven by
+    playwright), once the page shows its frame; ViewError when either is missing."""
+    import shutil
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        raise ViewError("--screenshot needs playwright (requirements-dev.txt)") from None
+    browser_path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser_path is None:
+        raise ViewError("--screenshot needs Chromium (Debian package chromium)")
+    deadline = time.monotonic() + timeout_s
+    while not frame_text.content and time.monotonic() < deadline:
+        time.sleep(0.1)
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=browser_path, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport=dict(zip(("width", "height"), SCREENSHOT_SIZE)))
+            page.goto(url)
+            page.wait_for_selector("canvas", timeout=timeout_s * 1e3)
+            page.get_by_text("frame ", exact=False).first.wait_for(timeout=timeout_s * 1e3)
+            time.sleep(SCREENSHOT_SETTLE_S)
+            # viser's notice of software WebGL covers a corner of the picture
+            page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+            try:
+                page.screenshot(path=str(path))
+            except OSError as error:
+                raise ViewError(f"cannot write the screenshot {path}: {error}") from None
+        finally:
+            browser.close()
 
 
 def _wait_for_signal(stop):
@@ -704,7 +753,15 @@ def parse_args(argv):
                         "127.0.0.1, this machine only)")
     parser.add_argument("--port", type=port_number, default=8080,
                         help="port to serve on (default 8080; 0: any free port)")
-    return parser.parse_args(argv)
+    parser.add_argument("--screenshot", metavar="PNG", default=None,
+                        help="with a bag: save the page as this PNG (headless Chromium) and exit")
+    parser.add_argument("--at", metavar="S", type=float, default=None,
+                        help="with a bag: start at this time (s since the first frame; "
+                        "--screenshot's default: the last frame)")
+    args = parser.parse_args(argv)
+    if (args.screenshot or args.at is not None) and args.bag is None:
+        parser.error("--screenshot and --at need a bag")
+    return args
 
 
 def main(argv=None):
