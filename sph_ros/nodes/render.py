@@ -53,34 +53,22 @@ def _size(text):
     return int(match.group(1)), int(match.group(2))
 
 
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1")
-    return value
+def _number(convert, accept, expected):
+    """An argparse type: `convert` the text, keep it where `accept(value)`, else say `expected`."""
+    def parse(text):
+        try:
+            value = convert(text)
+        except ValueError:
+            value = None
+        if value is None or not accept(value):
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {expected}")
+        return value
+    return parse
 
 
-def _seconds(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected simulated seconds >= 0") from None
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected simulated seconds >= 0")
-    return value
-
-
-def _positive_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a number > 0") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a number > 0")
-    return value
+_positive_int = _number(int, lambda v: v >= 1, "a whole number >= 1")
+_seconds = _number(float, lambda v: v >= 0, "simulated seconds >= 0")
+_positive_float = _number(float, lambda v: v > 0, "a number > 0")
 
 
 def _finite_float(text):

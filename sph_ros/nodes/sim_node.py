@@ -97,7 +97,7 @@ from .parameters import (NODE_PARAMETERS, OVERRIDE_PREFIX, check_value, cross_ch
                          scene_override_specs)
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 from .runner import RunnerCallbacks, SolverRunner, solver_summary
-from .visual_outputs import SurfacePublisher, TransformOutput, quaternion_msg, save_povray
+from .visual_outputs import SurfacePublisher, TransformOutput, save_povray, triangle_list_marker
 
 NODE_NAME = "sim_node"
 RECORD_SERVICE = "~/record"
@@ -511,16 +511,9 @@ class SimNode(Node):
 
     def _publish_container(self, stamp=None):
         frame, rotation = self._output_frame()
-        marker = Marker()
-        marker.header = Header(stamp=stamp or self._stamp(), frame_id=frame)
-        marker.ns = "sph_ros/container"
-        marker.id = 0
-        marker.type = Marker.TRIANGLE_LIST
-        marker.action = Marker.ADD
-        marker.pose.orientation = quaternion_msg(rotation)
-        marker.scale.x = marker.scale.y = marker.scale.z = 1.0
-        marker.color = ColorRGBA(r=0.6, g=0.8, b=1.0, a=0.25)
-        marker.points = self._marker_points
+        marker = triangle_list_marker(Header(stamp=stamp or self._stamp(), frame_id=frame),
+                                      "sph_ros/container", self._marker_points,
+                                      ColorRGBA(r=0.6, g=0.8, b=1.0, a=0.25), rotation)
         self._container_pub.publish(marker)
         self.recording.container(marker)
         self._marker_orientation = None if rotation is None else rotation.copy()

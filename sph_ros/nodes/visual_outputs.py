@@ -89,21 +89,30 @@ class TransformOutput:
         self._publisher.publish(message)
 
 
-def surface_marker(vertices, triangles, header, rotation=None):
-    """visualization_msgs/Marker TRIANGLE_LIST of a surface mesh (vertices (V, 3) m, triangles
-    (T, 3) indices), in the frame of `header`, turned by `rotation` as the container marker is."""
+def triangle_list_marker(header, namespace, points, colour, rotation=None):
+    """visualization_msgs/Marker TRIANGLE_LIST of `points` (geometry_msgs/Point, three per
+    triangle) in the frame of `header`, turned by `rotation` (container -> world, or None), in the
+    ColorRGBA `colour`."""
     marker = Marker()
     marker.header = header
-    marker.ns = "sph_ros/surface"
+    marker.ns = namespace
     marker.id = 0
     marker.type = Marker.TRIANGLE_LIST
     marker.action = Marker.ADD
     marker.pose.orientation = quaternion_msg(rotation)
     marker.scale.x = marker.scale.y = marker.scale.z = 1.0
-    marker.color = ColorRGBA(r=0.15, g=0.45, b=0.9, a=0.8)
-    corners = np.asarray(vertices, dtype=float)[np.asarray(triangles).reshape(-1)]
-    marker.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in corners]
+    marker.color = colour
+    marker.points = points
     return marker
+
+
+def surface_marker(vertices, triangles, header, rotation=None):
+    """The Marker of a surface mesh (vertices (V, 3) m, triangles (T, 3) indices), in the frame of
+    `header`, turned by `rotation` as the container marker is."""
+    corners = np.asarray(vertices, dtype=float)[np.asarray(triangles).reshape(-1)]
+    points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in corners]
+    return triangle_list_marker(header, "sph_ros/surface", points,
+                                ColorRGBA(r=0.15, g=0.45, b=0.9, a=0.8), rotation)
 
 
 class SurfacePublisher:
