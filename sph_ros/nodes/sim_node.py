@@ -6,7 +6,9 @@ Topics (names in `sph_ros.io.messages`):
 - out `particles` (sensor_msgs/PointCloud2) and `particles/sim_time` (sensor_msgs/TimeReference,
   published just before each cloud, same stamp, `time_ref` = the cloud's simulated time) at
   `publish_rate`; `container` (visualization_msgs/Marker TRIANGLE_LIST, transient local);
-  `/diagnostics` (1 Hz); `/clock` when `publish_clock` is true.
+  `/diagnostics` (1 Hz); `/clock` when `publish_clock` is true; `surface` (Marker TRIANGLE_LIST)
+  when `publish_surface` is true, and `/tf` world_frame -> frame_id of the IMU orientation where
+  tf2_msgs imports (`sph_ros.nodes.visual_outputs`).
 - QoS: particles and particles/sim_time use `reliability` (default reliable, which RViz's PointCloud2
   display expects; best_effort for sensor-data graphs), history depth 2 (a late cloud is worth less
   than the next one). container is reliable and transient local (depth 1) whatever `reliability`
@@ -15,7 +17,8 @@ Topics (names in `sph_ros.io.messages`):
   subscribers, such as rclpy's own /clock subscription).
 Services: `~/reset` (std_srvs/Trigger), `~/pause` (std_srvs/SetBool), `~/record` (std_srvs/SetBool:
 true starts recording into the `record` parameter's path, or `sph_ros_<date>-<time>` when it is
-empty; false closes the bag).
+empty; false closes the bag), `~/save_povray` (std_srvs/Trigger: a POV-Ray scene of the latest
+published particles in `povray_dir`, its path in the response).
 
 The guard (`guard`, on by default; `sph_ros.core.guard`): a step that blows up is rolled back inside
 the simulation and retried with a smaller step. Every rollback is logged (WARN: cause, detail,
