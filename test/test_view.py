@@ -209,6 +209,45 @@ def test_live_page_draws_tilts_and_pauses(live, browser):
         page.close()
 
 
+def surface_pixels(page):
+    """The count of scene pixels (left of the panel, whose buttons are blue too) in the surface's
+    blue, which no field's colour map (viridis) draws: blue well above red and green."""
+    rgb = liquid(page)[1]
+    panel = page.get_by_text("colour by").first.bounding_box()
+    scene = rgb[:-80, 80:int(panel["x"]) - 20]
+    r, g, b = scene[..., 0], scene[..., 1], scene[..., 2]
+    return int(((b > 120) & (b - r > 100) & (b - g > 40)).sum())
+
+
+@needs_chromium
+def test_live_page_draws_the_published_surface(live, browser):
+    """A surface Marker on `surface` (what sim_node's publish_surface sends) is drawn on the page:
+    a sheet across the tank above the liquid shows in the surface's blue, which was not there
+    before it came."""
+    from visualization_msgs.msg import Marker
+    from geometry_msgs.msg import Point
+    _, _, url, probe, _ = live
+    page = open_page(browser, url, r"simulated time: \d+\.\d{3} s")
+    try:
+        drawn(page)
+        before = surface_pixels(page)
+        publisher = probe.publisher(Marker, "surface")
+        corners = [(-0.18, -0.09, 0.2), (0.18, -0.09, 0.2), (0.18, 0.09, 0.2), (-0.18, 0.09, 0.2)]
+        marker = Marker(header=Header(frame_id="container"), type=Marker.TRIANGLE_LIST,
+                        action=Marker.ADD)
+        marker.pose.orientation.w = 1.0
+        marker.points = [Point(x=x, y=y, z=z) for i in (0, 1, 2, 0, 2, 3)
+                         for x, y, z in [corners[i]]]
+
+        def shown():   # published again at each look: the first may precede the viewer's match
+            publisher.publish(marker)
+            return surface_pixels(page) > before + 2000
+        wait_for(shown, timeout=PAGE_WAIT_S,
+                 interval=0.25, what=f"the surface drawn (before it: {before} blue pixels)")
+    finally:
+        page.close()
+
+
 @pytest.fixture(scope="module")
 def recorded_bag(live):
     """The live node's recording, the liquid run to -x by a pitch of -20 degrees from here at its

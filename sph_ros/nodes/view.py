@@ -12,7 +12,8 @@ the container as a translucent mesh; z is up.
 
 Live mode is an rclpy node `view`: it subscribes to `particles` (best effort, which receives
 reliable and best-effort publishers alike), `particles/sim_time`, `container` (reliable, transient
-local) and `/diagnostics`; the panel shows the simulated time, the achieved real-time factor and
+local), `surface` (the liquid's surface, drawn when sim_node's `publish_surface` is on) and
+`/diagnostics`; the panel shows the simulated time, the achieved real-time factor and
 the node's status; Pause, Resume and Reset call `<node>/pause` and `<node>/reset` (`--node`,
 relative names resolved in the viewer's namespace); the roll and pitch sliders (degrees) publish
 `gravity` as `tilt --roll R --pitch P` does.
@@ -70,6 +71,10 @@ COLORMAP = "viridis"     # as `render`'s previews
 # Neutral glass: a tinted container would blend with the colour map and misread the legend.
 CONTAINER_RGB = (170, 170, 170)
 CONTAINER_OPACITY = 0.18
+# The liquid's surface in a blue that no field's colour map shares. Opaque: the browser draws
+# translucent meshes after opaque ones by distance, so a translucent surface inside the translucent
+# container would vanish behind the container's near walls.
+SURFACE_RGB = (40, 110, 230)
 CAMERA_DIRECTION = np.array([0.35, -1.0, 0.6])   # from the target: in front (-y), right, above
 # The framed box sits left of centre by this fraction of its size, clear of the panel on the right.
 CAMERA_SHIFT = 0.2
@@ -156,6 +161,7 @@ class Page:
         self._point_size = None
         self._mesh = None
         self._mesh_vertices = None
+        self._surface = None
         self._framing = None             # (look_at, position), and what gave it
         self._framed_by = None
         self._legend_text = None
@@ -228,6 +234,18 @@ class Page:
             self._mesh_vertices = vertices
         if len(vertices):
             self.frame(vertices.min(axis=0), vertices.max(axis=0), "container")
+
+    def show_surface(self, marker):
+        """Draw a surface Marker (TRIANGLE_LIST, in the particles' frame) in place of the last."""
+        vertices, faces = marker_mesh(marker)
+        with self._lock:
+            if self._surface is not None:
+                self._surface.remove()
+                self._surface = None
+            if len(faces):
+                self._surface = self.server.scene.add_mesh_simple(
+                    "/surface", vertices, faces, color=SURFACE_RGB, side="double",
+                    flat_shading=False, cast_shadow=False, receive_shadow=False)
 
     def show_particles(self, values, span=None):
         """Draw the (N, 8) particle rows (m, m/s, kg/m^3, Pa), coloured by the chosen field over
@@ -319,6 +337,7 @@ class LiveView:
         self._first_cloud_wall = None    # when the first cloud came (the camera's fallback)
         self._cloud_sim_ns = None        # the simulated time of the cloud drawn last
         self._marker = None
+        self._surface = None             # the latest surface Marker not yet drawn
         self._sim_times = {}             # stamp ns -> simulated time ns of the recent clouds
         self._status = None              # (level, message, values) of the target's status
         self._notice = ""
@@ -333,6 +352,8 @@ class LiveView:
         node.create_subscription(Marker, layout.CONTAINER_TOPIC, self._on_marker, QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        node.create_subscription(Marker, layout.SURFACE_TOPIC, self._on_surface, QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE))
         node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS_TOPIC, self._on_diagnostics,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self._gravity_pub = node.create_publisher(
@@ -384,6 +405,10 @@ class LiveView:
     def _on_marker(self, msg):
         with self._lock:
             self._marker = msg
+
+    def _on_surface(self, msg):
+        with self._lock:
+            self._surface = msg
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
@@ -443,11 +468,13 @@ class LiveView:
     # ---- the render thread ----
     def draw(self):
         with self._lock:
-            cloud, seen, marker = self._cloud, self._cloud_seen, self._marker
-            self._marker = None
+            cloud, seen, marker, surface = self._cloud, self._cloud_seen, self._marker, self._surface
+            self._marker = self._surface = None
             sim_times = dict(self._sim_times)
         if marker is not None:
             self.page.show_container(marker)
+        if surface is not None:
+            self.page.show_surface(surface)
         redraw = self.page.dirty.is_set()
         if cloud is not None and (seen != self._cloud_drawn or redraw):
             self.page.dirty.clear()
