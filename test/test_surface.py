@@ -22,7 +22,7 @@ def resting_tank():
     sim.advance(1.5)
     state = sim.state
     assert sim.spilled_count == 0 and sim.leaked_count == 0
-    # at rest: no bulk motion, and the particles' jitter is a few centimetres per second
+    # at rest: no bulk motion, and the particles' jitter small against the spacing per second
     assert np.linalg.norm(state.velocity.mean(axis=0)) < 0.02
     assert np.median(np.linalg.norm(state.velocity, axis=1)) < 0.05
     return state.position

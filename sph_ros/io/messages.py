@@ -93,3 +93,12 @@ def ns_to_time_msg(ns):
 def time_msg_to_ns(stamp):
     """`builtin_interfaces/Time` to integer nanoseconds (exact)."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def quaternion_to_matrix(x, y, z, w):
+    """The rotation matrix of the unit quaternion (x, y, z, w) (ROS order)."""
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ])

@@ -154,7 +154,7 @@ def povray_scene(positions, mesh_vertices, mesh_faces, particle_spacing, *,
             "    }",
             "    interior { ior 1.5 }",
             "  }",
-            # transparent objects' shadow rays are most of a frame's cost and darken little
+            # a glass wall's shadow darkens little and is dear to trace (docs/render_design.md)
             "  no_shadow",
             "}",
         ]

@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from .messages import quaternion_to_matrix
 from .povray import DEFAULT_AZIMUTH, DEFAULT_ELEVATION
 
 # field name -> (label, SI unit)
@@ -88,12 +89,7 @@ def quaternion_matrix(x, y, z, w):
     norm = np.linalg.norm(q)
     if norm == 0:
         return np.eye(3)
-    x, y, z, w = q / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return quaternion_to_matrix(*(q / norm))
 
 
 def merge_vertices(corners, tolerance=MERGE_TOLERANCE):

@@ -18,21 +18,14 @@ import math
 
 import numpy as np
 
+from ..io.messages import quaternion_to_matrix
+
 # A quaternion whose norm is this far from 1 is rejected rather than silently normalised.
 QUATERNION_NORM_TOLERANCE = 1e-2
 
 
 class InputRejected(ValueError):
     """An input message that is not applied; the message says why."""
-
-
-def quaternion_to_matrix(x, y, z, w):
-    """The rotation matrix of the unit quaternion (x, y, z, w) (ROS order)."""
-    return np.array([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
-    ])
 
 
 def quaternion_from_rpy(roll, pitch, yaw=0.0):

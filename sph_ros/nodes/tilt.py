@@ -31,10 +31,14 @@ from std_msgs.msg import Header
 
 from ..io.messages import GRAVITY_TOPIC, IMU_TOPIC
 from .inputs import quaternion_from_rpy, quaternion_to_matrix
+from .parameters import NODE_PARAMETERS
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
 
 KEYS = {"\x1b[D": ("roll", -1), "\x1b[C": ("roll", +1), "\x1b[A": ("pitch", +1),
         "\x1b[B": ("pitch", -1)}
+
+# sim_node's default container frame, which the published gravity names
+CONTAINER_FRAME = next(spec.default for spec in NODE_PARAMETERS if spec.name == "frame_id")
 
 
 def positive(text):
@@ -64,13 +68,21 @@ def parse_args(argv):
     parser.add_argument("--frequency", type=positive, default=1.0, help="shake frequency, Hz")
     parser.add_argument("--imu", action="store_true", help="publish sensor_msgs/Imu on imu")
     parser.add_argument("--topic", default=None, help="topic (default gravity, or imu with --imu)")
-    parser.add_argument("--frame", default="container", help="header.frame_id (default container)")
+    parser.add_argument("--frame", default=CONTAINER_FRAME,
+                        help=f"header.frame_id (default {CONTAINER_FRAME})")
     parser.add_argument("--g", type=positive, default=9.81, help="gravity magnitude, m/s^2")
     parser.add_argument("--rate", type=positive, default=50.0, help="messages per second")
     parser.add_argument("--step", type=positive, default=2.0, help="degrees per arrow key press")
     parser.add_argument("--duration", type=positive, default=None, help="exit after this many s")
     parser.add_argument("--no-keys", action="store_true", help="ignore the keyboard")
     return parser.parse_args(argv)
+
+
+def tilted_gravity(roll_deg, pitch_deg, g=9.81):
+    """The gravity (m/s^2, container frame) on a resting container rolled by `roll_deg` and
+    pitched by `pitch_deg` degrees (R = Ry(pitch) Rx(roll), REP 103): R^T (0, 0, -g)."""
+    q = quaternion_from_rpy(math.radians(roll_deg), math.radians(pitch_deg))
+    return quaternion_to_matrix(*q).T @ np.array([0.0, 0.0, -g])
 
 
 class Motion:

@@ -150,8 +150,8 @@ class Page:
             raise ViewError(f"cannot serve on {host}:{port}: in use")
         self.url = f"http://{host}:{self.server.get_port()}"
         self.server.scene.set_up_direction("+z")
-        # No environment map (its lighting shifts the colours off the legend, and a software WebGL
-        # takes seconds to prepare it) and no shadows (a translucent tank casts none worth seeing).
+        # No environment map (its lighting shifts the colours off the legend; docs/viewer_design.md)
+        # and no shadows (a translucent tank casts none worth seeing).
         self.server.scene.configure_environment_map(None)
         self.server.scene.configure_default_lights(cast_shadow=False)
         self.colours = Colours()
@@ -342,7 +342,6 @@ class LiveView:
         self._status = None              # (level, message, values) of the target's status
         self._notice = ""
         self._requests = queue.SimpleQueue()
-        self._motion = tilt.Motion(tilt.parse_args([]))   # tilt's gravity of a roll and pitch
 
         best_effort = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
         node = self.node
@@ -437,10 +436,9 @@ class LiveView:
                 self._call(self._reset, Trigger.Request(), "reset")
 
     def _publish_gravity(self):
-        self._motion.offset = {"roll": float(self.roll.value), "pitch": float(self.pitch.value)}
-        g = self._motion.body_force(0.0)
+        g = tilt.tilted_gravity(float(self.roll.value), float(self.pitch.value))
         header = Header(stamp=self.node.get_clock().now().to_msg(),
-                        frame_id=self._motion.args.frame)
+                        frame_id=tilt.CONTAINER_FRAME)
         self._gravity_pub.publish(Vector3Stamped(
             header=header, vector=Vector3(x=float(g[0]), y=float(g[1]), z=float(g[2]))))
 

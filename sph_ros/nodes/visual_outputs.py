@@ -135,10 +135,11 @@ class SurfacePublisher:
         self._period = 1.0 / rate
 
     def offer(self, position, spacing, header, rotation):
-        """The newest particles (positions (N, 3) m, container frame, at `spacing` m) with the
-        header and rotation of their cloud."""
+        """The newest particles (positions (N, 3) m, container frame, at `spacing` m; a
+        snapshot's own array, which nobody changes, so it is kept without a copy) with the header
+        and rotation of their cloud."""
         with self._condition:
-            self._pending = (np.array(position, dtype=np.float64), spacing, header, rotation)
+            self._pending = (position, spacing, header, rotation)
             self._condition.notify()
 
     def stop(self, timeout=2.0):
