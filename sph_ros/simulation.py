@@ -2,7 +2,9 @@
 
     sim = Simulation.from_scene("tank")      # preset name or YAML path
     sim.gravity = (0.0, 3.36, -9.22)         # body force per mass in the container frame, m/s^2
+    sim.frame_motion = FrameMotion(angular_velocity=(0, 0, 3.0))   # the container turns, rad/s
     sim.advance(2.0)                         # simulated seconds
+    sim.container_load(), sim.liquid_state() # the liquid's push on the container; its mass, ...
     sim.state.position, sim.diagnostics
     sim = Simulation.from_scene("tank", guard=True)   # roll blow-ups back instead of raising
 
@@ -17,6 +19,7 @@ import numpy as np
 
 from .core.boundary import KEPT, LEAKED, SPILLED, AkinciBoundary, CollisionBoundary, LatticeBoundary
 from .core.diagnostics import state_diagnostics
+from .core.frame import STILL, FrameMotion, LoadLedger
 from .core.grid import NeighbourGrid
 from .core.guard import (Guard, Snapshot, guard_settings, nonfinite_count, restore_solver_step_state,
                          scaled_parameters, solver_step_state)
@@ -160,6 +163,16 @@ def make_solver(config, distance_field, boundary_positions=None, grid=None):
     return SOLVERS[config["solver"]].solver(parameters, boundary)
 
 
+def interior_volume(distance_field):
+    """The container's interior volume up to its rim (m^3): the distance field's inside nodes at or
+    below the rim, a cell each."""
+    field = distance_field
+    heights = field.origin[2] + np.arange(field.phi.shape[2]) * field.cell_size
+    below_rim = heights <= field.rim_height + 1e-9
+    inside = (field.inside[:, :, below_rim] != 0) & (field.phi[:, :, below_rim] > 0.0)
+    return float(np.count_nonzero(inside)) * field.cell_size ** 3
+
+
 class SimulationUnstable(RuntimeError):
     """The run has blown up: a particle faster than the scene's speed_of_sound, or a non-finite
     velocity. The state is left as it was; `Simulation.reset()` starts over."""
@@ -185,6 +198,10 @@ class Simulation:
         self.solver = make_solver(config, scene.distance_field,
                                   getattr(scene, "boundary_positions", None), self.grid)
         self._gravity_enabled = bool(config["terms"]["gravity"])
+        self._rotating_frame = bool(config["rotating_frame"])
+        self._ledger = LoadLedger(config["particle_mass"])
+        self._frame_impulse = np.zeros(6)
+        self._interior_volume = None
         settings = guard_settings(guard)
         self._guard = Guard(settings) if settings is not None else None
         self._base_parameters = self.solver.parameters
@@ -207,6 +224,8 @@ class Simulation:
         self.leaked_count = 0
         self.solver.reset()
         self.gravity = self.scene.config["gravity"]
+        self.frame_motion = STILL
+        self._ledger.reset(self._state)
         self.time = 0.0
         self.step_count = 0
         if self._guard is not None:
@@ -248,6 +267,41 @@ class Simulation:
         self._body_acceleration = vector.copy() if self._gravity_enabled else np.zeros(3)
 
     @property
+    def frame_motion(self):
+        """The container's turning (`core.frame.FrameMotion`, container frame); `gravity` is then the
+        body force at the container origin. Ignored when the scene's rotating_frame is false."""
+        return self._frame_motion
+
+    @frame_motion.setter
+    def frame_motion(self, value):
+        if not isinstance(value, FrameMotion):
+            raise TypeError(f"frame_motion must be a core.frame.FrameMotion, got {value!r}")
+        self._frame_motion = value
+        self._applied_frame = value if self._rotating_frame and value.turning else None
+
+    def container_load(self):
+        """The liquid's push on the container since time 0 (`core.frame.ContainerLoad`: impulse N s,
+        angular impulse N m s about the container origin, container frame); the mean wrench between
+        two is `core.frame.mean_wrench(earlier, later)`."""
+        return self._ledger.load(self._state, self.time)
+
+    def liquid_state(self):
+        """The liquid in the container: `mass` (kg), `center_of_mass` (3,) m (container frame; NaN
+        when empty), `spilled_mass` (kg, left through the opening since the start), `volume` (m^3, at
+        rest density) and `fill_fraction` (that volume over the container's interior volume)."""
+        config = self.scene.config
+        m = config["particle_mass"]
+        n = self._state.count
+        sums = self._ledger.moments(self._state)
+        centre = sums[6:9] / n if n else np.full(3, np.nan)
+        if self._interior_volume is None:
+            self._interior_volume = interior_volume(self.scene.distance_field)
+        volume = n * m / config["rest_density"]
+        return SimpleNamespace(mass=n * m, center_of_mass=centre.copy(),
+                               spilled_mass=self.spilled_count * m, volume=volume,
+                               fill_fraction=volume / self._interior_volume)
+
+    @property
     def time_step(self):
         """The dt the next step will use (s)."""
         return self.solver.time_step(self._state)
@@ -276,7 +330,12 @@ class Simulation:
         raises `SimulationPaused` until `reset()` (docs/stability_design.md)."""
         if self.paused:
             raise SimulationPaused(self.pause_reason)
-        dt = self.solver.step(self._state, self._body_acceleration)
+        start = self._ledger.step_start(self._state)
+        frame_impulse = self._frame_impulse
+        frame_impulse[:] = 0.0
+        dt = self.solver.step(self._state, self._body_acceleration, self._applied_frame,
+                              frame_impulse)
+        self._ledger.account_step(start, self._body_acceleration, frame_impulse, dt)
         self.time += dt
         self.step_count += 1
         state = self._state
@@ -313,6 +372,7 @@ class Simulation:
             spilled = int(np.count_nonzero(escaped == SPILLED))
             self.spilled_count += spilled
             self.leaked_count += int(np.count_nonzero(gone)) - spilled
+            self._ledger.particles_removed(self._state, gone)
             self._state.remove(gone)
             self.solver.particles_removed()
 
@@ -325,7 +385,8 @@ class Simulation:
     # ---- the guard ------------------------------------------------------------------------------
     def _snapshot(self):
         return Snapshot(self._state.arrays(), self.time, self.step_count,
-                        {"spilled_count": self.spilled_count, "leaked_count": self.leaked_count},
+                        {"spilled_count": self.spilled_count, "leaked_count": self.leaked_count,
+                         "load": self._ledger.values()},
                         solver_step_state(self.solver))
 
     def _guarded_good_step(self):
@@ -350,6 +411,7 @@ class Simulation:
         self.step_count = snapshot.step_count
         self.spilled_count = snapshot.counters["spilled_count"]
         self.leaked_count = snapshot.counters["leaked_count"]
+        self._ledger.restore(snapshot.counters["load"])
         restore_solver_step_state(self.solver, snapshot.solver_state)
         # a new state object: the neighbour lists are rebuilt and the solver's arrays reallocated
         self.solver.particles_removed()

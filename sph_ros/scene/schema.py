@@ -378,6 +378,11 @@ _ALL = (
                     "adaptive_time_step is false)."),
     Key("gravity", "vec3", [0.0, 0.0, -9.81], unit="m/s^2",
         description="Initial gravity vector [gx, gy, gz] in the container frame."),
+    Key("rotating_frame", "bool", True,
+        description="Apply the Euler, centrifugal and Coriolis accelerations of a turning container "
+                    "(from the IMU's angular velocity or the container_pose input); false keeps "
+                    "only the body force, to show what the terms do. Nothing is computed while the "
+                    "container does not turn."),
     Key("restitution", "float", 0.0, minimum=0.0, maximum=1.0,
         description="Wall restitution e_wall of the seed's wall rule (0: no bounce)."),
     Key("friction", "float", 0.0, minimum=0.0, maximum=1.0,

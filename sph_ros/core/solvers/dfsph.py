@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels, passes
+from ..frame import add_frame_accelerations
 from ..grid import NeighbourSearch
 from ..timestep import drift, kick, max_norm, max_norm_shifted, max_predicted_speed
 from . import AccurateSolverParameters
@@ -151,8 +152,10 @@ class DFSPH:
                 "solver_divergence_error": self.divergence_error,
                 "solver_fallbacks": self.fallbacks}
 
-    def step(self, state, body_acceleration):
-        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
+    def step(self, state, body_acceleration, frame_motion=None, frame_impulse=None):
+        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2
+        at the container origin and the fictitious forces of `frame_motion` (`core.frame`; None:
+        the frame does not turn), whose impulse sums go to `frame_impulse` (6,) if given."""
         p = self.parameters
         if self._arrays is None:
             self._allocate(state)
@@ -164,6 +167,7 @@ class DFSPH:
             viscous_done = self.divergence_solve(state, dt)
         self.nonpressure_accelerations(state, body_acceleration, viscous_done)
         dt = self.choose_time_step(state, body_acceleration, dt)
+        add_frame_accelerations(frame_motion, state, state.acceleration, dt, frame_impulse)
         kick(state.velocity, state.acceleration, body_acceleration, dt)
         if p.pressure_enabled:
             self.density_solve(state, dt)

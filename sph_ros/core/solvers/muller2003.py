@@ -12,6 +12,7 @@ import numba as nb
 import numpy as np
 
 from .. import kernels
+from ..frame import add_frame_accelerations
 from ..grid import NeighbourSearch
 from ..passes import FluidConstants
 from ..timestep import max_norm, max_norm_shifted
@@ -249,8 +250,10 @@ class Muller2003:
     def statistics(self):
         return {}
 
-    def step(self, state, body_acceleration):
-        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
+    def step(self, state, body_acceleration, frame_motion=None, frame_impulse=None):
+        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2
+        at the container origin and the fictitious forces of `frame_motion` (`core.frame`; None:
+        the frame does not turn), whose impulse sums go to `frame_impulse` (6,) if given."""
         p = self.parameters
         found = self.neighbours.update(state).fluid
         self._scratch = pair_scratch(found, self._scratch)
@@ -271,6 +274,7 @@ class Muller2003:
             dt = control.step(max_norm(state.velocity),
                               max_norm_shifted(state.acceleration, body_acceleration))
             self.last_dt = dt
+        add_frame_accelerations(frame_motion, state, state.acceleration, dt, frame_impulse)
         symplectic_euler(state.position, state.velocity, state.acceleration, body_acceleration, dt)
         self.boundary.guard(state)
         return dt

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels, position_passes
+from ..frame import add_frame_accelerations
 from ..grid import NeighbourSearch
 from ..passes import fluid_constants, neighbour_arguments
 from ..diagnostics import compression
@@ -98,6 +99,7 @@ class PBF:
         self.smoothed = np.zeros((3, n))
         self.vorticity = np.zeros((3, n))
         self._no_acceleration = np.zeros((3, n))
+        self._frame_acceleration = np.zeros((3, n))
         state.carry("pbf_multiplier")  # the multipliers summed over the last step, m^2
 
     def time_step(self, state):
@@ -117,13 +119,15 @@ class PBF:
                                                   p.tensile_k / self.bulk_gradient, p.tensile_n,
                                                   p.tensile_dq * p.support)
 
-    def step(self, state, body_acceleration):
-        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2."""
+    def step(self, state, body_acceleration, frame_motion=None, frame_impulse=None):
+        """Advance `state` by one step under the body force per mass `body_acceleration` (3,) m/s^2
+        at the container origin and the fictitious forces of `frame_motion` (`core.frame`; None:
+        the frame does not turn), whose impulse sums go to `frame_impulse` (6,) if given."""
         p = self.parameters
         if self._arrays is None or self.multiplier.shape[0] != state.count:
             self._allocate(state)
         dt = self.choose_time_step(state, body_acceleration)
-        self.predict(state, body_acceleration, dt)
+        self.predict(state, body_acceleration, dt, frame_motion, frame_impulse)
         self.neighbours.update(state)
         if p.pressure_enabled:
             self.solve_density(state)
@@ -144,9 +148,14 @@ class PBF:
         return self.parameters.time_step.step(max_norm(state.velocity),
                                               float(np.linalg.norm(body_acceleration)))
 
-    def predict(self, state, body_acceleration, dt):
-        """v* = v + dt g, x* = x + dt v* (alg. 1, lines 2-3)."""
-        kick(state.velocity, self._no_acceleration, body_acceleration, dt)
+    def predict(self, state, body_acceleration, dt, frame_motion=None, frame_impulse=None):
+        """v* = v + dt (g + a_frame), x* = x + dt v* (alg. 1, lines 2-3)."""
+        acceleration = self._no_acceleration
+        if frame_motion is not None and frame_motion.turning:
+            acceleration = self._frame_acceleration
+            acceleration[:] = 0.0
+            add_frame_accelerations(frame_motion, state, acceleration, dt, frame_impulse)
+        kick(state.velocity, acceleration, body_acceleration, dt)
         drift(state.position, state.velocity, dt)
 
     def solve_density(self, state):

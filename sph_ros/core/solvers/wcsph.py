@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels, passes, terms
+from ..frame import add_frame_accelerations
 from ..grid import NeighbourSearch
 from ..timestep import drift, kick, max_norm, max_norm_shifted
 from . import AccurateSolverParameters
@@ -59,8 +60,9 @@ class WCSPH:
     def statistics(self):
         return {}
 
-    def step(self, state, body_acceleration):
-        """Advance `state` by one adaptive step under the body force per mass `body_acceleration`."""
+    def step(self, state, body_acceleration, frame_motion=None, frame_impulse=None):
+        """Advance `state` by one adaptive step under the body force per mass `body_acceleration`
+        (3,) m/s^2 at the container origin and `frame_motion`'s fictitious forces (as `DFSPH.step`)."""
         p = self.parameters
         self.neighbours.update(state)
         self.density(state)
@@ -72,6 +74,7 @@ class WCSPH:
         dt = self.choose_time_step(state, body_acceleration)
         if p.density_diffusion > 0.0:
             state.continuity_density += dt * self._rate
+        add_frame_accelerations(frame_motion, state, state.acceleration, dt, frame_impulse)
         kick(state.velocity, state.acceleration, body_acceleration, dt)
         drift(state.position, state.velocity, dt)
         self.boundary.guard(state)
