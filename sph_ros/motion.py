@@ -1,0 +1,251 @@
+"""The container's motion from a robot's sensors: body force at the container origin and the frame's
+turning (`core.frame.FrameMotion`), from an IMU fixed to the container or from the container's poses
+in the world. Pure numpy (no ROS): sim_node and the bench use it alike. docs/robot_loop_inputs.md
+states the frames, the filters and their trade-offs.
+
+Frames (REP 103, REP 105): the world frame is fixed, z up, gravity g_w = (0, 0, -g) in it. The
+container frame is fixed to the vessel; its orientation R maps container vectors into the world
+(v_w = R v_c) and its origin O is at world position p. The simulation runs in the container frame
+and takes, between two steps, the body force per mass at O, b_O = R^T (g_w - a_O) (a_O the origin's
+acceleration in the world), and the turning w (rad/s) and dw/dt (rad/s^2) in container coordinates.
+
+The IMU (REP 145): `linear_acceleration` is the specific force f_P = a_P - g at its mounting point P,
+r_P from O in the container frame, axes aligned with the container's; `angular_velocity` is w in the
+container frame. For P fixed in a rigid container,
+
+    a_P = a_O + dw/dt x r_P + w x (w x r_P)
+
+so with b_P = -f_P = g - a_P the body force at the origin is
+
+    b_O = g - a_O = b_P + dw/dt x r_P + w x (w x r_P),
+
+i.e. b_P = b_O + FrameMotion(w, dw).acceleration_at(r_P): the liquid at P at rest in the container
+feels b_O plus the frame's own terms there. No IMU measures dw/dt: `ImuMotion` estimates it as
+the finite difference of successive angular velocities over their stamps, passed through a
+first-order low-pass filter of time constant tau (y += (x - y) dt / (tau + dt); tau = 0: the raw
+difference).
+
+Poses: `PoseTracker` fits, over the samples of the last `window` seconds, a quadratic in time to the
+origin's world position (a_O = its second derivative) and to the rotation vectors phi_i of
+R_latest^T R_i (w = phi'(0), dw/dt = phi''(0), container frame at the latest sample), and evaluates
+them at the latest stamp. A constant turning about a fixed axis gives phi(t) = w t exactly, a
+constant angular acceleration a quadratic, so both are fitted without error; a smaller window lags
+less and amplifies noise more. Until the window holds three samples the motion is taken as
+acceleration-free (one sample: at rest, so that a single pose tilts the container).
+
+Samples whose stamps do not increase are rejected (the estimate needs time to pass); a gap longer
+than `max_gap` (s) between two samples restarts an estimate from the later one, since a difference
+across it says nothing about the motion at its end. Every rejection raises `InputRejected` with a
+message that names the topic, the value and what is allowed.
+"""
+import collections
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core.frame import STILL, FrameMotion
+
+STANDARD_GRAVITY = 9.81
+# Above this gap (s) between two samples, an estimate restarts from the later one.
+MAX_GAP_S = 0.5
+# A rotation matrix whose R^T R is this far from the identity is rejected.
+ROTATION_TOLERANCE = 1e-6
+# Most pose samples kept (the window is in seconds; this bounds the fit at high input rates).
+MAX_POSE_SAMPLES = 256
+
+
+class InputRejected(ValueError):
+    """An input message that is not applied; the message says why."""
+
+
+@dataclass(frozen=True)
+class ContainerMotion:
+    """What the simulation takes from a motion input: `body_force` (3,) m/s^2, the body force per
+    mass at the container origin in the container frame; `frame_motion` (`FrameMotion`, container
+    frame); `orientation` R (3x3, container -> world) where the input gives it, else None;
+    `note`: why an estimate restarted with this sample ("" when it did not)."""
+
+    body_force: np.ndarray
+    frame_motion: FrameMotion = STILL
+    orientation: np.ndarray = None
+    note: str = ""
+
+
+def _show(vector):
+    return "(" + ", ".join(f"{c:.6g}" for c in np.ravel(vector)) + ")"
+
+
+def finite_vector(topic, what, value):
+    """`value` as a float (3,) array, or InputRejected naming `topic` and `what`."""
+    vector = np.array(value, dtype=np.float64).reshape(-1)
+    if vector.shape != (3,):
+        raise InputRejected(f"{topic}: {what} {value!r} is not 3 numbers; allowed: [x, y, z]")
+    if not np.all(np.isfinite(vector)):
+        raise InputRejected(f"{topic}: {what} {_show(vector)} is not finite (NaN or Inf); "
+                            "allowed: finite numbers")
+    return vector
+
+
+def check_rotation(topic, rotation):
+    """`rotation` as a float (3, 3) proper rotation matrix, or InputRejected."""
+    matrix = np.array(rotation, dtype=np.float64)
+    if matrix.shape != (3, 3) or not np.all(np.isfinite(matrix)):
+        raise InputRejected(f"{topic}: orientation is not a finite 3x3 rotation; allowed: a unit "
+                            "quaternion")
+    error = float(np.abs(matrix.T @ matrix - np.eye(3)).max())
+    if error > ROTATION_TOLERANCE or np.linalg.det(matrix) < 0.0:
+        raise InputRejected(f"{topic}: orientation is not a rotation (|R^T R - I| = {error:.3g}, "
+                            f"det {np.linalg.det(matrix):.6g}); allowed: a unit quaternion")
+    return matrix
+
+
+def origin_body_force(body_force_at_point, point, frame_motion):
+    """b_O = b_P + dw/dt x r_P + w x (w x r_P) (module docstring): the body force at the container
+    origin from the one at `point` r_P (m, container frame) of the turning `frame_motion`."""
+    return np.asarray(body_force_at_point, dtype=np.float64) - frame_motion.acceleration_at(point)
+
+
+def _gap_note(topic, gap, max_gap):
+    return (f"{topic}: {gap:.3g} s since the last sample exceeds {max_gap:g} s; the estimate "
+            "restarts from this sample")
+
+
+class _Stamps:
+    """The last accepted stamp of one input, and the checks of the next one."""
+
+    def __init__(self, topic, max_gap):
+        self.topic = topic
+        self.max_gap = float(max_gap)
+        self.last_ns = None
+
+    def gap(self, stamp_ns):
+        """Seconds since the last accepted stamp (None for the first one); InputRejected if
+        `stamp_ns` is not after it."""
+        stamp_ns = int(stamp_ns)
+        if self.last_ns is None:
+            return None
+        if stamp_ns <= self.last_ns:
+            raise InputRejected(
+                f"{self.topic}: stamp {stamp_ns * 1e-9:.9f} s is not after the last one "
+                f"({self.last_ns * 1e-9:.9f} s); allowed: increasing header.stamp (the motion "
+                "is estimated from successive stamps)")
+        return (stamp_ns - self.last_ns) * 1e-9
+
+
+class ImuMotion:
+    """The motion from an IMU fixed to the container at `position` r_P (m, container frame); dw/dt
+    from successive angular velocities, low-passed with `time_constant` tau (s; module
+    docstring). `update` per message."""
+
+    def __init__(self, position=(0.0, 0.0, 0.0), time_constant=0.05, max_gap=MAX_GAP_S,
+                 topic="imu"):
+        self.position = finite_vector(topic, "imu_position", position)
+        if not float(time_constant) >= 0.0:
+            raise ValueError(f"time_constant must be >= 0 s, got {time_constant!r}")
+        self.time_constant = float(time_constant)
+        self.topic = topic
+        self._stamps = _Stamps(topic, max_gap)
+        self._last_w = None
+        self._dw = np.zeros(3)
+
+    def update(self, stamp_ns, body_force_at_imu, angular_velocity=None):
+        """`ContainerMotion` of one IMU message at `stamp_ns` (int ns): `body_force_at_imu` b_P =
+        -linear_acceleration (3,), `angular_velocity` w (3,) rad/s or None when the message has
+        none (the container is then taken as not turning, and stamps are not needed)."""
+        b_p = finite_vector(self.topic, "linear_acceleration", body_force_at_imu)
+        if angular_velocity is None:
+            self._last_w, self._dw = None, np.zeros(3)
+            return ContainerMotion(origin_body_force(b_p, self.position, STILL))
+        w = finite_vector(self.topic, "angular_velocity", angular_velocity)
+        gap = self._stamps.gap(stamp_ns)
+        note = ""
+        if gap is None or self._last_w is None:
+            self._dw = np.zeros(3)
+        elif gap > self._stamps.max_gap:
+            self._dw = np.zeros(3)
+            note = _gap_note(self.topic, gap, self._stamps.max_gap)
+        else:
+            raw = (w - self._last_w) / gap
+            self._dw = self._dw + (raw - self._dw) * (gap / (self.time_constant + gap))
+        self._stamps.last_ns = int(stamp_ns)
+        self._last_w = w
+        frame = FrameMotion(angular_velocity=w, angular_acceleration=self._dw)
+        return ContainerMotion(origin_body_force(b_p, self.position, frame), frame, note=note)
+
+
+def rotation_vector(rotation):
+    """The rotation vector phi (3,) of a rotation matrix (|phi| = angle <= pi, rad)."""
+    cos = np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    axis = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0],
+                     rotation[1, 0] - rotation[0, 1]])
+    if angle < 1e-6:
+        return axis / 2.0   # sin(angle) ~ angle
+    if np.pi - angle < 1e-6:   # half a turn: the axis from the symmetric part
+        symmetric = (rotation + np.eye(3)) / 2.0
+        column = int(np.argmax(np.diag(symmetric)))
+        axis = symmetric[:, column] / np.sqrt(symmetric[column, column])
+        return axis * angle
+    return axis * (angle / (2.0 * np.sin(angle)))
+
+
+@dataclass
+class _PoseSample:
+    stamp_ns: int
+    position: np.ndarray
+    rotation: np.ndarray
+
+
+@dataclass
+class PoseTracker:
+    """The motion of the container from its world poses (module docstring): `update(stamp_ns,
+    position, rotation)` per sample; `gravity` g_w (3,) world frame, `window` (s) of the fit."""
+
+    window: float = 0.1
+    gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -STANDARD_GRAVITY]))
+    max_gap: float = MAX_GAP_S
+    topic: str = "container_pose"
+
+    def __post_init__(self):
+        if not float(self.window) > 0.0:
+            raise ValueError(f"window must be > 0 s, got {self.window!r}")
+        self.window = float(self.window)
+        self.gravity = finite_vector(self.topic, "gravity", self.gravity)
+        self._stamps = _Stamps(self.topic, self.max_gap)
+        self._samples = collections.deque(maxlen=MAX_POSE_SAMPLES)
+
+    def update(self, stamp_ns, position, rotation):
+        """`ContainerMotion` after the sample at `stamp_ns` (int ns) of the origin's world
+        `position` (3,) m and orientation `rotation` R (3x3, container -> world), or
+        InputRejected (the tracker then keeps its samples)."""
+        p = finite_vector(self.topic, "position", position)
+        r = check_rotation(self.topic, rotation)
+        gap = self._stamps.gap(stamp_ns)
+        note = ""
+        if gap is not None and gap > self._stamps.max_gap:
+            self._samples.clear()
+            note = _gap_note(self.topic, gap, self._stamps.max_gap)
+        self._stamps.last_ns = int(stamp_ns)
+        self._samples.append(_PoseSample(int(stamp_ns), p, r))
+        acceleration, w, dw = self._fit()
+        return ContainerMotion(r.T @ (self.gravity - acceleration),
+                               FrameMotion(angular_velocity=w, angular_acceleration=dw), r, note)
+
+    def _fit(self):
+        """(a_O world (3,), w (3,), dw/dt (3,) container frame) at the latest sample."""
+        latest = self._samples[-1]
+        window_ns = self.window * 1e9
+        samples = [s for s in self._samples if latest.stamp_ns - s.stamp_ns <= window_ns]
+        if len(samples) < 3:   # too few in the window: the latest three, if there are
+            samples = list(self._samples)[-3:]
+        zero = np.zeros(3)
+        if len(samples) == 1:
+            return zero, zero, zero
+        t = np.array([(s.stamp_ns - latest.stamp_ns) * 1e-9 for s in samples])
+        phi = np.array([rotation_vector(latest.rotation.T @ s.rotation) for s in samples])
+        position = np.array([s.position for s in samples])
+        if len(samples) == 2:   # a line through two samples: velocity only
+            return zero, (phi[0] - phi[1]) / t[0], zero
+        design = np.column_stack([np.ones_like(t), t, t * t])
+        coefficients = np.linalg.lstsq(design, np.hstack([position, phi]), rcond=None)[0]
+        return 2.0 * coefficients[2, :3], coefficients[1, 3:], 2.0 * coefficients[2, 3:]
