@@ -21,6 +21,7 @@ from .core.boundary import KEPT, LEAKED, SPILLED, AkinciBoundary, CollisionBound
 from .core.diagnostics import state_diagnostics
 from .core.frame import STILL, FrameMotion, LoadLedger
 from .core.grid import NeighbourGrid
+from .core.probes import ProbeSet
 from .core.guard import (Guard, Snapshot, guard_settings, nonfinite_count, restore_solver_step_state,
                          scaled_parameters, solver_step_state)
 from .core.kernels import KERNELS, lattice_gradient_norm
@@ -202,6 +203,9 @@ class Simulation:
         self._ledger = LoadLedger(config["particle_mass"])
         self._frame_impulse = np.zeros(6)
         self._interior_volume = None
+        self._probes = ProbeSet(config["probes"], scene.distance_field, config["effective_radius"],
+                                config["particle_mass"], config["rest_density"],
+                                config["particle_spacing"])
         settings = guard_settings(guard)
         self._guard = Guard(settings) if settings is not None else None
         self._base_parameters = self.solver.parameters
@@ -300,6 +304,18 @@ class Simulation:
         return SimpleNamespace(mass=n * m, center_of_mass=centre.copy(),
                                spilled_mass=self.spilled_count * m, volume=volume,
                                fill_fraction=volume / self._interior_volume)
+
+    @property
+    def probes(self):
+        """The scene's probes (`core.probes.Probe`: name, kind 'pressure' or 'elevation', point,
+        unit), in the order of scene key `probes`."""
+        return list(self._probes.probes)
+
+    def probe_values(self):
+        """{probe name: value}: pressure probes in Pa, elevation probes as the free surface's height
+        z (m, container frame) on their line (`core.probes`)."""
+        state = self._state
+        return self._probes.values(state.position, state.pressure)
 
     @property
     def time_step(self):

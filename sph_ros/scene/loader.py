@@ -321,6 +321,38 @@ def _fluid(ctx, raw):
     return out
 
 
+PROBE_KINDS = ("pressure", "elevation")
+_PROBE_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def _probes(ctx, raw):
+    path = ("probes",)
+    items = ctx.check(path, raw)
+    out, names = [], set()
+    for index, item in enumerate(items):
+        here = path + (index,)
+        if not isinstance(item, dict):
+            ctx.fail(here, f"each probe must be a mapping {{name, pressure: [x, y, z]}} or {{name, "
+                           f"elevation: [x, y]}}, got {item!r}")
+        ctx.known_keys(here, item, ("name",) + PROBE_KINDS)
+        kinds = [kind for kind in PROBE_KINDS if item.get(kind) is not None]
+        if len(kinds) != 1:
+            ctx.fail(here, f"a probe gives exactly one of {', '.join(PROBE_KINDS)}, got "
+                           f"{', '.join(kinds) or 'neither'}")
+        if item.get("name") is None:
+            ctx.missing(here + ("name",))
+        name = ctx.check(here + ("name",), item["name"])
+        if not _PROBE_NAME.match(name):
+            ctx.fail(here + ("name",), f"must be letters, digits and _ (starting with a letter), got "
+                                       f"{name!r}")
+        if name in names:
+            ctx.fail(here + ("name",), f"probe name {name!r} is given twice; names are unique")
+        names.add(name)
+        kind = kinds[0]
+        out.append({"name": name, kind: ctx.check(here + (kind,), item[kind])})
+    return out
+
+
 # ---- per-solver settings --------------------------------------------------------------------------
 
 def _section(ctx, path, body):
@@ -423,6 +455,8 @@ def validate(raw, ctx, stem="scene"):
         elif name == "fluid":
             config[name] = _fluid(ctx, raw.get(name) if raw.get(name) is not None else
                                   ctx.missing((name,)))
+        elif name == "probes":
+            config[name] = _probes(ctx, raw.get(name) if raw.get(name) is not None else [])
         elif name in GROUPS:
             group = ctx.check((name,), raw[name] if raw.get(name) is not None else {})
             keys = children(name)

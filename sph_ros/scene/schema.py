@@ -378,6 +378,17 @@ _ALL = (
                     "adaptive_time_step is false)."),
     Key("gravity", "vec3", [0.0, 0.0, -9.81], unit="m/s^2",
         description="Initial gravity vector [gx, gy, gz] in the container frame."),
+    Key("probes", "list", [],
+        description="Measurement points published with the cloud (liquid/probes), as sloshing "
+                    "studies use them: each {name, pressure: [x, y, z]} (the liquid's pressure at a "
+                    "point on a wall or in the liquid, averaged over the kernel support around it) "
+                    "or {name, elevation: [x, y]} (the height of the free surface on the vertical "
+                    "line through [x, y])."),
+    Key("probes.name", "str", description="The probe's name: letters, digits and _, unique."),
+    Key("probes.pressure", "vec3", unit="m",
+        description="Point [x, y, z] of a pressure probe (Pa), container frame."),
+    Key("probes.elevation", "vec2", unit="m",
+        description="Line [x, y] of an elevation probe: the free surface's height z (m) there."),
     Key("rotating_frame", "bool", True,
         description="Apply the Euler, centrifugal and Coriolis accelerations of a turning container "
                     "(from the IMU's angular velocity or the container_pose input); false keeps "
