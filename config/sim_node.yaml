@@ -16,6 +16,9 @@
     povray_dir: povray           # where ~/save_povray writes POV-Ray scenes
     reliability: reliable        # reliable (RViz default) | best_effort
     max_acceleration: 100.0      # m/s^2, longer gravity/IMU vectors are rejected
+    imu_position: [0.0, 0.0, 0.0]   # m, the IMU's point in the container frame
+    imu_angular_acceleration_time_constant: 0.05   # s, low-pass of the IMU's dw/dt
+    pose_window: 0.1             # s, samples of container_pose fitted for its acceleration
     publish_clock: false         # true: /clock + simulated-time stamps (use_sim_time graphs)
     guard: true                  # roll a blown-up step back and retry; false: halt at the first
     record: ""                   # bag directory (rosbag2 layout, MCAP); "" = not recording

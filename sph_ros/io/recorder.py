@@ -7,13 +7,18 @@ What a recording holds (topic names as the node resolves them; the default names
   publish it live; then with the same simulated-time stamp it would carry), `/particles/sim_time`,
   `/container` (the latest marker is recorded when the recording starts, since it is latched),
   `/diagnostics`, and `/particles` at `record_rate` (below);
-- every input message the node receives on `gravity` and `imu` (accepted or rejected);
+- every input message the node receives on `gravity`, `imu`, `container_pose` and
+  `container_odom` (accepted or rejected);
 - `/sim_node/applied/gravity` and `/sim_node/applied/reset` (geometry_msgs/Vector3Stamped, recorded
   only): each change of the body force that took effect between two solver steps, stamped with the
   exact simulated time it took effect, `vector` = the body force in the container frame (m/s^2) in
   force from then on; a reset (stamp 0) also carries the body force in force after it. When a
   recording starts mid-run, the changes since the last reset come first, so that a fresh simulation
   can be brought to the recorded frames exactly (`replay --resimulate`);
+- `/sim_node/applied/angular_velocity` and `/sim_node/applied/angular_acceleration`
+  (Vector3Stamped, recorded only, container frame, rad/s and rad/s^2): the container's turning in
+  force from the same stamp, recorded just after the applied gravity or reset it came with,
+  whenever the container turns or has just stopped turning;
 - the scene: attachment `sph_ros/scene.yaml` (the resolved scene, `Scene.to_yaml()`), every mesh
   file it names as attachment `sph_ros/files/<n>/<file name>`, and an MCAP metadata record `sph_ros`
   (scene name, node parameters, the mesh attachment of each scene key).
@@ -52,6 +57,8 @@ FILE_ATTACHMENT_PREFIX = "sph_ros/files/"
 SPH_METADATA = "sph_ros"
 APPLIED_GRAVITY_TOPIC = "~/applied/gravity"
 APPLIED_RESET_TOPIC = "~/applied/reset"
+APPLIED_ANGULAR_VELOCITY_TOPIC = "~/applied/angular_velocity"
+APPLIED_ANGULAR_ACCELERATION_TOPIC = "~/applied/angular_acceleration"
 DEFAULT_MAX_QUEUE_BYTES = 256 * 1024 * 1024
 DEFAULT_CHUNK_S = 0.25
 
@@ -347,5 +354,7 @@ def describe_run(recorder, scene, parameters, node_name, applied_topics):
                                      default_flow_style=True, width=10000).strip(),
         "applied_gravity_topic": applied_topics[0],
         "applied_reset_topic": applied_topics[1],
+        **{f"applied_{name}_topic": topic for name, topic in
+           zip(("angular_velocity", "angular_acceleration"), applied_topics[2:])},
         "numba_num_threads": os.environ.get("NUMBA_NUM_THREADS", ""),
     })

@@ -20,7 +20,9 @@ from std_msgs.msg import Header
 
 from . import messages as layout
 from .msgdefs import type_name_of
-from .recorder import (APPLIED_GRAVITY_TOPIC, APPLIED_RESET_TOPIC, RecordError, Recorder,
+from ..core.frame import STILL
+from .recorder import (APPLIED_ANGULAR_ACCELERATION_TOPIC, APPLIED_ANGULAR_VELOCITY_TOPIC,
+                       APPLIED_GRAVITY_TOPIC, APPLIED_RESET_TOPIC, RecordError, Recorder,
                        describe_run)
 
 STOP_TIMEOUT_S = 10.0
@@ -39,6 +41,8 @@ class RecordedTopics:
     clock: str
     applied_gravity: str
     applied_reset: str
+    applied_angular_velocity: str
+    applied_angular_acceleration: str
 
     @classmethod
     def resolved(cls, resolve):
@@ -48,7 +52,9 @@ class RecordedTopics:
                    container=resolve(layout.CONTAINER_TOPIC),
                    diagnostics=resolve(layout.DIAGNOSTICS_TOPIC), clock=resolve(layout.CLOCK_TOPIC),
                    applied_gravity=resolve(APPLIED_GRAVITY_TOPIC),
-                   applied_reset=resolve(APPLIED_RESET_TOPIC))
+                   applied_reset=resolve(APPLIED_RESET_TOPIC),
+                   applied_angular_velocity=resolve(APPLIED_ANGULAR_VELOCITY_TOPIC),
+                   applied_angular_acceleration=resolve(APPLIED_ANGULAR_ACCELERATION_TOPIC))
 
     def outputs(self):
         """[(topic, message type)] of everything the node publishes that a bag holds."""
@@ -95,6 +101,7 @@ class RunRecording:
         self._recorder = None
         self._error = None
         self._applied_history = []
+        self._frame_written = STILL   # the turning last recorded in the current recording
         self._last_marker = None
 
     # ---- control (executor) ---------------------------------------------------------------------
@@ -126,14 +133,16 @@ class RunRecording:
         for topic, type_name in self.topics.outputs():
             recorder.topic(topic, type_name,
                            self._offered_qos(topic)[:1] or [self._default_qos[topic]])
-        applied_topics = [self.topics.applied_gravity, self.topics.applied_reset]
+        applied_topics = [self.topics.applied_gravity, self.topics.applied_reset,
+                          self.topics.applied_angular_velocity,
+                          self.topics.applied_angular_acceleration]
         for topic in applied_topics:
             recorder.topic(topic, "geometry_msgs/msg/Vector3Stamped", [APPLIED_QOS])
         describe_run(recorder, self._scene, settings.parameters, self._node_name, applied_topics)
         with self._lock:  # no input applied and no marker recorded between these
+            self._frame_written = STILL
             for applied in self._applied_history:
-                recorder.message(self._applied_topic(applied),
-                                 _applied_message(applied, settings.frame_id))
+                self._write_applied(recorder, applied, settings.frame_id)
             if self._last_marker is not None:
                 recorder.message(self.topics.container, self._last_marker)
             self._recorder = recorder
@@ -189,8 +198,7 @@ class RunRecording:
             else:
                 self._applied_history.append(applied)
             if self._recorder is not None:
-                self._recorder.message(self._applied_topic(applied),
-                                       _applied_message(applied, frame_id))
+                self._write_applied(self._recorder, applied, frame_id)
 
     def input(self, topic, msg):
         """A message the node received on `topic`; its topic is declared with the QoS of the
@@ -256,6 +264,18 @@ class RunRecording:
                                 values=[KeyValue(key=k, value=val) for k, val in values.items()])
 
     # ---- helpers --------------------------------------------------------------------------------
+    def _write_applied(self, recorder, applied, frame_id):
+        """Record an applied input: its body force, then its turning while the container turns or
+        has just stopped (a run that never turns records no turning, as before it existed)."""
+        recorder.message(self._applied_topic(applied), _applied_message(applied, frame_id))
+        frame = applied.frame_motion
+        if frame.turning or self._frame_written.turning:
+            for topic, vector in ((self.topics.applied_angular_velocity, frame.angular_velocity),
+                                  (self.topics.applied_angular_acceleration,
+                                   frame.angular_acceleration)):
+                recorder.message(topic, _vector_message(applied.time_ns, frame_id, vector))
+        self._frame_written = frame
+
     def _applied_topic(self, applied):
         return self.topics.applied_reset if applied.kind == "reset" else self.topics.applied_gravity
 
@@ -268,7 +288,10 @@ class RunRecording:
 def _applied_message(applied, frame_id):
     """The Vector3Stamped of an applied input: the body force (m/s^2, container frame) in force
     from its simulated time on."""
-    x, y, z = (float(c) for c in applied.gravity)
-    return Vector3Stamped(header=Header(stamp=layout.ns_to_time_msg(applied.time_ns),
-                                        frame_id=frame_id),
+    return _vector_message(applied.time_ns, frame_id, applied.gravity)
+
+
+def _vector_message(time_ns, frame_id, vector):
+    x, y, z = (float(c) for c in vector)
+    return Vector3Stamped(header=Header(stamp=layout.ns_to_time_msg(time_ns), frame_id=frame_id),
                           vector=Vector3(x=x, y=y, z=z))

@@ -10,7 +10,13 @@ Conventions (REP 103/145):
   (`header.frame_id` empty or the container frame): `linear_acceleration` is the specific force
   f = a - g; the body force per mass on the liquid is -f (at rest, z up, f = +9.81 z, the body force
   -9.81 z). `orientation`, unless `orientation_covariance[0] == -1`, is R (the sensor's orientation in
-  the world).
+  the world). `angular_velocity`, unless `angular_velocity_covariance[0] == -1`, is the container's
+  turning w (rad/s, container frame), from which `sph_ros.motion.ImuMotion` estimates dw/dt.
+- `container_pose` (`geometry_msgs/PoseStamped`) and `container_odom` (`nav_msgs/Odometry`): the
+  container frame's pose in the world (REP 105: `header.frame_id` the world frame or empty,
+  Odometry's `child_frame_id` the container frame or empty), from which `sph_ros.motion.PoseTracker`
+  estimates the motion. Odometry's twist is not used: its pose goes through the same fit, so that
+  the two topics give the same motion for the same poses.
 
 Every check raises `InputRejected` with a reason that names the topic, the value and what is allowed.
 """
@@ -18,14 +24,14 @@ import math
 
 import numpy as np
 
-from ..io.messages import quaternion_to_matrix
+from ..io.messages import quaternion_to_matrix, time_msg_to_ns
+from ..motion import InputRejected
 
 # A quaternion whose norm is this far from 1 is rejected rather than silently normalised.
 QUATERNION_NORM_TOLERANCE = 1e-2
 
-
-class InputRejected(ValueError):
-    """An input message that is not applied; the message says why."""
+__all__ = ["InputRejected", "parse_gravity", "parse_imu", "parse_imu_angular_velocity",
+           "parse_pose", "quaternion_from_rpy", "quaternion_to_matrix"]
 
 
 def quaternion_from_rpy(roll, pitch, yaw=0.0):
@@ -100,14 +106,41 @@ def parse_imu(msg, container_frame, max_acceleration, topic="imu"):
     force = check_body_force(topic, -specific_force, max_acceleration)
     if msg.orientation_covariance[0] == -1.0:
         return force, None
-    q = msg.orientation
+    return force, _rotation(topic, msg.orientation, ", or orientation_covariance[0] = -1 for none")
+
+
+def _rotation(topic, q, alternative=""):
+    """The rotation matrix of the geometry_msgs/Quaternion `q`, or InputRejected."""
     quaternion = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
     if not np.all(np.isfinite(quaternion)):
         raise InputRejected(f"{topic}: orientation {_show(quaternion)} is not finite; allowed: a unit "
-                            "quaternion, or orientation_covariance[0] = -1 for none")
+                            f"quaternion{alternative}")
     norm = float(np.linalg.norm(quaternion))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise InputRejected(f"{topic}: orientation {_show(quaternion)} has norm {norm:.6g}; allowed: a "
-                            f"unit quaternion (|norm - 1| <= {QUATERNION_NORM_TOLERANCE:g}), or "
-                            "orientation_covariance[0] = -1 for none")
-    return force, quaternion_to_matrix(*(quaternion / norm))
+                            f"unit quaternion (|norm - 1| <= {QUATERNION_NORM_TOLERANCE:g})"
+                            f"{alternative}")
+    return quaternion_to_matrix(*(quaternion / norm))
+
+
+def parse_imu_angular_velocity(msg, topic="imu"):
+    """The IMU's angular velocity w (3,) rad/s in the container frame, or None when the message
+    says it carries none (`angular_velocity_covariance[0] == -1`); InputRejected if not finite."""
+    if msg.angular_velocity_covariance[0] == -1.0:
+        return None
+    return _vector(topic, "angular_velocity", msg.angular_velocity)
+
+
+def parse_pose(msg, container_frame, world_frame, topic="container_pose"):
+    """A `geometry_msgs/PoseStamped` or `nav_msgs/Odometry` of the container in the world ->
+    (stamp ns, origin position (3,) m, orientation R (3x3)), or InputRejected."""
+    if msg.header.frame_id not in ("", world_frame):
+        raise InputRejected(f"{topic}: header.frame_id {msg.header.frame_id!r} is not the world "
+                            f"frame; allowed: '', {world_frame!r} (parameter world_frame)")
+    child = getattr(msg, "child_frame_id", None)
+    if child not in (None, "", container_frame):
+        raise InputRejected(f"{topic}: child_frame_id {child!r} is not the container frame; "
+                            f"allowed: '', {container_frame!r} (parameter frame_id)")
+    pose = msg.pose.pose if child is not None else msg.pose
+    return (time_msg_to_ns(msg.header.stamp), _vector(topic, "position", pose.position),
+            _rotation(topic, pose.orientation))

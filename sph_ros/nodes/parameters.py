@@ -107,6 +107,18 @@ NODE_PARAMETERS = (
     _parameter("max_acceleration", "float", 100.0, "Largest accepted norm of gravity or of the "
                "IMU's specific force; longer vectors are rejected.", minimum=0.1,
                maximum=10000.0, unit="m/s^2"),
+    _parameter("imu_position", "vec3", [0.0, 0.0, 0.0], "Where the IMU sits: its point [x, y, z] "
+               "in the container frame (axes aligned with the container's). Its reading there is "
+               "converted to the body force at the container origin with its angular velocity and "
+               "angular acceleration (docs/robot_loop_inputs.md).", unit="m"),
+    _parameter("imu_angular_acceleration_time_constant", "float", 0.05, "Time constant of the "
+               "first-order low-pass filter on the IMU's angular acceleration, the finite "
+               "difference of successive angular velocities over their stamps; 0: the raw "
+               "difference.", minimum=0.0, maximum=10.0, unit="s"),
+    _parameter("pose_window", "float", 0.1, "Span of the container_pose / container_odom samples "
+               "to which a quadratic in time is fitted for the container's acceleration, angular "
+               "velocity and angular acceleration; longer is smoother and lags more (about half "
+               "the window).", minimum=0.005, maximum=5.0, unit="s"),
     _parameter("publish_clock", "bool", False, "Publish rosgraph_msgs/Clock on /clock with the "
                "simulated time and stamp every output with it (for use_sim_time graphs); false "
                "stamps outputs with the node clock. Read at start.", read_only=True),

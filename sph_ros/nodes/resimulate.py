@@ -6,9 +6,11 @@ What is read from the bag (written by sim_node, see `sph_ros.io.recorder`): the 
 (attachment `sph_ros/scene.yaml`) with its mesh files (attachments `sph_ros/files/...`, extracted to
 a temporary folder and put in place of the recorded absolute paths), the node's parameters (metadata
 record `sph_ros`), the applied inputs (`<node>/applied/gravity` and `<node>/applied/reset`: the body
-force that took effect at each exact simulated time, and each reset), and the frames (`particles`,
+force that took effect at each exact simulated time, and each reset; `<node>/applied/angular_velocity`
+and `.../angular_acceleration`: the container's turning that took effect with them), and the frames (`particles`,
 with `particles/sim_time` for each cloud's exact simulated time). With `output_frame: world`, the
-recorded `imu` orientations are tracked in the bag's order (as the node tracked them) and the
+recorded `imu` orientations (and those of `container_pose` / `container_odom`, through the node's
+pose tracker) are tracked in the bag's order (as the node tracked them) and the
 re-simulated state is rotated into the world frame the same way before comparing.
 
 The fresh simulation starts the way the node starts (`runner.warm_up`: one step, then a reset),
@@ -123,6 +125,10 @@ class Resimulation:
         node = self.meta.get("node", "/sim_node")
         self.gravity_topic = self.meta.get("applied_gravity_topic", node + "/applied/gravity")
         self.reset_topic = self.meta.get("applied_reset_topic", node + "/applied/reset")
+        self.angular_velocity_topic = self.meta.get("applied_angular_velocity_topic",
+                                                    node + "/applied/angular_velocity")
+        self.angular_acceleration_topic = self.meta.get("applied_angular_acceleration_topic",
+                                                        node + "/applied/angular_acceleration")
         particles = [t for t in topics.values() if t.type == "sensor_msgs/msg/PointCloud2"
                      and t.name.endswith("particles")]
         if not particles:
@@ -133,8 +139,15 @@ class Resimulation:
         if self.parameters.get("output_frame") == "world":
             imu = [t.name for t in topics.values() if t.type == "sensor_msgs/msg/Imu"]
             self.imu_topic = imu[0] if imu else None
-        self.topics = [t for t in (self.gravity_topic, self.reset_topic, self.particles_topic,
-                                   self.sim_time_topic, self.imu_topic) if t in topics]
+        # the container's poses, which set the orientation of world output as the IMU's does
+        self.pose_types = {}
+        if self.parameters.get("output_frame") == "world":
+            self.pose_types = {t.name: t.type for t in topics.values()
+                               if t.type in ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry")}
+        self.topics = [t for t in (self.gravity_topic, self.reset_topic,
+                                   self.angular_velocity_topic, self.angular_acceleration_topic,
+                                   self.particles_topic, self.sim_time_topic, self.imu_topic,
+                                   *self.pose_types) if t in topics]
         self.particles_qos = topics[self.particles_topic].qos_profiles
         # the same initial particles: the recorded ids name the re-simulated particles
         recorded_count = self.meta.get("particles")
@@ -156,8 +169,17 @@ class Resimulation:
         from ..io.pointcloud import has_particle_ids, particle_records
         from .inputs import InputRejected, parse_imu
 
+        from ..core.frame import FrameMotion
+        from ..motion import PoseTracker
+        from .inputs import check_body_force, parse_pose
+
         refs = {}
         orientation = np.eye(3)
+        angular_velocity = np.zeros(3)   # the applied turning's first half, until its second
+        # the node's trackers: a pose it rejected did not set its orientation
+        g_w = (0.0, 0.0, -float(np.linalg.norm(self.sim.scene.config["gravity"])))
+        trackers = {topic: PoseTracker(float(self.parameters.get("pose_window", 0.1)), g_w,
+                                       topic=topic) for topic in self.pose_types}
         frames = 0
         try:
             for message in self.reader.messages(topics=self.topics):
@@ -182,6 +204,26 @@ class Resimulation:
                     self.sim.reset()
                     v = applied.vector
                     self.sim.gravity = (v.x, v.y, v.z)
+                elif message.topic == self.angular_velocity_topic:
+                    self._advance_to(time_msg_to_ns(decoded.header.stamp))
+                    v = decoded.vector
+                    angular_velocity = np.array([v.x, v.y, v.z])
+                elif message.topic == self.angular_acceleration_topic:
+                    self._advance_to(time_msg_to_ns(decoded.header.stamp))
+                    v = decoded.vector
+                    self.sim.frame_motion = FrameMotion(angular_velocity=angular_velocity,
+                                                        angular_acceleration=(v.x, v.y, v.z))
+                elif message.topic in trackers:
+                    try:
+                        stamp, position, rotation = parse_pose(
+                            decoded, self.parameters.get("frame_id", "container"),
+                            self.parameters.get("world_frame", "world"), message.topic)
+                        motion = trackers[message.topic].update(stamp, position, rotation)
+                        check_body_force(message.topic, motion.body_force,
+                                         float(self.parameters.get("max_acceleration", 100.0)))
+                    except InputRejected:
+                        continue
+                    orientation = motion.orientation
                 elif message.topic == self.imu_topic:
                     try:
                         _, rotation = parse_imu(
@@ -252,6 +294,11 @@ class Resimulation:
             return deserialize_message(message.data, TimeReference)
         if message.topic == self.imu_topic:
             return deserialize_message(message.data, Imu)
+        if message.topic in self.pose_types:
+            from geometry_msgs.msg import PoseStamped
+            from nav_msgs.msg import Odometry
+            kind = PoseStamped if self.pose_types[message.topic].endswith("PoseStamped") else Odometry
+            return deserialize_message(message.data, kind)
         return deserialize_message(message.data, Vector3Stamped)
 
     @property

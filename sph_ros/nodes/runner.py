@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ..core.frame import STILL, FrameMotion
 from ..io.messages import seconds_to_ns
 from ..simulation import SimulationUnstable
 
@@ -57,6 +58,11 @@ MAX_LAG_S = 0.25          # wall seconds behind the target before the debt is dr
 MAX_SLEEP_S = 0.05        # longest single wait while ahead or paused (requests wake it earlier)
 STATS_WINDOW_S = 1.0      # window of the achieved real-time factor and steps per second
 COST_PROBE_S = 0.3        # wall seconds of steps timed at start for the expected cost (a short wait)
+# The warm-up's one turning step: slow enough to change nothing that the reset after it keeps, and
+# turning, so that the frame kernel is compiled (or loaded from the cache) before the run's first
+# turning step.
+WARM_UP_TURNING = FrameMotion(angular_velocity=(0.0, 0.0, 1e-3),
+                              angular_acceleration=(0.0, 0.0, 1e-3))
 
 
 @dataclass(frozen=True)
@@ -102,10 +108,14 @@ def solver_summary(sim, estimate):
 
 def warm_up(sim, measure_s=0.0):
     """What sim_node does to a fresh simulation before going live: one step, the diagnostics and the
-    state (compiling every kernel), then, for `measure_s` > 0, steps for about that many wall
-    seconds to time them, then a reset. `replay --resimulate` starts the same way. Returns the
-    `CostEstimate` (None without a measurement)."""
+    state (compiling every kernel), one step of a turning frame (the frame kernel), then, for
+    `measure_s` > 0, steps for about that many wall seconds to time them, then a reset.
+    `replay --resimulate` starts the same way. Returns the `CostEstimate` (None without a
+    measurement)."""
     sim.step()
+    sim.frame_motion = WARM_UP_TURNING
+    sim.step()
+    sim.frame_motion = STILL
     sim.diagnostics
     sim.state
     estimate = None
@@ -127,13 +137,16 @@ def warm_up(sim, measure_s=0.0):
 
 @dataclass
 class Applied:
-    """An input or command that took effect between two steps: `kind` 'gravity' or 'reset', at
-    simulated time `time_ns` (after the reset, for a reset) before step `step_count` + 1."""
+    """An input or command that took effect between two steps: `kind` 'gravity' (a body force and
+    frame motion, `set_gravity` or `set_motion`) or 'reset', at simulated time `time_ns` (after the
+    reset, for a reset) before step `step_count` + 1; `gravity` the body force at the container
+    origin and `frame_motion` the container's turning in force from then on."""
 
     kind: str
     time_ns: int
     step_count: int
     gravity: np.ndarray
+    frame_motion: FrameMotion = STILL
 
 
 @dataclass
@@ -191,7 +204,7 @@ class GuardTally:
 
 
 class SolverRunner:
-    """Runs `sim` in a thread: `start()`, `stop()`, `set_gravity()`, `request_reset()`,
+    """Runs `sim` in a thread: `start()`, `stop()`, `set_gravity()`, `set_motion()`, `request_reset()`,
     `set_paused()`, `set_real_time_factor()`, `set_snapshot_period()`, `request_snapshot()`,
     `request_rebuild()`, `statistics()`."""
 
@@ -274,12 +287,21 @@ class SolverRunner:
         return self._thread is not None and self._thread.is_alive()
 
     def set_gravity(self, vector):
-        """Body force (3,) in the container frame, applied before the next step."""
-        vector = np.array(vector, dtype=np.float64)
+        """Body force (3,) in the container frame, applied before the next step, with a container
+        that does not turn."""
+        self.set_motion(vector, STILL)
+
+    def set_motion(self, body_force, frame_motion):
+        """Body force (3,) at the container origin, container frame, and the container's turning
+        (`core.frame.FrameMotion`), applied together before the next step; both stay in force
+        through resets and rebuilds until the next input."""
+        vector = np.array(body_force, dtype=np.float64)
         if vector.shape != (3,) or not np.all(np.isfinite(vector)):
             raise ValueError(f"gravity must be 3 finite numbers, got {vector!r}")
+        if not isinstance(frame_motion, FrameMotion):
+            raise TypeError(f"frame_motion must be a core.frame.FrameMotion, got {frame_motion!r}")
         with self._lock:
-            self._pending_gravity = vector
+            self._pending_gravity = (vector, frame_motion)
 
     def request_reset(self):
         """Back to the scene's initial particles and time 0 before the next step (the latest
@@ -378,7 +400,7 @@ class SolverRunner:
 
     def _loop(self):
         sim = self._sim
-        applied_gravity = None    # the latest input; survives resets
+        applied_motion = None     # the latest input (body force, frame motion); survives resets
         anchor_wall, anchor_sim = self._clock(), sim.time
         window_wall, window_sim, window_steps = self._clock(), 0.0, 0
         was_paused = False
@@ -395,16 +417,16 @@ class SolverRunner:
                     sim, reset = rebuilt, True
             if reset:
                 sim.reset()
-                if applied_gravity is not None:
-                    sim.gravity = applied_gravity
+                if applied_motion is not None:
+                    sim.gravity, sim.frame_motion = applied_motion
                 halted, owed = False, False
                 self._last_snapshot = None
                 self._set_tally(GuardTally(), halted=None)
                 self._update_figures(sim)
                 self._applied("reset", sim)
             if gravity is not None:
-                sim.gravity = gravity
-                applied_gravity = gravity
+                sim.gravity, sim.frame_motion = gravity
+                applied_motion = gravity
                 self._applied("gravity", sim)
             now = self._clock()
             if period > 0.0 and now >= snapshot_due:
@@ -524,7 +546,7 @@ class SolverRunner:
     def _applied(self, kind, sim):
         if self._callbacks.on_applied is not None:
             self._callbacks.on_applied(Applied(kind, seconds_to_ns(sim.time), sim.step_count,
-                                               sim.gravity))
+                                               sim.gravity, sim.frame_motion))
 
     def _snapshot(self, sim, paused):
         state = sim.state

@@ -3,6 +3,10 @@
 Topics (names in `sph_ros.io.messages`):
 - in  `gravity` (geometry_msgs/Vector3Stamped, reliable) and `imu` (sensor_msgs/Imu, best effort),
   validated by `sph_ros.nodes.inputs`; the latest valid input wins and is applied before the next step.
+  The IMU's angular velocity, and the container's world poses on `container_pose`
+  (geometry_msgs/PoseStamped) or `container_odom` (nav_msgs/Odometry), both best effort, turn the
+  container frame: `sph_ros.motion` estimates the body force at the container origin and the
+  frame's turning (docs/robot_loop_inputs.md), applied together; a pose also sets the orientation.
 - out `particles` (sensor_msgs/PointCloud2) and `particles/sim_time` (sensor_msgs/TimeReference,
   published just before each cloud, same stamp, `time_ref` = the cloud's simulated time) at
   `publish_rate`; `container` (visualization_msgs/Marker TRIANGLE_LIST, transient local);
@@ -87,6 +91,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, PointCloud2, TimeReference
 from std_msgs.msg import ColorRGBA, Header
 from std_srvs.srv import SetBool, Trigger
@@ -95,7 +101,9 @@ from visualization_msgs.msg import Marker
 from ..io import messages as layout
 from ..io.pointcloud import pack_particles
 from ..io.recording import RecordedTopics, RecordingSettings, RunRecording
-from .inputs import InputRejected, parse_gravity, parse_imu
+from ..motion import ImuMotion, PoseTracker
+from .inputs import (InputRejected, check_body_force, parse_gravity, parse_imu,
+                     parse_imu_angular_velocity, parse_pose)
 from .parameters import (NODE_PARAMETERS, OVERRIDE_PREFIX, check_value, cross_check, descriptor,
                          scene_override_specs)
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
@@ -159,7 +167,9 @@ class SimNode(Node):
         self._orientation_known = False        # an IMU message has given an orientation
         self._last_snapshot = None             # the latest published state (~/save_povray)
         self._marker_orientation = None        # orientation of the last published world marker
-        self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0}
+        self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0,
+                          layout.CONTAINER_POSE_TOPIC: 0, layout.CONTAINER_ODOM_TOPIC: 0}
+        self._make_motion_estimators()
         self._solver_error = None
         self._stamp_floor_ns = 0   # the latest simulated-time stamp given out since the reset
         self._rebuild_error = ""   # why the last requested rebuild failed ("" if it did not)
@@ -202,6 +212,16 @@ class SimNode(Node):
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self._imu_sub = self.create_subscription(Imu, layout.IMU_TOPIC, self._on_imu,
                                                  qos_profile_sensor_data)
+        # rclpy takes one message type per topic: a pose and an odometry topic, the same tracking
+        # (best effort, as the IMU: it also hears reliable publishers)
+        self._pose_sub = self.create_subscription(
+            PoseStamped, layout.CONTAINER_POSE_TOPIC,
+            lambda msg: self._on_pose(msg, layout.CONTAINER_POSE_TOPIC, self._pose_sub),
+            qos_profile_sensor_data)
+        self._odom_sub = self.create_subscription(
+            Odometry, layout.CONTAINER_ODOM_TOPIC,
+            lambda msg: self._on_pose(msg, layout.CONTAINER_ODOM_TOPIC, self._odom_sub),
+            qos_profile_sensor_data)
         self.create_service(Trigger, layout.RESET_SERVICE, self._on_reset)
         self.create_service(SetBool, layout.PAUSE_SERVICE, self._on_pause)
         self.create_service(SetBool, RECORD_SERVICE, self._on_record)
@@ -305,6 +325,8 @@ class SimNode(Node):
             self.recording.set_record_rate(self._record_rate())
         if "record_flush_s" in names:
             self.recording.set_flush_s(self._values["record_flush_s"])
+        if names & {"imu_position", "imu_angular_acceleration_time_constant", "pose_window"}:
+            self._make_motion_estimators()
         if names & {"publish_surface", "surface_rate"}:
             self._set_surface(self._values["publish_surface"])
         if "record" in names:
@@ -391,6 +413,23 @@ class SimNode(Node):
             return
         self.runner.set_gravity(gravity.in_container(orientation))
 
+    def _make_motion_estimators(self):
+        """The IMU's and the poses' motion estimators, from the parameters (anew when they
+        change: their history was filtered with the old settings). World gravity points down the
+        world z with the scene's gravity's length (REP 103)."""
+        v = self._values
+        self._imu_motion = ImuMotion(v["imu_position"], v["imu_angular_acceleration_time_constant"],
+                                     topic=layout.IMU_TOPIC)
+        g_w = (0.0, 0.0, -float(np.linalg.norm(self.sim.scene.config["gravity"])))
+        self._pose_trackers = {topic: PoseTracker(v["pose_window"], g_w, topic=topic)
+                               for topic in (layout.CONTAINER_POSE_TOPIC,
+                                             layout.CONTAINER_ODOM_TOPIC)}
+
+    def _apply_motion(self, topic, motion):
+        if motion.note:
+            self.get_logger().info(motion.note, throttle_duration_sec=WARN_THROTTLE_S)
+        self.runner.set_motion(motion.body_force, motion.frame_motion)
+
     def _on_imu(self, msg):
         v = self._values
         # recorded and taken as the world orientation in one hold of the lock, so that a cloud the
@@ -400,13 +439,33 @@ class SimNode(Node):
             self.recording.input(self._imu_sub.topic_name, msg)
             try:
                 force, orientation = parse_imu(msg, v["frame_id"], v["max_acceleration"])
+                motion = self._imu_motion.update(layout.time_msg_to_ns(msg.header.stamp), force,
+                                                 parse_imu_angular_velocity(msg))
+                check_body_force(layout.IMU_TOPIC, motion.body_force, v["max_acceleration"])
             except InputRejected as error:
                 self._reject(layout.IMU_TOPIC, error)
                 return
             if orientation is not None:
                 self._orientation = orientation
                 self._orientation_known = True
-        self.runner.set_gravity(force)
+        self._apply_motion(layout.IMU_TOPIC, motion)
+
+    def _on_pose(self, msg, topic, subscription):
+        """container_pose / container_odom: the container's world pose gives its motion (body
+        force at the origin, turning) and its orientation, for world output and /tf as the IMU's."""
+        v = self._values
+        with self._output_lock:  # recorded and taken as the orientation at once, as in _on_imu
+            self.recording.input(subscription.topic_name, msg)
+            try:
+                stamp, position, rotation = parse_pose(msg, v["frame_id"], v["world_frame"], topic)
+                motion = self._pose_trackers[topic].update(stamp, position, rotation)
+                check_body_force(topic, motion.body_force, v["max_acceleration"])
+            except InputRejected as error:
+                self._reject(topic, error)
+                return
+            self._orientation = motion.orientation
+            self._orientation_known = True
+        self._apply_motion(topic, motion)
 
     def _on_reset(self, request, response):
         self.runner.request_reset()
