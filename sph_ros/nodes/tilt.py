@@ -4,12 +4,22 @@
     tilt --roll-amplitude 10 --period 2     # sinusoidal roll, for sloshing
     tilt --shake-x 0.01 --frequency 2       # shake the container along world x (amplitude m, Hz)
     tilt --imu --pitch 15                   # the same as an IMU fixed to the container would see
+    tilt --pose --spin --angular-rate 10    # container_pose: a glass spun about its axis
+    tilt --pose --circle-radius 0.3 --angular-rate 2 --spin   # a glass on a turntable, off-centre
+    tilt --pose --pick-place 0.4 --peak-acceleration 3         # to x = 0.4 m and back, repeatedly
 
 The container's orientation in the world is R = Rz(0) Ry(pitch) Rx(roll(t)) and its position along
 world x is shake_x sin(2 pi f t) (acceleration a_w). World gravity g_w = (0, 0, -g).
 - `gravity` (Vector3Stamped in the container frame): the body force on the liquid, R^T (g_w - a_w).
 - `imu` (Imu, REP 145): specific force R^T (a_w - g_w) as linear_acceleration (+g on z at rest),
   orientation R; angular velocity is not provided (covariance[0] = -1).
+- `container_pose` (PoseStamped in `--world-frame`, with --pose): the container origin's world
+  position and its orientation Rz(yaw) R, for sim_node to differentiate (REP 105). The origin runs
+  on a circle of `--circle-radius` in the world xy plane at `--angular-rate` rad/s; `--spin` also
+  turns the container about z at that rate (yaw = rate t), like a glass on a turntable (radius 0: a
+  glass spun about its axis). `--pick-place D --peak-acceleration A` moves it along world x to D and
+  back, each way a cycloidal move (acceleration A sin(2 pi t / T), T = sqrt(2 pi D / A)) followed by
+  a rest of `PICK_PLACE_REST_S`.
 In a terminal the arrow keys add to the tilt (left/right: roll, up/down: pitch, by --step degrees),
 space or 0 clears the offsets, q quits. Ctrl-C (SIGINT) or SIGTERM exits cleanly with status 0.
 """
@@ -25,11 +35,11 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from geometry_msgs.msg import Quaternion, Vector3, Vector3Stamped
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3, Vector3Stamped
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
-from ..io.messages import GRAVITY_TOPIC, IMU_TOPIC
+from ..io.messages import CONTAINER_POSE_TOPIC, GRAVITY_TOPIC, IMU_TOPIC
 from .inputs import quaternion_from_rpy, quaternion_to_matrix
 from .parameters import NODE_PARAMETERS
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
@@ -55,6 +65,13 @@ def finite(text):
     return value
 
 
+def nonnegative(text):
+    value = float(text)
+    if not value >= 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0")
+    return value
+
+
 def parse_args(argv):
     parser = argparse.ArgumentParser(prog="tilt", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -67,6 +84,20 @@ def parse_args(argv):
                         help="shake amplitude along world x, m (with --frequency)")
     parser.add_argument("--frequency", type=positive, default=1.0, help="shake frequency, Hz")
     parser.add_argument("--imu", action="store_true", help="publish sensor_msgs/Imu on imu")
+    parser.add_argument("--pose", action="store_true",
+                        help="publish geometry_msgs/PoseStamped on container_pose")
+    parser.add_argument("--circle-radius", type=nonnegative, default=0.0,
+                        help="with --pose: the origin's circle in the world xy plane, m")
+    parser.add_argument("--angular-rate", type=finite, default=0.0,
+                        help="with --pose: rate along the circle (and of --spin), rad/s")
+    parser.add_argument("--spin", action="store_true",
+                        help="with --pose: the container also turns about z at --angular-rate")
+    parser.add_argument("--pick-place", type=positive, default=None, metavar="DISTANCE",
+                        help="with --pose: move along world x by DISTANCE m and back, repeatedly")
+    parser.add_argument("--peak-acceleration", type=positive, default=2.0,
+                        help="peak acceleration of --pick-place, m/s^2 (default 2)")
+    parser.add_argument("--world-frame", default="world",
+                        help="header.frame_id of --pose (default world)")
     parser.add_argument("--topic", default=None, help="topic (default gravity, or imu with --imu)")
     parser.add_argument("--frame", default=CONTAINER_FRAME,
                         help=f"header.frame_id (default {CONTAINER_FRAME})")
@@ -75,7 +106,13 @@ def parse_args(argv):
     parser.add_argument("--step", type=positive, default=2.0, help="degrees per arrow key press")
     parser.add_argument("--duration", type=positive, default=None, help="exit after this many s")
     parser.add_argument("--no-keys", action="store_true", help="ignore the keyboard")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.pose and args.imu:
+        parser.error("--pose and --imu publish different topics: choose one")
+    if not args.pose and (args.circle_radius or args.angular_rate or args.spin
+                          or args.pick_place is not None):
+        parser.error("--circle-radius, --angular-rate, --spin and --pick-place need --pose")
+    return args
 
 
 def tilted_gravity(roll_deg, pitch_deg, g=9.81):
@@ -117,6 +154,49 @@ class Motion:
         f = rotation.T @ (accel - np.array([0.0, 0.0, -self.args.g]))
         msg.linear_acceleration = Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
         msg.angular_velocity_covariance[0] = -1.0
+        return msg
+
+
+# Rest (s) at each end of a --pick-place move.
+PICK_PLACE_REST_S = 0.5
+
+
+def cycloidal(distance, peak_acceleration, t):
+    """Position (m) at `t` s into a rest-to-rest move of `distance` m whose acceleration is
+    A sin(2 pi t / T), A = `peak_acceleration`, T = sqrt(2 pi distance / A); 0 before, distance
+    after."""
+    duration = math.sqrt(2.0 * math.pi * distance / peak_acceleration)
+    tau = min(max(t / duration, 0.0), 1.0)
+    return distance * (tau - math.sin(2.0 * math.pi * tau) / (2.0 * math.pi))
+
+
+class PoseMotion(Motion):
+    """--pose: the container's world pose, the tilt of `Motion` turned by the spin's yaw."""
+
+    def position(self, t):
+        a = self.args
+        angle = a.angular_rate * t
+        x = a.circle_radius * math.cos(angle)
+        y = a.circle_radius * math.sin(angle)
+        omega = 2 * math.pi * a.frequency
+        x += a.shake_x * math.sin(omega * t)
+        if a.pick_place is not None:
+            move = math.sqrt(2.0 * math.pi * a.pick_place / a.peak_acceleration)
+            cycle = 2.0 * (move + PICK_PLACE_REST_S)
+            phase = t % cycle
+            half = move + PICK_PLACE_REST_S
+            x += (cycloidal(a.pick_place, a.peak_acceleration, phase) if phase < half else
+                  a.pick_place - cycloidal(a.pick_place, a.peak_acceleration, phase - half))
+        return np.array([x, y, 0.0])
+
+    def pose(self, t, header):
+        roll, pitch = self.angles(t)
+        yaw = self.args.angular_rate * t if self.args.spin else 0.0
+        q = quaternion_from_rpy(roll, pitch, yaw)
+        p = self.position(t)
+        msg = PoseStamped(header=header)
+        msg.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+        msg.pose.orientation = Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
         return msg
 
 
@@ -163,11 +243,14 @@ class TiltNode(Node):
     def __init__(self, args, keyboard):
         super().__init__("tilt")
         self.args = args
-        self.motion = Motion(args)
+        self.motion = PoseMotion(args) if args.pose else Motion(args)
         self.keyboard = keyboard
         self.start = time.monotonic()
         self.done = False
-        if args.imu:
+        if args.pose:
+            self.pub = self.create_publisher(PoseStamped, args.topic or CONTAINER_POSE_TOPIC,
+                                             qos_profile_sensor_data)
+        elif args.imu:
             self.pub = self.create_publisher(Imu, args.topic or IMU_TOPIC, qos_profile_sensor_data)
         else:
             self.pub = self.create_publisher(Vector3Stamped, args.topic or GRAVITY_TOPIC,
@@ -194,7 +277,10 @@ class TiltNode(Node):
         if self.args.duration is not None and t >= self.args.duration:
             self.done = True
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.args.frame)
-        if self.args.imu:
+        if self.args.pose:
+            header.frame_id = self.args.world_frame
+            self.pub.publish(self.motion.pose(t, header))
+        elif self.args.imu:
             self.pub.publish(self.motion.imu(t, header))
         else:
             g = self.motion.body_force(t)
