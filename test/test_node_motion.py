@@ -124,3 +124,34 @@ def test_the_turning_run_re_simulates_exactly(run):
                             text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "(identical)" in result.stdout, result.stdout
+
+
+def test_tilt_poses_carry_their_motion_through_the_tracker():
+    """tilt --pose's trajectories, sampled at 100 Hz into the node's tracker: a turntable at
+    2 rad/s, 0.3 m off-centre, turns at 2 rad/s with w^2 R toward its axis; a pick-and-place of
+    0.4 m peaks at the given 3 m/s^2."""
+    from std_msgs.msg import Header
+
+    from sph_ros.io.messages import quaternion_to_matrix
+    from sph_ros.motion import PoseTracker
+    from sph_ros.nodes.tilt import PoseMotion, parse_args
+
+    def tracked(argv, duration):
+        motion, tracker = PoseMotion(parse_args(argv)), PoseTracker()
+        out = []
+        for k in range(int(duration * 100) + 1):
+            t = k / 100
+            pose = motion.pose(t, Header(frame_id="world")).pose
+            q = pose.orientation
+            out.append(tracker.update(int(round(t * 1e9)), [pose.position.x, pose.position.y,
+                                                            pose.position.z],
+                                      quaternion_to_matrix(q.x, q.y, q.z, q.w)))
+        return out
+
+    turntable = tracked(["--pose", "--circle-radius", "0.3", "--angular-rate", "2", "--spin"], 2.0)
+    last = turntable[-1]
+    np.testing.assert_allclose(last.frame_motion.angular_velocity, [0.0, 0.0, 2.0], atol=1e-6)
+    assert abs(np.linalg.norm(last.body_force[:2]) - 2.0 ** 2 * 0.3) < 0.01
+    place = tracked(["--pose", "--pick-place", "0.4", "--peak-acceleration", "3"], 3.0)
+    peak = max(abs(m.body_force[0]) for m in place)
+    assert 2.8 < peak <= 3.05, peak
