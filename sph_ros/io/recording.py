@@ -136,7 +136,7 @@ class RunRecording:
         applied_topics = [self.topics.applied_gravity, self.topics.applied_reset,
                           self.topics.applied_angular_velocity,
                           self.topics.applied_angular_acceleration]
-        for topic in applied_topics:
+        for topic in applied_topics[:2]:  # the turning's two are declared when first recorded
             recorder.topic(topic, "geometry_msgs/msg/Vector3Stamped", [APPLIED_QOS])
         describe_run(recorder, self._scene, settings.parameters, self._node_name, applied_topics)
         with self._lock:  # no input applied and no marker recorded between these
@@ -273,6 +273,8 @@ class RunRecording:
             for topic, vector in ((self.topics.applied_angular_velocity, frame.angular_velocity),
                                   (self.topics.applied_angular_acceleration,
                                    frame.angular_acceleration)):
+                if not recorder.declared(topic):
+                    recorder.topic(topic, "geometry_msgs/msg/Vector3Stamped", [APPLIED_QOS])
                 recorder.message(topic, _vector_message(applied.time_ns, frame_id, vector))
         self._frame_written = frame
 
