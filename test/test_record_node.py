@@ -175,6 +175,8 @@ def test_independent_reader_gets_the_published_messages(run):
         "/clock": "rosgraph_msgs/msg/Clock",
         "/container": "visualization_msgs/msg/Marker",
         "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+        "/container/wrench": "geometry_msgs/msg/WrenchStamped",
+        "/liquid/center_of_mass": "geometry_msgs/msg/PointStamped",
         "/gravity": "geometry_msgs/msg/Vector3Stamped",
         "/imu": "sensor_msgs/msg/Imu",
         "/sim_node/applied/gravity": "geometry_msgs/msg/Vector3Stamped",

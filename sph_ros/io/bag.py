@@ -44,7 +44,10 @@ records a channel once, in the chunk of its first message).
 Analysis: `load_particles(bag)` -> `ParticleFrames` (frames x particles x fields, a row per
 particle id and NaN where a particle is not in a frame, with the simulated time of every frame);
 on a damaged bag the frames that can be read, the damage in `.damage` and a
-`BagDamageWarning`, or `BagReadError` when no frame can be read.
+`BagDamageWarning`, or `BagReadError` when no frame can be read. The liquid's outputs recorded
+with the frames: `load_wrench(bag)` -> `WrenchSeries` (simulated time, force and torque per
+message), `load_center_of_mass(bag)` -> `PointSeries`, `load_probes(bag)` -> {name: `ProbeSeries`},
+each message timed by its cloud's `particles/sim_time` (the same stamp), damage handled alike.
 """
 import dataclasses
 import errno
@@ -1470,3 +1473,186 @@ def _refuse_damaged(reader, reason):
     if damage:
         raise BagReadError(damage, 0, reason)
     raise BagError(f"{reader.path}: {reason}")
+
+
+# ---- the liquid's outputs for analysis --------------------------------------------------------
+@dataclasses.dataclass
+class WrenchSeries:
+    """The recorded `container/wrench` messages: `force` (T, 3) N and `torque` (T, 3) N m about the
+    container origin, each the mean over the interval that ends at its simulated time
+    `sim_time_ns` (T,) int64 (`time` in seconds); `frame_id` their frames, `stamp_ns` their stamps,
+    `damage` what a damaged bag lost (see `load_particles`)."""
+
+    sim_time_ns: np.ndarray
+    force: np.ndarray
+    torque: np.ndarray
+    frame_id: list
+    stamp_ns: np.ndarray
+    damage: list = dataclasses.field(default_factory=list)
+
+    @property
+    def time(self):
+        return self.sim_time_ns / 1e9
+
+    def __len__(self):
+        return len(self.sim_time_ns)
+
+
+@dataclasses.dataclass
+class PointSeries:
+    """The recorded `liquid/center_of_mass` messages: `position` (T, 3) m at simulated times
+    `sim_time_ns` (`time` in seconds), with their `frame_id`, `stamp_ns` and `damage`."""
+
+    sim_time_ns: np.ndarray
+    position: np.ndarray
+    frame_id: list
+    stamp_ns: np.ndarray
+    damage: list = dataclasses.field(default_factory=list)
+
+    @property
+    def time(self):
+        return self.sim_time_ns / 1e9
+
+    def __len__(self):
+        return len(self.sim_time_ns)
+
+
+@dataclasses.dataclass
+class ProbeSeries:
+    """One probe's recorded values: `values` (T,) (Pa for a pressure probe, the free surface's
+    height z in m for an elevation probe) at simulated times `sim_time_ns` (`time` in seconds),
+    its `kind`, `unit` and `point` (3,) m in the container frame."""
+
+    sim_time_ns: np.ndarray
+    values: np.ndarray
+    kind: str
+    unit: str
+    point: np.ndarray
+
+    @property
+    def time(self):
+        return self.sim_time_ns / 1e9
+
+    def __len__(self):
+        return len(self.sim_time_ns)
+
+
+def _load_companions(bag, topic, suffix, type_name, message_class, decode):
+    """[(sim time ns, stamp ns, frame_id, decode(message))] of the messages on `topic` (default:
+    the bag's `type_name` topic whose name ends in `suffix`), each timed by the `particles/sim_time`
+    message of its cloud (same stamp; its stamp where there is none), and the damage met. Damage
+    as `load_particles` handles it."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import TimeReference
+
+    from .messages import SIM_TIME_TOPIC, time_msg_to_ns
+
+    reader = bag if isinstance(bag, BagReader) else BagReader(bag)
+    damage, rows, refs = [], [], {}
+    try:
+        topics = reader.topics()
+        if topic is None:
+            candidates = [t.name for t in topics.values() if t.type == type_name
+                          and t.name.endswith("/" + suffix)]
+            if not candidates:
+                _refuse_damaged(reader, f"no {suffix} {type_name} topic; topics: "
+                                f"{', '.join(sorted(topics)) or 'none'}")
+            topic = sorted(candidates, key=len)[0]
+        elif topic not in topics:
+            _refuse_damaged(reader, f"no topic {topic!r}; topics: {', '.join(sorted(topics))}")
+        # the cloud's sim_time topic in the same namespace as this one
+        sim_time_topic = topic[:len(topic) - len(suffix)] + SIM_TIME_TOPIC \
+            if topic.endswith(suffix) else None
+        wanted = [topic] + ([sim_time_topic] if sim_time_topic in topics else [])
+        index = 0
+        try:
+            for message in reader.messages(topics=wanted):
+                if message.topic == sim_time_topic:
+                    try:
+                        ref = deserialize_message(message.data, TimeReference)
+                    except Exception as error:  # rclpy's deserialiser raises several kinds
+                        damage.append(_message_damage(message, "a sim_time message", error))
+                        continue
+                    refs[time_msg_to_ns(ref.header.stamp)] = time_msg_to_ns(ref.time_ref)
+                    continue
+                try:
+                    msg = deserialize_message(message.data, message_class)
+                    rows.append((msg.header, decode(msg)))
+                except Exception as error:
+                    damage.append(_message_damage(message, f"message {index} on {topic}", error))
+                index += 1
+        except BagReadError as error:
+            damage = error.damage + damage
+    finally:
+        if reader is not bag:
+            reader.close()
+    if damage and not rows:
+        raise BagReadError(damage, 0, f"no message on {topic} could be read")
+    if damage:
+        shown = "; ".join(str(d) for d in damage[:MAX_DAMAGE_SHOWN])
+        more = len(damage) - MAX_DAMAGE_SHOWN
+        warnings.warn(BagDamageWarning(
+            f"{reader.path}: damaged bag: {len(rows)} messages on {topic} recovered; {shown}"
+            + (f"; and {more} more damaged parts" if more > 0 else "")), stacklevel=3)
+    out = []
+    for header, value in rows:
+        stamp = time_msg_to_ns(header.stamp)
+        out.append((refs.get(stamp, stamp), stamp, header.frame_id, value))
+    return out, damage
+
+
+def _times(rows):
+    return (np.array([r[0] for r in rows], dtype=np.int64),
+            np.array([r[1] for r in rows], dtype=np.int64), [r[2] for r in rows])
+
+
+def load_wrench(bag, topic=None):
+    """The recorded wrench the liquid exerted on the container (`container/wrench`) as a
+    `WrenchSeries`; `topic` defaults to the bag's `.../container/wrench`. BagError when the bag has
+    none; a damaged bag as for `load_particles`."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from .messages import WRENCH_TOPIC
+
+    def decode(msg):
+        f, t = msg.wrench.force, msg.wrench.torque
+        return (f.x, f.y, f.z), (t.x, t.y, t.z)
+    rows, damage = _load_companions(bag, topic, WRENCH_TOPIC, "geometry_msgs/msg/WrenchStamped",
+                                    WrenchStamped, decode)
+    times, stamps, frames = _times(rows)
+    force = np.array([r[3][0] for r in rows], dtype=np.float64).reshape(-1, 3)
+    torque = np.array([r[3][1] for r in rows], dtype=np.float64).reshape(-1, 3)
+    return WrenchSeries(times, force, torque, frames, stamps, damage)
+
+
+def load_center_of_mass(bag, topic=None):
+    """The recorded centre of mass of the liquid (`liquid/center_of_mass`) as a `PointSeries`."""
+    from geometry_msgs.msg import PointStamped
+
+    from .messages import CENTER_OF_MASS_TOPIC
+
+    rows, damage = _load_companions(bag, topic, CENTER_OF_MASS_TOPIC,
+                                    "geometry_msgs/msg/PointStamped", PointStamped,
+                                    lambda msg: (msg.point.x, msg.point.y, msg.point.z))
+    times, stamps, frames = _times(rows)
+    position = np.array([r[3] for r in rows], dtype=np.float64).reshape(-1, 3)
+    return PointSeries(times, position, frames, stamps, damage)
+
+
+def load_probes(bag, topic=None):
+    """{probe name: `ProbeSeries`} of the recorded `liquid/probes` arrays (in the scene's order). A
+    probe missing from a message (a rebuilt scene with other probes) has no row there."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from .messages import PROBES_TOPIC, probe_readings
+
+    rows, _ = _load_companions(bag, topic, PROBES_TOPIC, "diagnostic_msgs/msg/DiagnosticArray",
+                               DiagnosticArray, probe_readings)
+    series = {}
+    for sim_ns, _, _, readings in rows:
+        for name, (kind, value, unit, point) in readings.items():
+            entry = series.setdefault(name, ([], [], kind, unit, point))
+            entry[0].append(sim_ns)
+            entry[1].append(value)
+    return {name: ProbeSeries(np.array(times, dtype=np.int64), np.array(values), kind, unit, point)
+            for name, (times, values, kind, unit, point) in series.items()}

@@ -18,10 +18,28 @@ simulated time as well (so `time_ref == header.stamp`). Simulated time is carrie
 nanoseconds (`builtin_interfaces/Time`): `sim_time_ns = round(sim.time * 1e9)`; `source` names the
 node's time source, `"sph_ros/sim_time"`. A standard message type was chosen over a custom one so
 that recorders, `ros2 bag` and Foxglove decode it without extra packages.
+
+The liquid's outputs, published with each cloud (just after it, with the cloud's stamp; the
+simulated time of each is that of the cloud, read from `particles/sim_time` by stamp):
+- `container/wrench` (`geometry_msgs/msg/WrenchStamped`): the mean force (N) and torque (N m, about
+  the container origin) the liquid exerted on the container over the simulated interval since the
+  previous cloud (none with the first cloud of a run, a reset or a rebuild; while paused or halted
+  no time passes and the last one comes again); `header.frame_id` is the cloud's frame (container,
+  or world with the vectors rotated as the points are).
+- `liquid/center_of_mass` (`geometry_msgs/msg/PointStamped`): the liquid's centre of mass (m), in
+  the cloud's frame; NaN when no liquid is left.
+- `liquid/probes` (`diagnostic_msgs/msg/DiagnosticArray`, only for a scene with `probes`):
+  `header` = the cloud's stamp with `frame_id` the container frame, one `DiagnosticStatus` per
+  probe in the scene's order: `name` the probe's name, `hardware_id` its kind (`pressure` or
+  `elevation`), `level` OK, `message` the value with its unit, and `values` the keys `value`,
+  `unit`, `x`, `y`, `z` (`PROBE_KEYS`; numbers as Python `repr` strings, the point in the
+  container frame). A pressure probe's value is Pa, an elevation probe's the free surface's height
+  z in m, container frame. A standard type, since custom messages cannot be built on the pip route.
 """
 import numpy as np
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import PointField
 
 # Topics and services of sim_node (relative names; `~/` ones are private to the node).
@@ -40,6 +58,9 @@ PAUSE_SERVICE = "~/pause"
 SAVE_POVRAY_SERVICE = "~/save_povray"
 SURFACE_TOPIC = "surface"
 TF_TOPIC = "/tf"
+WRENCH_TOPIC = "container/wrench"
+CENTER_OF_MASS_TOPIC = "liquid/center_of_mass"
+PROBES_TOPIC = "liquid/probes"
 
 SIM_TIME_SOURCE = "sph_ros/sim_time"
 
@@ -78,6 +99,35 @@ def legacy_point_fields():
     """The PointField list of the layout before the id field (eight FLOAT32 fields)."""
     return [PointField(name=name, offset=LEGACY_PARTICLE_DTYPE.fields[name][1],
                        datatype=PointField.FLOAT32, count=1) for name in PARTICLE_FIELDS]
+
+
+# The keys of a probe's DiagnosticStatus on liquid/probes, in order.
+PROBE_KEYS = ("value", "unit", "x", "y", "z")
+
+
+def probe_array(header, probes, values):
+    """The `liquid/probes` DiagnosticArray: `probes` the specs (name, kind, point, unit) in order,
+    `values` {name: value}."""
+    status = []
+    for probe in probes:
+        value = float(values[probe.name])
+        x, y, z = (float(c) for c in probe.point)
+        fields = (repr(value), probe.unit, repr(x), repr(y), repr(z))
+        status.append(DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=probe.name, hardware_id=probe.kind,
+            message=f"{value:.6g} {probe.unit}",
+            values=[KeyValue(key=k, value=v) for k, v in zip(PROBE_KEYS, fields)]))
+    return DiagnosticArray(header=header, status=status)
+
+
+def probe_readings(array):
+    """{name: (kind, value, unit, point (3,))} of a `liquid/probes` DiagnosticArray."""
+    out = {}
+    for status in array.status:
+        fields = {kv.key: kv.value for kv in status.values}
+        point = np.array([float(fields[k]) for k in ("x", "y", "z")])
+        out[status.name] = (status.hardware_id, float(fields["value"]), fields["unit"], point)
+    return out
 
 
 def seconds_to_ns(seconds):

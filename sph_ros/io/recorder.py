@@ -6,7 +6,8 @@ What a recording holds (topic names as the node resolves them; the default names
 - every message the node publishes while recording: `/clock` (recorded even when the node does not
   publish it live; then with the same simulated-time stamp it would carry), `/particles/sim_time`,
   `/container` (the latest marker is recorded when the recording starts, since it is latched),
-  `/diagnostics`, and `/particles` at `record_rate` (below);
+  `/diagnostics`, and `/particles` at `record_rate` (below), each recorded cloud with the liquid's
+  outputs published with it (`/container/wrench`, `/liquid/center_of_mass`, `/liquid/probes`);
 - every input message the node receives on `gravity`, `imu`, `container_pose` and
   `container_odom` (accepted or rejected);
 - `/sim_node/applied/gravity` and `/sim_node/applied/reset` (geometry_msgs/Vector3Stamped, recorded

@@ -43,6 +43,9 @@ class RecordedTopics:
     applied_reset: str
     applied_angular_velocity: str
     applied_angular_acceleration: str
+    wrench: str
+    center_of_mass: str
+    probes: str
 
     @classmethod
     def resolved(cls, resolve):
@@ -54,7 +57,10 @@ class RecordedTopics:
                    applied_gravity=resolve(APPLIED_GRAVITY_TOPIC),
                    applied_reset=resolve(APPLIED_RESET_TOPIC),
                    applied_angular_velocity=resolve(APPLIED_ANGULAR_VELOCITY_TOPIC),
-                   applied_angular_acceleration=resolve(APPLIED_ANGULAR_ACCELERATION_TOPIC))
+                   applied_angular_acceleration=resolve(APPLIED_ANGULAR_ACCELERATION_TOPIC),
+                   wrench=resolve(layout.WRENCH_TOPIC),
+                   center_of_mass=resolve(layout.CENTER_OF_MASS_TOPIC),
+                   probes=resolve(layout.PROBES_TOPIC))
 
     def outputs(self):
         """[(topic, message type)] of everything the node publishes that a bag holds."""
@@ -62,7 +68,10 @@ class RecordedTopics:
                 (self.sim_time, "sensor_msgs/msg/TimeReference"),
                 (self.container, "visualization_msgs/msg/Marker"),
                 (self.diagnostics, "diagnostic_msgs/msg/DiagnosticArray"),
-                (self.clock, "rosgraph_msgs/msg/Clock")]
+                (self.clock, "rosgraph_msgs/msg/Clock"),
+                (self.wrench, "geometry_msgs/msg/WrenchStamped"),
+                (self.center_of_mass, "geometry_msgs/msg/PointStamped"),
+                (self.probes, "diagnostic_msgs/msg/DiagnosticArray")]
 
 
 @dataclass(frozen=True)
@@ -131,6 +140,8 @@ class RunRecording:
             self._log("error", f"{self._error}; the simulation goes on without recording")
             return False, self._error
         for topic, type_name in self.topics.outputs():
+            if topic == self.topics.probes and not self._scene.config.get("probes"):
+                continue  # published only for a scene with probes
             recorder.topic(topic, type_name,
                            self._offered_qos(topic)[:1] or [self._default_qos[topic]])
         applied_topics = [self.topics.applied_gravity, self.topics.applied_reset,
@@ -218,16 +229,17 @@ class RunRecording:
             if self._recorder is not None:
                 self._recorder.message(self.topics.container, marker)
 
-    def frame(self, time_ns, clock_stamp, sim_time, cloud):
+    def frame(self, time_ns, clock_stamp, sim_time, cloud, companions=()):
         """A published cloud at simulated time `time_ns`: `/clock` at `clock_stamp` (recorded
         even when the node does not publish it live), and the cloud with its `sim_time` message
-        when `record_rate` takes this simulated time."""
+        and its `companions` [(topic, message)] (the liquid's outputs published with it) when
+        `record_rate` takes this simulated time."""
         with self._lock:
             if self._recorder is None:
                 return
             self._recorder.message(self.topics.clock, Clock(clock=clock_stamp))
             self._recorder.frame(time_ns, [(self.topics.sim_time, sim_time),
-                                           (self.topics.particles, cloud)])
+                                           (self.topics.particles, cloud), *companions])
 
     def diagnostics(self, array):
         with self._lock:

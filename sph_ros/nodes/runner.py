@@ -13,7 +13,9 @@ Why a thread of its own (and not a timer callback in the executor):
 - Snapshots (copies of the state arrays with their simulated time) are taken between steps, every
   `snapshot_period` wall seconds and on request, and passed to `on_snapshot` from this thread (which
   sim_node packs and publishes there, see `sph_ros.nodes.sim_node`). A snapshot's time, step count
-  and arrays therefore always belong together.
+  and arrays therefore always belong together, as do the liquid's load on the container, its mass
+  and centre of mass and the probe values it carries, and the mean wrench between it and the
+  previous snapshot (consecutive loads, never across a reset or rebuild).
 
 One thread owns the simulation from its build on (`SolverRunner.building`): numba's parallel loops
 run on libgomp, which gives every thread that starts one a pool of its own, and once the pools'
@@ -50,6 +52,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ..core.frame import mean_wrench
 from ..core.frame import STILL, FrameMotion
 from ..io.messages import seconds_to_ns
 from ..simulation import SimulationUnstable
@@ -163,6 +166,22 @@ class Snapshot:
     gravity: np.ndarray
     paused: bool
     particle_id: np.ndarray    # (N,) each row's index in the scene's initial particles
+    load: object = None        # `core.frame.ContainerLoad`: the liquid's push since time 0
+    liquid: object = None      # `Simulation.liquid_state()`: mass, centre of mass, spilled, fill
+    wrench: object = None      # `MeanWrench` since the previous snapshot, or None
+    probes: object = None      # {probe name: value}; None for a scene without probes
+
+
+@dataclass(frozen=True)
+class MeanWrench:
+    """The mean wrench the liquid exerted on the container over simulated [`start`, `end`] s:
+    `force` (3,) N and `torque` (3,) N m about the container origin, container frame
+    (`core.frame.mean_wrench` of the two snapshots' loads)."""
+
+    start: float
+    end: float
+    force: np.ndarray
+    torque: np.ndarray
 
 
 @dataclass
@@ -548,13 +567,31 @@ class SolverRunner:
             self._callbacks.on_applied(Applied(kind, seconds_to_ns(sim.time), sim.step_count,
                                                sim.gravity, sim.frame_motion))
 
+    def _liquid_outputs(self, sim):
+        """(load, liquid state, wrench, probe values) of `sim` now. The wrench is the mean since the
+        last snapshot handed out: None for the first one since the start, a reset or a rebuild
+        (which clear the last one), the last one's again when no time has passed (paused)."""
+        load = sim.container_load()
+        last = self._last_snapshot
+        wrench = None
+        if last is not None and last.load is not None:
+            if load.time > last.load.time:
+                force, torque = mean_wrench(last.load, load)
+                wrench = MeanWrench(last.load.time, load.time, force, torque)
+            elif load.time == last.load.time:
+                wrench = last.wrench
+        probes = sim.probe_values() if getattr(sim, "probes", None) else None
+        return load, sim.liquid_state(), wrench, probes
+
     def _snapshot(self, sim, paused):
         state = sim.state
+        load, liquid, wrench, probes = self._liquid_outputs(sim)
         snapshot = Snapshot(time=sim.time, time_ns=seconds_to_ns(sim.time),
                             step_count=sim.step_count, position=state.position,
                             velocity=state.velocity, density=state.density,
                             pressure=state.pressure, gravity=sim.gravity, paused=paused,
-                            particle_id=state.particle_id)
+                            particle_id=state.particle_id, load=load, liquid=liquid,
+                            wrench=wrench, probes=probes)
         self._last_snapshot = snapshot
         if self._callbacks.on_snapshot is not None:
             self._callbacks.on_snapshot(snapshot)

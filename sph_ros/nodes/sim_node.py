@@ -9,14 +9,19 @@ Topics (names in `sph_ros.io.messages`):
   frame's turning (docs/robot_loop_inputs.md), applied together; a pose also sets the orientation.
 - out `particles` (sensor_msgs/PointCloud2) and `particles/sim_time` (sensor_msgs/TimeReference,
   published just before each cloud, same stamp, `time_ref` = the cloud's simulated time) at
-  `publish_rate`; `container` (visualization_msgs/Marker TRIANGLE_LIST, transient local);
+  `publish_rate`; with each cloud (its stamp and frame) the liquid's outputs `container/wrench`
+  (geometry_msgs/WrenchStamped, the mean wrench on the container since the previous cloud),
+  `liquid/center_of_mass` (geometry_msgs/PointStamped) and, for a scene with probes, `liquid/probes`
+  (diagnostic_msgs/DiagnosticArray; layouts in `sph_ros.io.messages`, docs/robot_loop_outputs.md);
+  `container` (visualization_msgs/Marker TRIANGLE_LIST, transient local);
   `/diagnostics` (1 Hz); `/clock` when `publish_clock` is true; `surface` (Marker TRIANGLE_LIST)
   when `publish_surface` is true, and `/tf` world_frame -> frame_id of the IMU orientation where
   tf2_msgs imports (`sph_ros.nodes.visual_outputs`).
-- QoS: particles and particles/sim_time use `reliability` (default reliable, which RViz's PointCloud2
-  display expects; best_effort for sensor-data graphs), history depth 2 (a late cloud is worth less
-  than the next one). container is reliable and transient local (depth 1) whatever `reliability`
-  says, since DDS replays a latched sample to a late subscriber only over a reliable link;
+- QoS: particles, particles/sim_time and the liquid's outputs use `reliability` (default reliable,
+  which RViz's PointCloud2 display expects; best_effort for sensor-data graphs), history depth 2 (a
+  late cloud is worth less than the next one). container is reliable and transient local (depth
+  1) whatever `reliability` says, since DDS replays a latched sample to a late subscriber only over
+  a reliable link;
   /diagnostics and /clock are reliable, depth 10 (reliable publishers also serve best-effort
   subscribers, such as rclpy's own /clock subscription).
 Services: `~/reset` (std_srvs/Trigger), `~/pause` (std_srvs/SetBool), `~/record` (std_srvs/SetBool:
@@ -89,6 +94,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Vector3Stamped
+from geometry_msgs.msg import PointStamped, Vector3, Wrench, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from geometry_msgs.msg import PoseStamped
@@ -195,6 +201,11 @@ class SimNode(Node):
             history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self._surface = None
         self._set_surface(v["publish_surface"])
+        # the liquid's outputs go with each cloud, so they share its QoS
+        self._wrench_pub = self.create_publisher(WrenchStamped, layout.WRENCH_TOPIC, output_qos)
+        self._center_of_mass_pub = self.create_publisher(PointStamped, layout.CENTER_OF_MASS_TOPIC,
+                                                         output_qos)
+        self._probes_pub = self.create_publisher(DiagnosticArray, layout.PROBES_TOPIC, output_qos)
         self._transform = TransformOutput(self)
         if v["publish_tf"] and not self._transform.available:
             self.get_logger().info(self._transform.missing_reason(v["world_frame"], v["frame_id"]))
@@ -205,7 +216,8 @@ class SimNode(Node):
             offered_qos=lambda topic: self._publishers_qos(topic, own=True),
             default_qos={topics.particles: output_qos, topics.sim_time: output_qos,
                          topics.container: latched_qos, topics.diagnostics: status_qos,
-                         topics.clock: status_qos},
+                         topics.clock: status_qos, topics.wrench: output_qos,
+                         topics.center_of_mass: output_qos, topics.probes: output_qos},
             publishers_qos=self._publishers_qos, log=self._log)
         self._gravity_sub = self.create_subscription(
             Vector3Stamped, layout.GRAVITY_TOPIC, self._on_gravity,
@@ -557,8 +569,9 @@ class SimNode(Node):
         cloud = pack_particles(snapshot.position, snapshot.velocity, snapshot.density,
                                snapshot.pressure, header, rotation, snapshot.particle_id)
         self._particles_pub.publish(cloud)
+        liquid = self._publish_liquid(snapshot, header, rotation)
         self.recording.frame(snapshot.time_ns, layout.ns_to_time_msg(snapshot.time_ns), sim_time,
-                             cloud)
+                             cloud, liquid)
         self._last_snapshot = snapshot
         v = self._values
         if (v["publish_tf"] and self._transform.available and self._orientation_known
@@ -570,6 +583,37 @@ class SimNode(Node):
         if rotation is not None and (self._marker_orientation is None
                                      or not np.array_equal(self._marker_orientation, rotation)):
             self._publish_container(stamp)
+
+    def _publish_liquid(self, snapshot, header, rotation):
+        """Publish the liquid's outputs of `snapshot` with its cloud's `header` (rotated to world by
+        `rotation`, as the points are): the wrench on the container (when the snapshot has one), the
+        centre of mass and the probes (a scene with probes; container frame, their points' frame).
+        Returns them as [(recorded topic, message)] for the recording's frame."""
+        topics = self.recording.topics
+        out = []
+        if snapshot.wrench is not None:
+            force, torque = snapshot.wrench.force, snapshot.wrench.torque
+            if rotation is not None:
+                force, torque = rotation @ force, rotation @ torque
+            wrench = WrenchStamped(header=header, wrench=Wrench(force=_vector3(force),
+                                                                torque=_vector3(torque)))
+            self._wrench_pub.publish(wrench)
+            out.append((topics.wrench, wrench))
+        if snapshot.liquid is not None:
+            centre = snapshot.liquid.center_of_mass
+            if rotation is not None:
+                centre = rotation @ centre
+            x, y, z = (float(c) for c in centre)
+            point = PointStamped(header=header, point=Point(x=x, y=y, z=z))
+            self._center_of_mass_pub.publish(point)
+            out.append((topics.center_of_mass, point))
+        if snapshot.probes is not None:
+            probes = layout.probe_array(Header(stamp=header.stamp,
+                                               frame_id=self._values["frame_id"]),
+                                        self.sim.probes, snapshot.probes)
+            self._probes_pub.publish(probes)
+            out.append((topics.probes, probes))
+        return out
 
     def _publish_container(self, stamp=None):
         frame, rotation = self._output_frame()
@@ -623,6 +667,7 @@ class SimNode(Node):
             "paused": str(bool(s["paused"])).lower(),
             "scene": self.sim.scene.name,
             "event": occasion,
+            **self._liquid_values(),
         }
         status = DiagnosticStatus(level=level, name=f"{self.get_name()}: simulation",
                                   message=summary, hardware_id=f"sph_ros/{self.sim.scene.name}",
@@ -634,6 +679,19 @@ class SimNode(Node):
                                     status=[status, recorder_status])
             self._diagnostics_pub.publish(array)
             self.recording.diagnostics(array)
+
+    def _liquid_values(self):
+        """The /diagnostics keys of the liquid in the latest published snapshot (container frame;
+        NaN before the first one)."""
+        with self._output_lock:
+            snapshot = self._last_snapshot
+        liquid = None if snapshot is None else snapshot.liquid
+        nan = float("nan")
+        centre = (nan, nan, nan) if liquid is None else liquid.center_of_mass
+        return {"liquid_mass_kg": repr(nan if liquid is None else float(liquid.mass)),
+                "spilled_mass_kg": repr(nan if liquid is None else float(liquid.spilled_mass)),
+                "fill_fraction": repr(nan if liquid is None else float(liquid.fill_fraction)),
+                **{f"center_of_mass_{axis}_m": repr(float(c)) for axis, c in zip("xyz", centre)}}
 
     def _simulation_status(self, s, event):
         """(level, message) of the simulation status from the runner's statistics `s`; for a guard
@@ -710,6 +768,11 @@ class SimNode(Node):
         else:
             response.success, response.message = self.recording.stop()
         return response
+
+
+def _vector3(values):
+    x, y, z = (float(c) for c in values)
+    return Vector3(x=x, y=y, z=z)
 
 
 def main(args=None):
