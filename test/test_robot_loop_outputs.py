@@ -13,13 +13,14 @@ import pytest
 import yaml
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, Vector3, WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import TimeReference
+from sensor_msgs.msg import Imu, TimeReference
+from std_msgs.msg import Header
 
-from conftest import REPO, NodeProcess, RosProbe, diagnostics_values, ros_environment, wait_for
+from conftest import REPO, NodeProcess, SimProbe, diagnostics_values, ros_environment, wait_for
 from sph_ros.io import messages as layout
-from sph_ros.io.messages import time_msg_to_ns
+from sph_ros.io.messages import quaternion_to_matrix, time_msg_to_ns
 
 DOMAIN = 55
 G = 9.81
@@ -31,6 +32,16 @@ RUN_S = 8.0               # simulated seconds the node runs
 PUBLISH_RATE = 2.0
 PROBES = [{"name": "floor_centre", "pressure": [0.0, 0.0, 0.0]},
           {"name": "surface_centre", "elevation": [0.05, 0.0]}]
+# The container's orientation for world output: rolled 90 degrees about x (the IMU's body force
+# stays the scene's gravity, so the liquid stays at rest: only the output turns).
+ROLL_90 = (np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5))
+
+
+def _rolled_imu():
+    msg = Imu(header=Header(frame_id="container"), linear_acceleration=Vector3(z=G))
+    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = ROLL_90
+    msg.angular_velocity_covariance[0] = -1.0   # no angular velocity: the container does not turn
+    return msg
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +56,7 @@ def run(tmp_path_factory):
                         "-p", f"scene:={scene_path}", "-p", "real_time_factor:=0.0",
                         "-p", f"publish_rate:={PUBLISH_RATE}", "-p", f"record:={bag}"],
                        ros_environment(DOMAIN, NUMBA_NUM_THREADS=1), folder, "sim_node")
-    probe = RosProbe(DOMAIN, "robot_loop_probe")
+    probe = SimProbe(DOMAIN, name="robot_loop_probe")
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     got = {"wrench": probe.subscribe(WrenchStamped, layout.WRENCH_TOPIC, qos),
            "com": probe.subscribe(PointStamped, layout.CENTER_OF_MASS_TOPIC, qos),
@@ -65,6 +76,19 @@ def run(tmp_path_factory):
                      timeout=300, what=f"{RUN_S} s of simulated time")
             wait_for(running(lambda: any(_liquid(m) for m in got["diagnostics"].all())),
                      what="/diagnostics with the liquid's figures")
+            # then world output, the IMU giving the orientation: taken before the switch, so that
+            # every world-frame output is turned by it
+            imu_pub = probe.publisher(Imu, layout.IMU_TOPIC, QoSProfile(depth=10))
+            clouds = got["sim_time"].count()
+
+            def imu_sent():  # again and again: the node's IMU subscription is best effort
+                imu_pub.publish(_rolled_imu())
+                return got["sim_time"].count() >= clouds + 2
+            wait_for(running(imu_sent), interval=0.1, what="two clouds")
+            assert probe.set_parameters("sim_node", output_frame="world")[0][0]
+            wait_for(running(lambda: sum(m.header.frame_id == "world"
+                                         for m in got["wrench"].all()) >= 2),
+                     what="wrenches in the world frame")
         except AssertionError as error:
             raise AssertionError(f"{error}; sim_node's output:\n{node.output()}") from None
         node.signal(signal.SIGINT)
@@ -99,14 +123,16 @@ def _vector(v):
     return np.array([v.x, v.y, v.z])
 
 
-def settled_wrenches(run):
-    """[(start s, end s, force, torque, centre of mass)] of the wrenches whose interval starts
-    after the settling time: each interval runs from the previous cloud's simulated time."""
+def settled_wrenches(run, frame="container"):
+    """[(start s, end s, force, torque, centre of mass)] of the wrenches in `frame` whose interval
+    starts after the settling time: each interval runs from the previous cloud's simulated time."""
     times = _sim_times(run)
     ordered = sorted(times.values())
     com = {time_msg_to_ns(m.header.stamp): _vector(m.point) for m in run["com"]}
     out = []
     for msg in run["wrench"]:
+        if msg.header.frame_id != frame:
+            continue
         stamp = time_msg_to_ns(msg.header.stamp)
         end = times[stamp]
         start = ordered[ordered.index(end) - 1]
@@ -134,7 +160,24 @@ def test_the_settled_liquid_weighs_on_the_container(run):
             f"torque {torque} N m, centre of mass x weight {expected} N m {span}"
         assert centre[2] == pytest.approx(FILL_DEPTH / 2, rel=0.05), centre
         assert np.all(np.abs(centre[:2]) < 0.005), centre
-    assert {m.header.frame_id for m in run["wrench"] + run["com"]} == {"container"}
+    assert {m.header.frame_id for m in run["wrench"] + run["com"]} == {"container", "world"}
+
+
+def test_world_output_rotates_the_wrench_and_the_centre_of_mass(run):
+    """With output_frame world, the wrench and the centre of mass are turned by the IMU's
+    orientation, as the points are: the weight of the rolled container's liquid points along its
+    rotated z axis."""
+    rotation = quaternion_to_matrix(*ROLL_90)
+    weight = run["mass"] * G
+    wrenches = settled_wrenches(run, "world")
+    assert len(wrenches) >= 2
+    for start, end, force, torque, centre in wrenches:
+        load = rotation @ [0.0, 0.0, -weight]
+        assert np.all(np.abs(force - load) < 0.02 * weight), f"{force} N, expected {load} N"
+        assert np.allclose(centre, rotation @ [0.0, 0.0, FILL_DEPTH / 2], atol=0.0025), centre
+        expected = np.cross(centre, load)
+        assert np.all(np.abs(torque - expected) < 0.02 * weight * FILL_DEPTH / 2), \
+            f"torque {torque} N m, centre of mass x weight {expected} N m"
 
 
 def test_probes_and_diagnostics_describe_the_liquid(run):
