@@ -52,8 +52,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..core.frame import mean_wrench
-from ..core.frame import STILL, FrameMotion
+from ..core.frame import STILL, FrameMotion, mean_wrench
 from ..io.messages import seconds_to_ns
 from ..simulation import SimulationUnstable
 
@@ -248,7 +247,7 @@ class SolverRunner:
         self._stop = threading.Event()
         self._thread = None
         # Posted by other threads, taken by the solver thread (all under _lock).
-        self._pending_gravity = None
+        self._pending_motion = None
         self._pending_reset = False
         self._pending_factory = None
         self._paused = False
@@ -320,7 +319,7 @@ class SolverRunner:
         if not isinstance(frame_motion, FrameMotion):
             raise TypeError(f"frame_motion must be a core.frame.FrameMotion, got {frame_motion!r}")
         with self._lock:
-            self._pending_gravity = (vector, frame_motion)
+            self._pending_motion = (vector, frame_motion)
 
     def request_reset(self):
         """Back to the scene's initial particles and time 0 before the next step (the latest
@@ -408,13 +407,13 @@ class SolverRunner:
 
     def _take_commands(self):
         with self._lock:
-            gravity, self._pending_gravity = self._pending_gravity, None
+            motion, self._pending_motion = self._pending_motion, None
             reset, self._pending_reset = self._pending_reset, False
             factory, self._pending_factory = self._pending_factory, None
             snapshot, self._snapshot_requested = self._snapshot_requested, False
             factor_changed, self._factor_changed = self._factor_changed, False
             self._wake.clear()
-            return (gravity, reset, factory, snapshot, factor_changed, self._paused, self._factor,
+            return (motion, reset, factory, snapshot, factor_changed, self._paused, self._factor,
                     self._snapshot_period)
 
     def _loop(self):
@@ -428,7 +427,7 @@ class SolverRunner:
         snapshot_due = self._clock()   # wall time of the next paced snapshot
         self._update_figures(sim)
         while not self._stop.is_set():
-            (gravity, reset, factory, snapshot, factor_changed, paused, factor,
+            (motion, reset, factory, snapshot, factor_changed, paused, factor,
              period) = self._take_commands()
             if factory is not None:
                 rebuilt = self._rebuild(factory)
@@ -443,9 +442,9 @@ class SolverRunner:
                 self._set_tally(GuardTally(), halted=None)
                 self._update_figures(sim)
                 self._applied("reset", sim)
-            if gravity is not None:
-                sim.gravity, sim.frame_motion = gravity
-                applied_motion = gravity
+            if motion is not None:
+                sim.gravity, sim.frame_motion = motion
+                applied_motion = motion
                 self._applied("gravity", sim)
             now = self._clock()
             if period > 0.0 and now >= snapshot_due:

@@ -93,12 +93,11 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Vector3Stamped
-from geometry_msgs.msg import PointStamped, Vector3, Wrench, WrenchStamped
+from geometry_msgs.msg import (Point, PointStamped, PoseStamped, Vector3, Vector3Stamped, Wrench,
+                               WrenchStamped)
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, PointCloud2, TimeReference
 from std_msgs.msg import ColorRGBA, Header
 from std_srvs.srv import SetBool, Trigger
