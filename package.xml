@@ -19,6 +19,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
 
   <!-- Python packages, by their keys in rosdistro's rosdep/python.yaml. -->
   <exec_depend>python3-numpy</exec_depend>
