@@ -13,7 +13,8 @@ from sph_ros.simulation import Simulation
 
 # particle_spacing of each preset's small run (a few hundred to 1500 particles); None: its own
 SPACING = {"tank": 0.02, "tank_accurate": 0.02, "sealed_tank": 0.02, "glass": 0.007, "l_tank": 0.0125, "bottle": 0.006,
-           "dam_break": None, "hydrostatic": 0.01, "sloshing": 0.01, "splash_dam_break": 0.1}
+           "dam_break": None, "hydrostatic": 0.01, "sloshing": 0.01, "splash_dam_break": 0.1,
+           "spun_glass": 0.007}
 # scenes whose fluid is released to flow (the others start at rest)
 DAM_BREAKS = ("dam_break", "splash_dam_break")
 DURATION = 0.3  # s

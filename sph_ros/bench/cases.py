@@ -432,3 +432,7 @@ def run_case(case, solver, resolution=None, overrides=None, **options):
     if resolution is not None:
         options["resolution"] = resolution
     return function(solver, overrides=overrides, **options)
+
+# The robot-in-the-loop cases (issue 29) live in their own module, which uses this one's helpers and
+# adds its cases to CASES when it is imported (either module may be imported first).
+from . import robot_cases  # noqa: E402,F401

@@ -9,7 +9,11 @@ from .speed import SPEED_CASES, TERM_CASES, measure_speed
 
 DEFAULT_MESSAGE_COUNTS = (10_000, 100_000)
 # the small resolutions of `bench accuracy` (those the validation tests run too)
-ACCURACY_RESOLUTIONS = {"hydrostatic": 10, "dam_break": 16, "sloshing": 10}
+ACCURACY_RESOLUTIONS = {"hydrostatic": 10, "dam_break": 16, "sloshing": 10,
+                        # the robot-in-the-loop cases (bench/robot_cases.py): particles per depth,
+                        # per cup radius (spun_cylinder)
+                        "settled_load": 10, "spun_cylinder": 10, "swayed_tank": 10,
+                        "faltinsen_surge": 15}
 
 
 def speed(arguments):
@@ -243,10 +247,12 @@ def main(argv=None):
     common(accuracy_parser)
     accuracy_parser.set_defaults(run=accuracy)
     for name, case in (("hydrostatic", "hydrostatic"), ("dam-break", "dam_break"),
-                       ("sloshing", "sloshing")):
+                       ("sloshing", "sloshing"), ("settled-load", "settled_load"),
+                       ("spun-cylinder", "spun_cylinder"), ("swayed-tank", "swayed_tank"),
+                       ("faltinsen-surge", "faltinsen_surge")):
         sub = commands.add_parser(name, help=f"validation case {case}")
         sub.add_argument("--resolution", type=int, action="append",
-                         help="particles per depth / column side (repeatable)")
+                         help="particles per depth / column side / cup radius (repeatable)")
         sub.add_argument("--json", action="store_true")
         common(sub)
         sub.set_defaults(run=case_command, case_name=case)

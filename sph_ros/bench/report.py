@@ -19,6 +19,12 @@ from .machine import summary as machine_summary
 # sloshing) or per column side a (dam break).
 QUICK_RESOLUTIONS = {"hydrostatic": (10,), "dam_break": (10, 16, 24), "sloshing": (10,)}
 FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), "sloshing": (10, 20)}
+# The robot-in-the-loop cases (bench/robot_cases.py; particles per depth, per cup radius for the
+# spun cylinder): in the quick report only with --case, and in the full one with the solvers of
+# ROBOT_SOLVERS (wcsph's acoustic steps make the 10 s surge and the 5.8 s sway an hour each).
+ROBOT_RESOLUTIONS = {"settled_load": (10, 20), "spun_cylinder": (10, 12), "swayed_tank": (10, 20),
+                     "faltinsen_surge": (15, 20)}
+ROBOT_SOLVERS = ("dfsph", "pbf")
 # variants at one resolution (full report, the adaptive solvers that take every value the variant
 # sets, or only those named): time-step factors, kernels, artificial viscosity, the seed's wall rule
 # instead of wall particles, and dfsph's
@@ -55,12 +61,17 @@ def takes(solver, overrides):
 
 def plan(quick=False, solvers=SOLVERS, cases=None):
     """The list of runs (case, solver, resolution, overrides) of the report."""
-    resolutions = QUICK_RESOLUTIONS if quick else FULL_RESOLUTIONS
+    resolutions = dict(QUICK_RESOLUTIONS if quick else FULL_RESOLUTIONS)
+    if not quick or cases:
+        resolutions.update({case: levels[:1] if quick else levels
+                            for case, levels in ROBOT_RESOLUTIONS.items()})
     runs = []
     for case, levels in resolutions.items():
         if cases and case not in cases:
             continue
         for solver in solvers:
+            if case in ROBOT_RESOLUTIONS and solver not in ROBOT_SOLVERS and not cases:
+                continue
             for resolution in levels:
                 runs.append((case, solver, resolution, {}))
             # variants are the adaptive solvers' (the seed's fixed-step model has none)
@@ -133,8 +144,10 @@ def markdown_table(results):
         elif r["case"] == "dam_break":
             other = (f"unshifted {m['front_error']:.3f} (shift {m['front_shift']:+.2f}), "
                      f"height {m['height_error']:.3f}")
-        else:
+        elif r["case"] == "sloshing":
             other = f"damping {m['damping_ratio']:.3f}, omega {m['omega_sim']:.3f}/{m['omega_linear']:.3f}"
+        else:
+            other = robot_errors(r["case"], m)
         variant = ", ".join(f"{k} {v}" for k, v in r["overrides"].items() if k in VARIANT_KEYS and
                             k != "cfl_factor") or "default"  # the cfl factor shows in the dt column
         lines.append(
@@ -142,6 +155,24 @@ def markdown_table(results):
             f"{r['error_metric']} | {other} | {r['compression_avg']:.4f} / {r['compression_max']:.4f} | "
             f"{r['wall_per_sim_s']:.2f} | {r['rtf']:.3f} |")
     return "\n".join(lines) + "\n"
+
+
+def robot_errors(case, m):
+    """The other errors of a robot-in-the-loop case, for the table."""
+    if case == "settled_load":
+        return (f"force {m['force_error']:.4f}, vertical {m['vertical_force_error']:.4f}, "
+                f"balance {m['balance_error']:.4f}")
+    if case == "spun_cylinder":
+        off = f", frame off {m['frame_off_rms']:.3f}" if "frame_off_rms" in m else ""
+        return (f"interior {m['interior_rms_error']:.3f}, rise fit {m['rise_fit_error']:+.3f}, "
+                f"wall ring {m['wall_ring_misfit_mm']:+.1f} mm{off}")
+    if case == "swayed_tank":
+        return (f"phase {m['phase_error_deg']:+.1f} deg, slosh part {m['slosh_part_error']:+.3f}, "
+                f"free omega {m['free_omega']:.2f}/{m['omega_linear']:.2f}")
+    if case == "faltinsen_surge":
+        return (f"first crest {m['first_crest_error']:+.3f}, trough {m['first_trough_error']:+.3f}, "
+                f"strip {m['strip_rms_error']:.3f}")
+    return ""
 
 
 def _variant(result):
@@ -209,7 +240,11 @@ def write_report(results, folder, elapsed_s=None, quick=False, unstable=()):
     header = (f"# Speed against error ({'quick' if quick else 'full'} report)\n\n"
               "Errors: hydrostatic = bottom-pressure error of the interior profile fit; dam_break = "
               "mean relative front error against Martin & Moyce (1952) over 0 < T <= 3 with the best "
-              "time shift; sloshing = first-mode frequency error against linear theory. Compression = "
+              "time shift; sloshing = first-mode frequency error against linear theory; settled_load = "
+              "torque error against the tilted liquid's analytic centre; spun_cylinder = RMS surface "
+              "error over the paraboloid's rise; swayed_tank = force amplitude error against linear "
+              "theory; faltinsen_surge = RMS elevation error over the wave height "
+              "(docs/robot_loop_validation.md). Compression = "
               "max(rho - rho_0, 0) / rho_0 over the run. Wall time excludes the first step "
               "(compilation); rtf = simulated seconds per wall second.\n\n")
     if elapsed_s is not None:
@@ -220,6 +255,6 @@ def write_report(results, folder, elapsed_s=None, quick=False, unstable=()):
     if failures:
         failures = "\n## Runs that blew up (not in the table)\n\n" + failures
     (folder / "table.md").write_text(header + markdown_table(results) + failures)
-    plots = [case for case in ("hydrostatic", "dam_break", "sloshing")
+    plots = [case for case in ("hydrostatic", "dam_break", "sloshing", *ROBOT_RESOLUTIONS)
              if plot_case(results, case, folder / f"{case}.png")]
     return plots
