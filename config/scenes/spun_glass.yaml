@@ -2,7 +2,7 @@
 # 7 cm of water, walls and base 1 cm thick (at least the kernel support at the bench's spacings),
 # 64 facets, 15 cm tall so that the paraboloid of a spin stays inside. The case turns the container
 # about its axis (frame_motion) and compares the free surface with z(r) = z0 + w^2 r^2 / (2 g).
-# Spacing 4 mm -> about 5400 particles.
+# Spacing 4 mm (10 per radius, the bench's small resolution) -> 4968 particles.
 name: spun_glass
 container:
   shape: glass
