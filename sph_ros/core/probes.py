@@ -8,8 +8,10 @@ surface's height on a vertical line (scene key `probes`).
   of radius h on the wall. A dry probe (no particle within h) reads 0, the ambient pressure.
 - Elevation (m) on the line (x_p, y_p): the floor's height plus the liquid's column height. With
   w a 2D kernel of radius h and d_j a particle's horizontal distance to the line, the column height
-  is T sum_j w(d_j) / sum_{j in slab} w(d_j), where the slab is the layer of thickness T (a whole
-  number of particle spacings, about 2 h) on the floor: the ratio cancels what a wall cuts off the
+  is T sum_j w(d_j) / sum_j s(z_j) w(d_j), where s is the floor slab of thickness T (a whole number
+  of particle spacings, about 2 h): 1 up to T - a spacing above the floor, 0 from T + a spacing,
+  linear between, so that a particle crossing the slab's top moves the reading smoothly and a
+  lattice's layers sum to T whatever their offset. The ratio cancels what a wall cuts off the
   footprint and the lattice's sampling of w, so a line by a wall reads as true as one in the middle.
   Where the slab is not full (a dry floor) the column is sum_j V0 w(d_j) / F instead, F the integral
   of w over the container's cross-section there. A column measure rather than the topmost particle's
@@ -74,7 +76,8 @@ class ProbeSet:
     def __init__(self, specs, distance_field, support, particle_mass, rest_density, spacing):
         self.field = distance_field
         self.support = float(support)
-        self.slab = max(1, round(2.0 * support / spacing)) * float(spacing)
+        self.spacing = float(spacing)
+        self.slab = max(1, round(2.0 * support / spacing)) * self.spacing
         self.particle_mass = float(particle_mass)
         self.rest_density = float(rest_density)
         self.probes = []
@@ -156,7 +159,9 @@ class ProbeSet:
                 near = d < h
                 weight = _weight_2d(d[near], h)
                 total = float(np.sum(weight))
-                slab = float(np.sum(weight[position[2, near] < probe.point[2] + self.slab]))
+                above = position[2, near] - probe.point[2]
+                taper = np.clip((self.slab + self.spacing - above) / (2.0 * self.spacing), 0.0, 1.0)
+                slab = float(np.sum(weight * taper))
                 volume = self.particle_mass / self.rest_density
                 footprint = self._footprint[probe.name]
                 # a full slab holds footprint * slab / volume of the weight
