@@ -33,9 +33,10 @@ constant angular acceleration a quadratic, so both are fitted without error; a s
 less and amplifies noise more. Until the window holds three samples the motion is taken as
 acceleration-free (one sample: at rest, so that a single pose tilts the container).
 
-Samples whose stamps do not increase are rejected (the estimate needs time to pass); a gap longer
-than `max_gap` (s) between two samples restarts an estimate from the later one, since a difference
-across it says nothing about the motion at its end. Every rejection raises `InputRejected` with a
+A sample is never rejected for its stamp (`_Stamps`): a repeated stamp gives nothing to
+differentiate (the IMU keeps its last dw/dt, the tracker's newer pose replaces the older), and a
+stamp that goes back, or a gap longer than `max_gap` (s), restarts the estimate from that sample,
+since a difference across it says nothing about the motion at its end. Every rejection raises `InputRejected` with a
 message that names the topic, the value and what is allowed.
 """
 import collections
@@ -111,7 +112,11 @@ def _gap_note(topic, gap, max_gap):
 
 
 class _Stamps:
-    """The last accepted stamp of one input, and the checks of the next one."""
+    """The last stamp of one input, and what the next one means for the estimate. A message whose
+    stamp does not advance still carries a valid body force, turning rate and orientation, so it is
+    never rejected for its stamp: a repeated stamp (a publisher that leaves header.stamp at 0)
+    gives nothing to differentiate, and one that goes back (a looped bag, a restarted clock)
+    restarts the estimate, as a gap does."""
 
     def __init__(self, topic, max_gap):
         self.topic = topic
@@ -119,17 +124,20 @@ class _Stamps:
         self.last_ns = None
 
     def gap(self, stamp_ns):
-        """Seconds since the last accepted stamp (None for the first one); InputRejected if
-        `stamp_ns` is not after it."""
+        """(seconds since the last stamp or None to restart the estimate, a note to log or "").
+        None for the first stamp, one that goes back and one after a gap over `max_gap`; 0.0 for a
+        repeated stamp."""
         stamp_ns = int(stamp_ns)
-        if self.last_ns is None:
-            return None
-        if stamp_ns <= self.last_ns:
-            raise InputRejected(
-                f"{self.topic}: stamp {stamp_ns * 1e-9:.9f} s is not after the last one "
-                f"({self.last_ns * 1e-9:.9f} s); allowed: increasing header.stamp (the motion "
-                "is estimated from successive stamps)")
-        return (stamp_ns - self.last_ns) * 1e-9
+        last, self.last_ns = self.last_ns, stamp_ns
+        if last is None:
+            return None, ""
+        if stamp_ns < last:
+            return None, (f"{self.topic}: stamp {stamp_ns * 1e-9:.9f} s is before the last one "
+                          f"({last * 1e-9:.9f} s); the estimate restarts from this sample")
+        gap = (stamp_ns - last) * 1e-9
+        if gap > self.max_gap:
+            return None, _gap_note(self.topic, gap, self.max_gap)
+        return gap, ""
 
 
 class ImuMotion:
@@ -157,17 +165,12 @@ class ImuMotion:
             self._last_w, self._dw = None, np.zeros(3)
             return ContainerMotion(origin_body_force(b_p, self.position, STILL))
         w = finite_vector(self.topic, "angular_velocity", angular_velocity)
-        gap = self._stamps.gap(stamp_ns)
-        note = ""
+        gap, note = self._stamps.gap(stamp_ns)
         if gap is None or self._last_w is None:
             self._dw = np.zeros(3)
-        elif gap > self._stamps.max_gap:
-            self._dw = np.zeros(3)
-            note = _gap_note(self.topic, gap, self._stamps.max_gap)
-        else:
+        elif gap > 0.0:  # a repeated stamp keeps the last dw/dt
             raw = (w - self._last_w) / gap
             self._dw = self._dw + (raw - self._dw) * (gap / (self.time_constant + gap))
-        self._stamps.last_ns = int(stamp_ns)
         self._last_w = w
         frame = FrameMotion(angular_velocity=w, angular_acceleration=self._dw)
         return ContainerMotion(origin_body_force(b_p, self.position, frame), frame, note=note)
@@ -217,15 +220,14 @@ class PoseTracker:
     def update(self, stamp_ns, position, rotation):
         """`ContainerMotion` after the sample at `stamp_ns` (int ns) of the origin's world
         `position` (3,) m and orientation `rotation` R (3x3, container -> world), or
-        InputRejected (the tracker then keeps its samples)."""
+        InputRejected for a bad value (the tracker then keeps its samples)."""
         p = finite_vector(self.topic, "position", position)
         r = check_rotation(self.topic, rotation)
-        gap = self._stamps.gap(stamp_ns)
-        note = ""
-        if gap is not None and gap > self._stamps.max_gap:
+        gap, note = self._stamps.gap(stamp_ns)
+        if gap is None:
             self._samples.clear()
-            note = _gap_note(self.topic, gap, self._stamps.max_gap)
-        self._stamps.last_ns = int(stamp_ns)
+        elif gap == 0.0:  # a repeated stamp: the newer pose replaces the older
+            self._samples.pop()
         self._samples.append(_PoseSample(int(stamp_ns), p, r))
         acceleration, w, dw = self._fit()
         return ContainerMotion(r.T @ (self.gravity - acceleration),

@@ -161,12 +161,10 @@ def test_an_imu_without_angular_velocity_is_not_turning():
     (ns(1.0), [0.0, math.nan, 0.0], np.eye(3), "position .* not finite"),
     (ns(1.0), [0.0, 0.0, 0.0], 1.1 * np.eye(3), "not a rotation"),
     (ns(1.0), [0.0, 0.0, 0.0], np.diag([1.0, 1.0, -1.0]), "not a rotation"),
-    (ns(0.5), [0.0, 0.0, 0.0], np.eye(3), "not after the last one"),
-    (ns(0.9), [0.0, 0.0, 0.0], np.eye(3), "not after the last one"),
 ])
 def test_bad_pose_samples_are_rejected_and_change_nothing(stamp, position, rotation, reason):
-    """Non-finite positions, non-rotations and stamps that do not increase are rejected with the
-    topic, the value and what is allowed; the tracker's estimate is unchanged."""
+    """Non-finite positions and non-rotations are rejected with the topic, the value and what is
+    allowed; the tracker's estimate is unchanged."""
     tracker = PoseTracker()
     for k in range(10):
         before = tracker.update(ns(0.9 * k / 9), [0.0, 0.0, 0.0], rz(2.0 * 0.9 * k / 9))
@@ -180,16 +178,31 @@ def test_bad_pose_samples_are_rejected_and_change_nothing(stamp, position, rotat
 
 def test_a_gap_restarts_the_estimate():
     """After a gap longer than max_gap the estimate starts again from the later sample (at rest),
-    and says so; equal or earlier IMU stamps are rejected."""
+    and says so; so does an earlier stamp, while a repeated one keeps the IMU's dw/dt and replaces
+    the tracker's latest pose."""
     tracker = PoseTracker(max_gap=0.5)
     for k in range(5):
         tracker.update(ns(k / RATE), [0.0, 0.0, 0.0], rz(3.0 * k / RATE))
     motion = tracker.update(ns(2.0), [0.0, 0.0, 0.0], rz(1.0))
     assert "restarts" in motion.note and not motion.frame_motion.turning
-    imu = ImuMotion()
+    back = tracker.update(ns(1.5), [0.0, 0.0, 0.0], rz(0.5))
+    assert "before the last one" in back.note and not back.frame_motion.turning
+    for k in range(1, 4):
+        tracker.update(ns(1.5 + k / RATE), [0.0, 0.0, 0.0], rz(0.5 + 3.0 * k / RATE))
+    repeated = tracker.update(ns(1.5 + 3 / RATE), [0.0, 0.0, 0.0], rz(0.5 + 3.0 * 3 / RATE))
+    assert repeated.note == ""
+    np.testing.assert_allclose(repeated.frame_motion.angular_velocity, [0.0, 0.0, 3.0], atol=1e-6)
+    imu = ImuMotion(time_constant=0.0)
     imu.update(ns(1.0), G_W, [0.0, 0.0, 1.0])
-    with pytest.raises(InputRejected, match="imu: stamp .* not after"):
-        imu.update(ns(1.0), G_W, [0.0, 0.0, 2.0])
+    ramp = imu.update(ns(1.1), G_W, [0.0, 0.0, 2.0])
+    np.testing.assert_allclose(ramp.frame_motion.angular_acceleration, [0.0, 0.0, 10.0])
+    same = imu.update(ns(1.1), G_W, [0.0, 0.0, 2.5])
+    np.testing.assert_allclose(same.frame_motion.angular_velocity, [0.0, 0.0, 2.5])
+    np.testing.assert_allclose(same.frame_motion.angular_acceleration, [0.0, 0.0, 10.0])
+    earlier = imu.update(ns(0.5), G_W, [0.0, 0.0, 2.0])
+    assert "before the last one" in earlier.note
+    np.testing.assert_array_equal(earlier.frame_motion.angular_acceleration, 0.0)
+    imu.update(ns(1.0), G_W, [0.0, 0.0, 1.0])
     with pytest.raises(InputRejected, match="imu: angular_velocity .* not finite"):
         imu.update(ns(1.1), G_W, [0.0, math.inf, 2.0])
     motion = imu.update(ns(3.0), G_W, [0.0, 0.0, 5.0])
