@@ -115,7 +115,7 @@ def test_spun_cup_surface_is_the_paraboloid_and_flat_without_the_frame_terms():
     report(r)
     m = r["metrics"]
     assert m["interior_rms_error"] < 0.05
-    assert m["surface_rms_error"] < 0.08
+    assert m["surface_rms_error"] < 0.05
     assert abs(m["rise_fit_error"]) < 0.15
     assert m["relative_speed_rms"] < 0.03  # solid-body rotation: the liquid at rest in the cup
     assert m["frame_off_rms"] < 0.03 and abs(m["frame_off_rise_fit"]) < 0.1 * m["rise"]

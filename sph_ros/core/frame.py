@@ -102,6 +102,12 @@ def _add_frame_accelerations(position, velocity, w, dw, dt, acceleration, impuls
         impulse[5] += x * ay - y * ax
 
 
+def frame_vectors(frame_motion):
+    """(w, dw/dt) of `frame_motion`, zeros for None: for passes that take the frame as arrays."""
+    motion = STILL if frame_motion is None else frame_motion
+    return motion.angular_velocity, motion.angular_acceleration
+
+
 def add_frame_accelerations(frame_motion, state, acceleration, dt, impulse=None):
     """Add `frame_motion`'s fictitious accelerations for a step of `dt` (s) to `acceleration`
     (3, N) m/s^2, the array the step's kick applies; nothing when the frame does not turn (or is

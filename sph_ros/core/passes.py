@@ -595,20 +595,29 @@ def continuity_density_rate(kind):
 @kernels.per_kernel
 def dfsph_wall_hydrostatic(kind):
     """acceleration_i += -sum_b V_b dkappa_b grad W_ib with the hydrostatic part of the mirrored wall
-    stiffness, dkappa_b = rho_0 / rho_i g.(x_b - x_i) (Adami et al. 2012, in stiffness units), plus
+    stiffness, dkappa_b = rho_0 / rho_i g_i.(x_b - x_i) (Adami et al. 2012, in stiffness units), plus
     `lagged` x the last step's kappa_i (`stiffness`), kept kappa_i + dkappa_b >= 0. The pressure
     solve carries the 2 kappa_i part of the mirrored term (wall factor 2); without this known rest a
-    wall holds the fluid beside it up by only half its pressure gradient."""
+    wall holds the fluid beside it up by only half its pressure gradient. `body` = (g_b (3,), w (3,),
+    dw/dt (3,)): g_i is the body force with a turning frame's Euler and centrifugal terms at x_i
+    (core/frame.py), which a spun container's wall must hold as it holds gravity."""
     @nb.njit(**_PARALLEL)
-    def dfsph_wall_hydrostatic(position, density, stiffness, lagged, walls, body_acceleration,
-                               rest_density, h, acceleration):
+    def dfsph_wall_hydrostatic(position, density, stiffness, lagged, walls, body, rest_density, h,
+                               acceleration):
         b_position, b_volume, b_index, b_count = walls.position, walls.volume, walls.index, walls.count
         _, cg = kernels.kernel_coefficients(kind, h)
-        gx, gy, gz = body_acceleration[0], body_acceleration[1], body_acceleration[2]
+        g, w, dw = body
         for i in nb.prange(position.shape[1]):
             xi = position[0, i]
             yi = position[1, i]
             zi = position[2, i]
+            # g_b - dw x r - w x (w x r); exactly g_b when the frame does not turn
+            cx = w[1] * zi - w[2] * yi
+            cy = w[2] * xi - w[0] * zi
+            cz = w[0] * yi - w[1] * xi
+            gx = g[0] - (dw[1] * zi - dw[2] * yi) - (w[1] * cz - w[2] * cy)
+            gy = g[1] - (dw[2] * xi - dw[0] * zi) - (w[2] * cx - w[0] * cz)
+            gz = g[2] - (dw[0] * yi - dw[1] * xi) - (w[0] * cy - w[1] * cx)
             scale = rest_density / density[i]
             ki = stiffness[i]
             floor = -ki

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels, passes
-from ..frame import add_frame_accelerations
+from ..frame import add_frame_accelerations, frame_vectors
 from ..grid import NeighbourSearch
 from ..timestep import drift, kick, max_norm, max_norm_shifted, max_predicted_speed
 from . import AccurateSolverParameters
@@ -165,7 +165,7 @@ class DFSPH:
         viscous_done = False
         if p.divergence_solver and p.pressure_enabled:
             viscous_done = self.divergence_solve(state, dt)
-        self.nonpressure_accelerations(state, body_acceleration, viscous_done)
+        self.nonpressure_accelerations(state, body_acceleration, viscous_done, frame_motion)
         dt = self.choose_time_step(state, body_acceleration, dt)
         add_frame_accelerations(frame_motion, state, state.acceleration, dt, frame_impulse)
         kick(state.velocity, state.acceleration, body_acceleration, dt)
@@ -220,9 +220,11 @@ class DFSPH:
                                            p.support, p.kinematic_viscosity,
                                            p.artificial_viscosity, p.speed_of_sound)
 
-    def nonpressure_accelerations(self, state, body_acceleration, viscous_done=False):
+    def nonpressure_accelerations(self, state, body_acceleration, viscous_done=False,
+                                  frame_motion=None):
         """Viscosities (if enabled; `viscous_done`: already in state.acceleration, from the
-        divergence-free solve) and the walls' hydrostatic mirror pressure (boundary particles)."""
+        divergence-free solve) and the walls' hydrostatic mirror pressure (boundary particles),
+        under the body force and `frame_motion`'s Euler and centrifugal terms."""
         p, b = self.parameters, self.boundary
         lists, walls = passes.neighbour_arguments(self.neighbours, self.boundary)
         if self.viscous and not viscous_done:
@@ -233,7 +235,8 @@ class DFSPH:
             state.acceleration[:] = 0.0
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
             passes.dfsph_wall_hydrostatic(p.kernel, state.position, state.density,
-                                          state.kappa_density, 0.0, walls, body_acceleration,
+                                          state.kappa_density, 0.0, walls,
+                                          (body_acceleration, *frame_vectors(frame_motion)),
                                           p.rest_density, p.support, state.acceleration)
 
     def choose_time_step(self, state, body_acceleration, dt):
