@@ -142,10 +142,10 @@ def test_swayed_tank_force_matches_linear_sloshing_theory():
 def test_faltinsen_surge_wave_by_the_wall_through_the_pose_tracker():
     """The surged tank driven by 100 Hz poses through motion.PoseTracker (2580 particles): the
     elevation 0.05 m from the left wall follows the experiment's over the whole record (9.9 s) within
-    15% of its wave height (RMS)."""
+    10% of its wave height (RMS)."""
     r = run_case("faltinsen_surge", "dfsph", 15)
     report(r)
     m = r["metrics"]
     assert m["pose_driven"] == 1.0
-    assert m["elevation_rms_error"] < 0.15
+    assert m["elevation_rms_error"] < 0.10
     assert m["escaped"] == 0
