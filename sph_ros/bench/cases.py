@@ -379,6 +379,37 @@ def run_sloshing(solver, resolution=20, overrides=None, tilt_deg=4.0, prepare=1.
                    overrides)
 
 
+def damped_mode_search(solve, ws, zetas, rounds, skip=lambda w: False):
+    """Minimise `solve(w, zeta)` -> (residual, coefficients) over a mode's frequency w and damping
+    ratio zeta: the grid `ws` x `zetas` (leaving out the w for which `skip(w)`), then a pattern
+    search about its best whose steps halve when no neighbour improves, for `rounds` rounds.
+    Returns (residual, coefficients, w, zeta) of the best."""
+    best = None
+    for w in ws:
+        if skip(w):
+            continue
+        for zeta in zetas:
+            r, c = solve(w, zeta)
+            if best is None or r < best[0]:
+                best = (r, c, w, zeta)
+    _, _, w, zeta = best
+    dw, dz = ws[1] - ws[0], zetas[1] - zetas[0]
+    for _ in range(rounds):
+        improved = False
+        for cw, cz in ((w + dw, zeta), (w - dw, zeta), (w, zeta + dz), (w, max(zeta - dz, 0.0))):
+            if skip(cw):
+                continue
+            r, c = solve(cw, cz)
+            if r < best[0]:
+                best = (r, c, cw, cz)
+                w, zeta = cw, cz
+                improved = True
+        if not improved:
+            dw *= 0.5
+            dz *= 0.5
+    return best
+
+
 def fit_damped_cosine(t, y, omega_guess):
     """Least-squares fit y ~ c + exp(-zeta w t) (A cos(w_d t) + B sin(w_d t)), w_d = w sqrt(1 -
     zeta^2): a grid over (w, zeta) with the linear parameters solved exactly, then refined. Returns
@@ -395,27 +426,8 @@ def fit_damped_cosine(t, y, omega_guess):
         residual = float(np.sum((basis @ coefficients - y) ** 2))
         return residual, coefficients
 
-    best = None
-    ws = omega_guess * np.linspace(0.6, 1.4, 161)
-    zetas = np.linspace(0.0, 0.3, 31)
-    for w in ws:
-        for zeta in zetas:
-            r, c = solve(w, zeta)
-            if best is None or r < best[0]:
-                best = (r, c, w, zeta)
-    _, _, w, zeta = best
-    dw, dz = ws[1] - ws[0], zetas[1] - zetas[0]
-    for _ in range(40):  # pattern search refinement
-        improved = False
-        for cw, cz in ((w + dw, zeta), (w - dw, zeta), (w, zeta + dz), (w, max(zeta - dz, 0.0))):
-            r, c = solve(cw, cz)
-            if r < best[0]:
-                best = (r, c, cw, cz)
-                w, zeta = cw, cz
-                improved = True
-        if not improved:
-            dw *= 0.5
-            dz *= 0.5
+    best = damped_mode_search(solve, omega_guess * np.linspace(0.6, 1.4, 161),
+                              np.linspace(0.0, 0.3, 31), rounds=40)
     r, c, w, zeta = best
     amplitude = math.hypot(c[1], c[2])
     return {"omega": w, "damping": zeta, "amplitude": amplitude,

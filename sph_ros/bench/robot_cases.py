@@ -21,8 +21,8 @@ import numpy as np
 from ..core.frame import FrameMotion, mean_wrench
 from ..simulation import Simulation
 from . import cases
-from .cases import (G, Run, _result, _solver_overrides, linear_sloshing_frequency, read_reference,
-                    smooth_ramp)
+from .cases import (G, Run, _result, _solver_overrides, damped_mode_search,
+                    linear_sloshing_frequency, read_reference, smooth_ramp)
 
 
 def _box_geometry(length, width, depth, height, spacing, support=None):
@@ -295,28 +295,9 @@ def fit_forced_impulse(t, impulse, omega, free_guess):
         c, *_ = np.linalg.lstsq(basis, y, rcond=None)
         return float(np.sum((basis @ c - y) ** 2)), c
 
-    best = None
-    ws = free_guess * np.linspace(0.8, 1.2, 41)
-    zetas = np.linspace(0.0, 0.3, 16)
-    for w in ws:
-        if abs(w - omega) < 0.02 * omega:  # the two would be one
-            continue
-        for zeta in zetas:
-            residual, c = solve(w, zeta)
-            if best is None or residual < best[0]:
-                best = (residual, c, w, zeta)
-    residual, c, w, zeta = best
-    dw, dz = ws[1] - ws[0], zetas[1] - zetas[0]
-    for _ in range(30):  # pattern search about the grid's best
-        moved = False
-        for cw, cz in ((w + dw, zeta), (w - dw, zeta), (w, zeta + dz), (w, max(zeta - dz, 0.0))):
-            if abs(cw - omega) < 0.02 * omega:
-                continue
-            r, cc = solve(cw, cz)
-            if r < residual:
-                residual, c, w, zeta, moved = r, cc, cw, cz, True
-        if not moved:
-            dw, dz = 0.5 * dw, 0.5 * dz
+    residual, c, w, zeta = damped_mode_search(
+        solve, free_guess * np.linspace(0.8, 1.2, 41), np.linspace(0.0, 0.3, 16), rounds=30,
+        skip=lambda w: abs(w - omega) < 0.02 * omega)  # the free mode and the forcing would be one
     # J = a cos + b sin -> F = dJ/dt = -a Omega sin + b Omega cos
     f_sin, f_cos = -c[2] * omega, c[3] * omega
     return {"f_sin": f_sin, "f_cos": f_cos, "mean_force": c[1], "free_omega": w, "free_zeta": zeta,

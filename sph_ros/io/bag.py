@@ -1476,8 +1476,19 @@ def _refuse_damaged(reader, reason):
 
 
 # ---- the liquid's outputs for analysis --------------------------------------------------------
+class _TimedSeries:
+    """What the series below share: `time` (s) of their `sim_time_ns`, and their length."""
+
+    @property
+    def time(self):
+        return self.sim_time_ns / 1e9
+
+    def __len__(self):
+        return len(self.sim_time_ns)
+
+
 @dataclasses.dataclass
-class WrenchSeries:
+class WrenchSeries(_TimedSeries):
     """The recorded `container/wrench` messages: `force` (T, 3) N and `torque` (T, 3) N m about the
     container origin, each the mean over the interval that ends at its simulated time
     `sim_time_ns` (T,) int64 (`time` in seconds); `frame_id` their frames, `stamp_ns` their stamps,
@@ -1490,16 +1501,9 @@ class WrenchSeries:
     stamp_ns: np.ndarray
     damage: list = dataclasses.field(default_factory=list)
 
-    @property
-    def time(self):
-        return self.sim_time_ns / 1e9
-
-    def __len__(self):
-        return len(self.sim_time_ns)
-
 
 @dataclasses.dataclass
-class PointSeries:
+class PointSeries(_TimedSeries):
     """The recorded `liquid/center_of_mass` messages: `position` (T, 3) m at simulated times
     `sim_time_ns` (`time` in seconds), with their `frame_id`, `stamp_ns` and `damage`."""
 
@@ -1509,16 +1513,9 @@ class PointSeries:
     stamp_ns: np.ndarray
     damage: list = dataclasses.field(default_factory=list)
 
-    @property
-    def time(self):
-        return self.sim_time_ns / 1e9
-
-    def __len__(self):
-        return len(self.sim_time_ns)
-
 
 @dataclasses.dataclass
-class ProbeSeries:
+class ProbeSeries(_TimedSeries):
     """One probe's recorded values: `values` (T,) (Pa for a pressure probe, the free surface's
     height z in m for an elevation probe) at simulated times `sim_time_ns` (`time` in seconds),
     its `kind`, `unit` and `point` (3,) m in the container frame."""
@@ -1528,13 +1525,6 @@ class ProbeSeries:
     kind: str
     unit: str
     point: np.ndarray
-
-    @property
-    def time(self):
-        return self.sim_time_ns / 1e9
-
-    def __len__(self):
-        return len(self.sim_time_ns)
 
 
 def _load_companions(bag, topic, suffix, type_name, message_class, decode):
