@@ -1325,7 +1325,7 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
     says the same with the number of frames kept. BagReadError when the bag is damaged and no
     frame at all can be read; BagError when the bag has no such topic."""
     from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import PointCloud2, TimeReference
+    from sensor_msgs.msg import PointCloud2
 
     from .messages import PARTICLE_FIELDS, time_msg_to_ns
     from .pointcloud import has_particle_ids, unpack_particles
@@ -1334,15 +1334,9 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
     damage = []
     try:
         topics = reader.topics()
-        if topic is None:
-            candidates = [t.name for t in topics.values() if t.type == "sensor_msgs/msg/PointCloud2"
-                          and t.name.rstrip("/").endswith("particles")]
-            if not candidates:
-                _refuse_damaged(reader, f"no particles PointCloud2 topic; topics: "
-                                f"{', '.join(sorted(topics)) or 'none'}")
-            topic = sorted(candidates, key=len)[0]
-        elif topic not in topics:
-            _refuse_damaged(reader, f"no topic {topic!r}; topics: {', '.join(sorted(topics))}")
+        topic = _find_topic(reader, topics, topic, "sensor_msgs/msg/PointCloud2",
+                            lambda name: name.rstrip("/").endswith("particles"),
+                            "particles PointCloud2")
         if sim_time_topic is None:
             sim_time_topic = topic.rstrip("/") + "/sim_time"
         wanted = [topic] + ([sim_time_topic] if sim_time_topic in topics else [])
@@ -1351,13 +1345,7 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
         index = 0
         try:
             for message in reader.messages(topics=wanted):
-                if message.topic == sim_time_topic:
-                    try:
-                        ref = deserialize_message(message.data, TimeReference)
-                    except Exception as error:  # rclpy's deserialiser raises several kinds
-                        damage.append(_message_damage(message, "a sim_time message", error))
-                        continue
-                    refs[time_msg_to_ns(ref.header.stamp)] = time_msg_to_ns(ref.time_ref)
+                if _take_sim_time(message, sim_time_topic, refs, damage):
                     continue
                 try:
                     cloud = deserialize_message(message.data, PointCloud2)
@@ -1466,6 +1454,39 @@ def _message_damage(message, what, error):
                   f"{_describe(error)}; skipped")
 
 
+def _find_topic(reader, topics, topic, type_name, matches, what):
+    """`topic` if the bag has it, or, for None, the shortest name of the `type_name` topics whose
+    name `matches`; else the refusal of `_refuse_damaged` naming the bag's topics."""
+    if topic is None:
+        candidates = [t.name for t in topics.values() if t.type == type_name and matches(t.name)]
+        if not candidates:
+            _refuse_damaged(reader, f"no {what} topic; topics: "
+                            f"{', '.join(sorted(topics)) or 'none'}")
+        return sorted(candidates, key=len)[0]
+    if topic not in topics:
+        _refuse_damaged(reader, f"no topic {topic!r}; topics: {', '.join(sorted(topics))}")
+    return topic
+
+
+def _take_sim_time(message, sim_time_topic, refs, damage):
+    """Whether `message` is on `sim_time_topic`; if it is, its stamp -> simulated time (ns) goes
+    into `refs`, or, undecodable, a `Damage` into `damage`."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import TimeReference
+
+    from .messages import time_msg_to_ns
+
+    if message.topic != sim_time_topic:
+        return False
+    try:
+        ref = deserialize_message(message.data, TimeReference)
+    except Exception as error:  # rclpy's deserialiser raises several kinds
+        damage.append(_message_damage(message, "a sim_time message", error))
+        return True
+    refs[time_msg_to_ns(ref.header.stamp)] = time_msg_to_ns(ref.time_ref)
+    return True
+
+
 def _refuse_damaged(reader, reason):
     """BagReadError when the bag is damaged (the topic may be in the damaged part), else
     BagError."""
@@ -1533,7 +1554,6 @@ def _load_companions(bag, topic, suffix, type_name, message_class, decode):
     message of its cloud (same stamp; its stamp where there is none), and the damage met. Damage
     as `load_particles` handles it."""
     from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import TimeReference
 
     from .messages import SIM_TIME_TOPIC, time_msg_to_ns
 
@@ -1541,15 +1561,8 @@ def _load_companions(bag, topic, suffix, type_name, message_class, decode):
     damage, rows, refs = [], [], {}
     try:
         topics = reader.topics()
-        if topic is None:
-            candidates = [t.name for t in topics.values() if t.type == type_name
-                          and t.name.endswith("/" + suffix)]
-            if not candidates:
-                _refuse_damaged(reader, f"no {suffix} {type_name} topic; topics: "
-                                f"{', '.join(sorted(topics)) or 'none'}")
-            topic = sorted(candidates, key=len)[0]
-        elif topic not in topics:
-            _refuse_damaged(reader, f"no topic {topic!r}; topics: {', '.join(sorted(topics))}")
+        topic = _find_topic(reader, topics, topic, type_name,
+                            lambda name: name.endswith("/" + suffix), f"{suffix} {type_name}")
         # the cloud's sim_time topic in the same namespace as this one
         sim_time_topic = topic[:len(topic) - len(suffix)] + SIM_TIME_TOPIC \
             if topic.endswith(suffix) else None
@@ -1557,13 +1570,7 @@ def _load_companions(bag, topic, suffix, type_name, message_class, decode):
         index = 0
         try:
             for message in reader.messages(topics=wanted):
-                if message.topic == sim_time_topic:
-                    try:
-                        ref = deserialize_message(message.data, TimeReference)
-                    except Exception as error:  # rclpy's deserialiser raises several kinds
-                        damage.append(_message_damage(message, "a sim_time message", error))
-                        continue
-                    refs[time_msg_to_ns(ref.header.stamp)] = time_msg_to_ns(ref.time_ref)
+                if _take_sim_time(message, sim_time_topic, refs, damage):
                     continue
                 try:
                     msg = deserialize_message(message.data, message_class)
