@@ -1377,14 +1377,8 @@ def load_particles(bag, topic=None, sim_time_topic=None, start=None, end=None):
         stamps.append(stamp)
         logs.append(log_time)
         frame_ids.append(header.frame_id)
-    if damage and not clouds:
-        raise BagReadError(damage, 0, f"no frame on {topic} could be read")
-    if damage:
-        shown = "; ".join(str(d) for d in damage[:MAX_DAMAGE_SHOWN])
-        more = len(damage) - MAX_DAMAGE_SHOWN
-        warnings.warn(BagDamageWarning(
-            f"{reader.path}: damaged bag: {len(clouds)} frames on {topic} recovered; {shown}"
-            + (f"; and {more} more damaged parts" if more > 0 else "")), stacklevel=2)
+    _report_damage(reader, damage, f"{len(clouds)} frames on {topic}", not clouds,
+                   f"no frame on {topic} could be read", stacklevel=3)
     with_ids = [flag for _, flag in frames]
     if any(with_ids) and not all(with_ids):
         raise BagError(f"{reader.path}: topic {topic}: {sum(with_ids)} clouds carry particle ids "
@@ -1452,6 +1446,21 @@ def _message_damage(message, what, error):
     return Damage(message.file, None, what,
                   f"log time {message.log_time} ns, in the record at byte {message.offset}: "
                   f"{_describe(error)}; skipped")
+
+
+def _report_damage(reader, damage, recovered, nothing, reason, stacklevel):
+    """For a loader that met `damage`: BagReadError(`reason`) when `nothing` was read, else a
+    BagDamageWarning saying what was `recovered` and the first damaged parts (at `stacklevel`
+    from here: the loader's caller)."""
+    if not damage:
+        return
+    if nothing:
+        raise BagReadError(damage, 0, reason)
+    shown = "; ".join(str(d) for d in damage[:MAX_DAMAGE_SHOWN])
+    more = len(damage) - MAX_DAMAGE_SHOWN
+    warnings.warn(BagDamageWarning(
+        f"{reader.path}: damaged bag: {recovered} recovered; {shown}"
+        + (f"; and {more} more damaged parts" if more > 0 else "")), stacklevel=stacklevel)
 
 
 def _find_topic(reader, topics, topic, type_name, matches, what):
@@ -1583,14 +1592,8 @@ def _load_companions(bag, topic, suffix, type_name, message_class, decode):
     finally:
         if reader is not bag:
             reader.close()
-    if damage and not rows:
-        raise BagReadError(damage, 0, f"no message on {topic} could be read")
-    if damage:
-        shown = "; ".join(str(d) for d in damage[:MAX_DAMAGE_SHOWN])
-        more = len(damage) - MAX_DAMAGE_SHOWN
-        warnings.warn(BagDamageWarning(
-            f"{reader.path}: damaged bag: {len(rows)} messages on {topic} recovered; {shown}"
-            + (f"; and {more} more damaged parts" if more > 0 else "")), stacklevel=3)
+    _report_damage(reader, damage, f"{len(rows)} messages on {topic}", not rows,
+                   f"no message on {topic} could be read", stacklevel=4)
     out = []
     for header, value in rows:
         stamp = time_msg_to_ns(header.stamp)
