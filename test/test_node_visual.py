@@ -32,6 +32,9 @@ def test_the_container_transform_is_the_imu_orientation():
                                atol=1e-12)
     t = transform.transform.translation
     assert (t.x, t.y, t.z) == (0.0, 0.0, 0.0)
+    moved = container_transform(rotation, None, "world", "container", (0.5, -0.25, 1.0))
+    t = moved.transform.translation
+    assert (t.x, t.y, t.z) == (0.5, -0.25, 1.0)
 
 
 def test_the_surface_marker_lists_each_triangle_s_corners():

@@ -89,8 +89,8 @@ NODE_PARAMETERS = (
                "are rotated into the container; world output is stamped with it).",
                frame_name=True),
     _parameter("publish_tf", "bool", True, "With output_frame 'container', publish the "
-               "world_frame -> frame_id transform of the IMU's orientation on /tf once an IMU "
-               "orientation has come (where tf2_msgs is installed; the pip route logs the static "
+               "world_frame -> frame_id transform of the container's pose on /tf once an IMU "
+               "orientation or a container_pose has come (where tf2_msgs is installed; the pip route logs the static "
                "transform to publish instead). Turn it off where the robot's own TF tree holds "
                "the container frame."),
     _parameter("publish_surface", "bool", False, "Publish the liquid's surface, reconstructed "

@@ -15,7 +15,8 @@ Topics (names in `sph_ros.io.messages`):
   (diagnostic_msgs/DiagnosticArray; layouts in `sph_ros.io.messages`, docs/robot_loop_outputs.md);
   `container` (visualization_msgs/Marker TRIANGLE_LIST, transient local);
   `/diagnostics` (1 Hz); `/clock` when `publish_clock` is true; `surface` (Marker TRIANGLE_LIST)
-  when `publish_surface` is true, and `/tf` world_frame -> frame_id of the IMU orientation where
+  when `publish_surface` is true, and `/tf` world_frame -> frame_id of the container's pose (the
+  orientation of the IMU or container_pose, the position of container_pose) where
   tf2_msgs imports (`sph_ros.nodes.visual_outputs`).
 - QoS: particles, particles/sim_time and the liquid's outputs use `reliability` (default reliable,
   which RViz's PointCloud2 display expects; best_effort for sensor-data graphs), history depth 2 (a
@@ -169,7 +170,8 @@ class SimNode(Node):
         self.get_logger().info(solver_summary(self.sim, self.runner.expected_cost))
 
         self._orientation = np.eye(3)          # container -> world, from the IMU
-        self._orientation_known = False        # an IMU message has given an orientation
+        self._orientation_known = False        # an IMU message or a pose has given an orientation
+        self._position = np.zeros(3)           # the container's origin in the world (poses only)
         self._last_snapshot = None             # the latest published state (~/save_povray)
         self._marker_orientation = None        # orientation of the last published world marker
         self._rejected = {layout.GRAVITY_TOPIC: 0, layout.IMU_TOPIC: 0,
@@ -475,6 +477,7 @@ class SimNode(Node):
                 self._reject(topic, error)
                 return
             self._orientation = motion.orientation
+            self._position = position
             self._orientation_known = True
         self._apply_motion(topic, motion)
 
@@ -575,7 +578,8 @@ class SimNode(Node):
         v = self._values
         if (v["publish_tf"] and self._transform.available and self._orientation_known
                 and v["output_frame"] == "container"):
-            self._transform.publish(self._orientation, stamp, v["world_frame"], v["frame_id"])
+            self._transform.publish(self._orientation, stamp, v["world_frame"], v["frame_id"],
+                                    self._position)
         if self._surface is not None:
             self._surface.offer(snapshot.position, self.sim.scene.config["particle_spacing"],
                                 header, rotation)

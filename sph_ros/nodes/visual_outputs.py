@@ -45,20 +45,22 @@ def quaternion_msg(rotation):
     return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
 
 
-def container_transform(rotation, stamp, world_frame, container_frame):
+def container_transform(rotation, stamp, world_frame, container_frame, position=(0.0, 0.0, 0.0)):
     """The TransformStamped world_frame -> container_frame of the container's orientation
-    `rotation` (container -> world); the container's origin stays at the world's (the node
-    simulates a container that turns about its origin)."""
+    `rotation` (container -> world) with its origin at `position` (m, world frame): where the
+    container_pose input puts it, and the world's origin for an IMU, which gives no position."""
     transform = TransformStamped()
     transform.header = Header(stamp=stamp, frame_id=world_frame)
     transform.child_frame_id = container_frame
-    transform.transform.translation = Vector3(x=0.0, y=0.0, z=0.0)
+    x, y, z = (float(c) for c in position)
+    transform.transform.translation = Vector3(x=x, y=y, z=z)
     transform.transform.rotation = quaternion_msg(rotation)
     return transform
 
 
 class TransformOutput:
-    """/tf (tf2_msgs/TFMessage) of the container's IMU orientation, where tf2_msgs imports (apt
+    """/tf (tf2_msgs/TFMessage) of the container's pose (orientation from the IMU or
+    container_pose, position from container_pose), where tf2_msgs imports (apt
     ROS); on the pip route, where it does not, `available` is False and `missing_reason()` says
     which static transform to publish instead."""
 
@@ -83,9 +85,9 @@ class TransformOutput:
         return (f"publish_tf: tf2_msgs is not installed (the pip route), so /tf is not published; "
                 f"for a container that does not turn, publish the static transform: {hint}")
 
-    def publish(self, rotation, stamp, world_frame, container_frame):
+    def publish(self, rotation, stamp, world_frame, container_frame, position=(0.0, 0.0, 0.0)):
         message = self._message(transforms=[container_transform(rotation, stamp, world_frame,
-                                                                container_frame)])
+                                                                container_frame, position)])
         self._publisher.publish(message)
 
 
