@@ -202,6 +202,21 @@ def report(arguments):
     return 0
 
 
+def sweep_command(arguments):
+    """A study file's runs on Dask (bench/sweep.py): results.csv, summary.md and plots."""
+    from .sweep import StudyError, sweep
+
+    try:
+        sweep(arguments.study, out=arguments.out, scheduler=arguments.scheduler,
+              workers=arguments.workers, retry_failed=arguments.retry_failed)
+    except StudyError as error:
+        print(f"bench sweep: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="bench", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -262,6 +277,18 @@ def main(argv=None):
     report_parser.add_argument("--case", action="append", choices=tuple(ACCURACY_RESOLUTIONS))
     common(report_parser)
     report_parser.set_defaults(run=report)
+    sweep_parser = commands.add_parser("sweep", help="a study file's runs on Dask: a table, a "
+                                                     "summary and plots")
+    sweep_parser.add_argument("study", help="the study file (YAML; see bench/sweep.py)")
+    sweep_parser.add_argument("--scheduler", default="local",
+                              help="local (default: a LocalCluster, one single-threaded worker per "
+                                   "core, NUMBA_NUM_THREADS=1 each), a scheduler address "
+                                   "(tcp://host:8786), or none (serially in this process)")
+    sweep_parser.add_argument("--workers", type=int, help="LocalCluster workers (default: the cores)")
+    sweep_parser.add_argument("--out", help="results folder (default: the study's out)")
+    sweep_parser.add_argument("--retry-failed", action="store_true",
+                              help="run again the runs recorded as failed (finished ones are skipped)")
+    sweep_parser.set_defaults(run=sweep_command)
     node_parser = commands.add_parser("node", help="real-time factor of sim_node while it publishes")
     node_parser.add_argument("--scene", default="tank", help="preset name or YAML path (default tank)")
     node_parser.add_argument("--seconds", type=float, default=20.0, help="measuring window, s (default 20)")
