@@ -10,8 +10,9 @@ import pytest
 from sph_ros.bench import cli
 from sph_ros.bench.speed import DEEP_TANK_FLUID
 from sph_ros.bench.cases import SOLVERS
-from sph_ros.bench.report import (COLUMNS, markdown_table, pareto_front, plan, run_plan, takes,
-                                  write_report)
+from sph_ros.bench.report import (COLUMNS, markdown_table, pareto_front, plan,
+                                  sweep_rows_to_results, write_report)
+from sph_ros.bench.sweep import StudyError, load_study, sweep
 
 
 def test_pareto_front():
@@ -33,16 +34,20 @@ def test_a_run_that_blows_up_is_listed_and_the_report_goes_on(tmp_path):
     """A run that blows up is logged, listed with its reason apart from the table, and the next
     run goes on."""
     # the seed's model with C = 500 and no viscosity blows up in its first step on the 10-layer tank
-    unstable, lines = [], []
-    runs = [("hydrostatic", "muller2003", 10, {"viscosity": 0.0, "gas_constant": 500.0}),
-            ("dam_break", "dfsph", 10, {})]
-    results = run_plan(runs, log=lambda line, **_: lines.append(line), unstable=unstable)
+    study = {"runs": [{"case": "hydrostatic", "solver": "muller2003", "resolution": 10,
+                       "overrides": {"viscosity": 0.0, "gas_constant": 500.0}},
+                      {"case": "dam_break", "solver": "dfsph", "resolution": 10, "overrides": {}}]}
+    study = load_study(study)
+    lines = []
+    done = sweep(study, out=tmp_path / "runs", scheduler="none",
+                 log=lambda line, **_: lines.append(line))
+    results, unstable = sweep_rows_to_results(done["rows"], study["runs"])
     assert [(r["case"], r["solver"]) for r in results] == [("dam_break", "dfsph")]
     assert [u[:3] for u in unstable] == [("hydrostatic", "muller2003", 10)]
-    assert "speed_of_sound" in unstable[0][4] and "blew up" in lines[0]
+    assert "speed_of_sound" in unstable[0][4] and "FAILED" in lines[1]
     write_report(results, tmp_path, unstable=unstable)
     table = (tmp_path / "table.md").read_text()
-    assert "Runs that blew up" in table and "hydrostatic muller2003 res 10" in table
+    assert "Runs that failed" in table and "hydrostatic muller2003 res 10" in table
     assert table.count("| hydrostatic |") == 0 and table.count("| dam_break |") == 1
 
 
@@ -90,14 +95,22 @@ def test_quick_plan_is_small_and_covers_every_case_and_solver():
     assert any(o.get("artificial_viscosity") for _, s, _, o in full if s == "dfsph")
 
 
-def test_a_variant_is_planned_only_for_the_solvers_that_take_its_values():
-    """`takes` asks the schema: a value other than the one a key is fixed at for a solver is
-    refused, the fixed value itself and keys fixed for other solvers are not."""
-    assert not takes("pbf", {"artificial_viscosity": 0.03})
-    assert takes("pbf", {"artificial_viscosity": 0.0, "cfl_factor": 0.4})
-    assert takes("dfsph", {"artificial_viscosity": 0.03})
-    assert not takes("muller2003", {"kernel": "wendland_c2"})
-    assert not takes("pbf", {"viscosity": 0.001}) and takes("wcsph", {"viscosity": 0.001})
+def test_a_run_a_solver_cannot_take_is_refused_before_the_report_runs():
+    """A study run setting a key its solver fixes (pbf's artificial viscosity, the seed's kernel)
+    is refused naming the run and the key; the fixed value itself and keys fixed for other solvers
+    are taken."""
+    def study(solver, overrides):
+        return {"runs": [{"case": "dam_break", "solver": solver, "resolution": 10,
+                          "overrides": overrides}]}
+    for solver, overrides, key in [("pbf", {"artificial_viscosity": 0.03}, "artificial_viscosity"),
+                                   ("muller2003", {"kernel": "wendland_c2"}, "kernel"),
+                                   ("pbf", {"viscosity": 0.001}, "viscosity")]:
+        with pytest.raises(StudyError) as caught:
+            load_study(study(solver, overrides))
+        assert caught.value.key == f"runs[0].overrides.{key}" and solver in str(caught.value)
+    load_study(study("pbf", {"artificial_viscosity": 0.0, "cfl_factor": 0.4}))
+    load_study(study("dfsph", {"artificial_viscosity": 0.03}))
+    load_study(study("wcsph", {"viscosity": 0.001}))
 
 
 def test_accuracy_json(capsys):

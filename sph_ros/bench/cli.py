@@ -186,17 +186,28 @@ def case_command(arguments):
 
 
 def report(arguments):
+    """The report's runs are a study (config/studies/report*.yaml, kept to the cases and solvers
+    asked for), run by the sweep's machinery: locally, on a cluster or serially."""
     import time
 
-    from .report import plan, run_plan, write_report
+    from .report import report_study, sweep_rows_to_results, write_report
+    from .sweep import sweep
 
     started = time.perf_counter()
-    runs = plan(quick=arguments.quick, solvers=_solvers(arguments), cases=arguments.case)
-    print(f"bench report: {len(runs)} runs -> {arguments.out}", flush=True)
-    unstable = []
-    results = run_plan(runs, unstable=unstable)
+    try:
+        study = report_study(quick=arguments.quick, solvers=_solvers(arguments),
+                             cases=arguments.case)
+    except ValueError as error:  # a StudyError of the shipped file, or no run asked for
+        print(f"bench report: {error}", file=sys.stderr)
+        return 2
+    print(f"bench report: {len(study['runs'])} runs ({study['source']}) -> {arguments.out}",
+          flush=True)
+    done = sweep(study, out=arguments.out, scheduler=arguments.scheduler, workers=arguments.workers,
+                 retry_failed=arguments.retry_failed)
+    results, unstable = sweep_rows_to_results(done["rows"], study["runs"])
     elapsed = time.perf_counter() - started
-    plots = write_report(results, arguments.out, elapsed, arguments.quick, unstable)
+    plots = write_report(results, arguments.out, elapsed, arguments.quick, unstable,
+                         scheduler=done["scheduler"])
     print(f"wrote {arguments.out}/runs.csv, table.md, {', '.join(p + '.png' for p in plots)} "
           f"in {elapsed / 60:.1f} min", flush=True)
     return 0
@@ -215,6 +226,17 @@ def sweep_command(arguments):
     except KeyboardInterrupt:
         return 130
     return 0
+
+
+def scheduler_options(sub):
+    sub.add_argument("--scheduler", default="local",
+                     help="local (default: a LocalCluster, one single-threaded worker per core, "
+                          "NUMBA_NUM_THREADS=1 each), a scheduler address (tcp://host:8786), or "
+                          "none (serially in this process)")
+    sub.add_argument("--workers", type=int, help="LocalCluster workers (default: the cores)")
+    sub.add_argument("--retry-failed", action="store_true",
+                     help="run again the runs recorded as failed; the runs already in the results "
+                          "folder's results.csv are skipped (resume)")
 
 
 def main(argv=None):
@@ -275,19 +297,14 @@ def main(argv=None):
     report_parser.add_argument("--quick", action="store_true", help="small resolutions (under 10 min)")
     report_parser.add_argument("--out", default="results", help="results folder (default results)")
     report_parser.add_argument("--case", action="append", choices=tuple(ACCURACY_RESOLUTIONS))
+    scheduler_options(report_parser)
     common(report_parser)
     report_parser.set_defaults(run=report)
     sweep_parser = commands.add_parser("sweep", help="a study file's runs on Dask: a table, a "
                                                      "summary and plots")
     sweep_parser.add_argument("study", help="the study file (YAML; see bench/sweep.py)")
-    sweep_parser.add_argument("--scheduler", default="local",
-                              help="local (default: a LocalCluster, one single-threaded worker per "
-                                   "core, NUMBA_NUM_THREADS=1 each), a scheduler address "
-                                   "(tcp://host:8786), or none (serially in this process)")
-    sweep_parser.add_argument("--workers", type=int, help="LocalCluster workers (default: the cores)")
+    scheduler_options(sweep_parser)
     sweep_parser.add_argument("--out", help="results folder (default: the study's out)")
-    sweep_parser.add_argument("--retry-failed", action="store_true",
-                              help="run again the runs recorded as failed (finished ones are skipped)")
     sweep_parser.set_defaults(run=sweep_command)
     node_parser = commands.add_parser("node", help="real-time factor of sim_node while it publishes")
     node_parser.add_argument("--scene", default="tank", help="preset name or YAML path (default tank)")

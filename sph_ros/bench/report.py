@@ -2,44 +2,18 @@
 time-step factors), written to a results folder as runs.csv, table.md and one log-log PNG per case
 (error against wall seconds per simulated second, one series per solver, the Pareto front marked).
 
-    bench report [--quick] [--out results]
-"""
+    bench report [--quick] [--out results] [--scheduler local|ADDRESS|none]
+
+Its runs are the study files config/studies/report.yaml and report_quick.yaml, run by `bench sweep`'s
+machinery (bench/sweep.py): the runs' own results.csv sits beside the report's files, and a report
+run again into the same folder resumes."""
 import csv
 import json
 import math
-import time
 from pathlib import Path
 
-from ..scene.schema import SCHEMA
-from ..simulation import SimulationUnstable
-from .cases import SLOSH_DEPTH, SOLVERS, run_case
+from .machine import describe as machine_describe
 from .machine import summary as machine_summary
-
-# (case, solver, resolution, overrides, label): resolutions are particles per depth (hydrostatic,
-# sloshing) or per column side a (dam break).
-QUICK_RESOLUTIONS = {"hydrostatic": (10,), "dam_break": (10, 16, 24), "sloshing": (10,)}
-FULL_RESOLUTIONS = {"hydrostatic": (10, 20), "dam_break": (10, 16, 24, 32, 48), "sloshing": (10, 20)}
-# The robot-in-the-loop cases (bench/robot_cases.py; particles per depth, per cup radius for the
-# spun cylinder): in the quick report only with --case, and in the full one with the solvers of
-# ROBOT_SOLVERS (wcsph's acoustic steps make the 10 s surge and the 5.8 s sway an hour each).
-ROBOT_RESOLUTIONS = {"settled_load": (10, 20), "spun_cylinder": (10, 12), "swayed_tank": (10, 20),
-                     "faltinsen_surge": (15, 20)}
-ROBOT_SOLVERS = ("dfsph", "pbf")
-# variants at one resolution (full report, the adaptive solvers that take every value the variant
-# sets, or only those named): time-step factors, kernels, artificial viscosity, the seed's wall rule
-# instead of wall particles, and dfsph's
-# sloshing tank at 30 layers with Wendland C2 over 3 spacings: at the default 2 spacings the
-# frequency error climbs to a plateau as the tank is refined, and a wider support removes it
-# (docs/sloshing_study.md, section 10)
-VARIANTS = [
-    ("dam_break", 16, {"cfl_factor": 0.1}), ("dam_break", 16, {"cfl_factor": 0.4}),
-    ("dam_break", 16, {"kernel": "wendland_c2"}), ("dam_break", 16, {"kernel": "muller2003"}),
-    ("dam_break", 16, {"artificial_viscosity": 0.03}),
-    ("hydrostatic", 10, {"boundary": "collision"}, ("wcsph",)),  # dfsph and pbf refuse it (loader)
-    ("sloshing", 10, {"artificial_viscosity": 0.03}),
-    ("sloshing", 30, {"kernel": "wendland_c2", "effective_radius": round(3 * SLOSH_DEPTH / 30, 9)},
-     ("dfsph",)),
-]
 
 VARIANT_KEYS = ("cfl_factor", "kernel", "artificial_viscosity", "boundary", "effective_radius")
 COLUMNS = ("case", "solver", "kernel", "boundary", "particles", "spacing", "resolution", "dt_mode",
@@ -48,63 +22,70 @@ COLUMNS = ("case", "solver", "kernel", "boundary", "particles", "spacing", "reso
            "metrics", "overrides")
 
 
-def takes(solver, overrides):
-    """Whether `solver`'s scenes accept every value of `overrides`: a key the schema fixes for it
-    (Key.fixed_for, e.g. pbf's artificial_viscosity) takes its one value only, so a variant that
-    sets another would be refused by the loader rather than measured."""
-    for name, value in overrides.items():
-        key = SCHEMA.get(name)
-        if key is not None and solver in key.fixed_for and value != key.per_solver[solver]:
-            return False
-    return True
+# The report's runs are study files shipped with the package (config/studies/), run by `bench
+# sweep`'s machinery so that the report runs on a LocalCluster or any Dask scheduler.
+STUDY_FILES = {True: "report_quick.yaml", False: "report.yaml"}
 
 
-def plan(quick=False, solvers=SOLVERS, cases=None):
-    """The list of runs (case, solver, resolution, overrides) of the report."""
-    resolutions = dict(QUICK_RESOLUTIONS if quick else FULL_RESOLUTIONS)
-    if not quick or cases:
-        resolutions.update({case: levels[:1] if quick else levels
-                            for case, levels in ROBOT_RESOLUTIONS.items()})
-    runs = []
-    for case, levels in resolutions.items():
-        if cases and case not in cases:
+def study_path(quick=False):
+    from ..scene.loader import config_dir
+
+    return config_dir() / "studies" / STUDY_FILES[bool(quick)]
+
+
+def report_study(quick=False, solvers=None, cases=None):
+    """The report's study (bench/sweep.py `load_study`) from the shipped file, keeping the runs of
+    the solvers and cases asked for. A quick report asked for a case its file lacks (the robot
+    cases) takes that case's smallest plain run per solver from the full report's file."""
+    from .sweep import load_study
+
+    study = load_study(study_path(quick))
+    runs = study["runs"]
+    if quick and cases:
+        present = {r["case"] for r in runs}
+        smallest = {}
+        for r in load_study(study_path(False))["runs"]:
+            key = (r["case"], r["solver"])
+            if r["case"] in cases and r["case"] not in present and not r["overrides"] and (
+                    key not in smallest or r["resolution"] < smallest[key]["resolution"]):
+                smallest[key] = r
+        runs = runs + list(smallest.values())
+    study["runs"] = [r for r in runs if (not cases or r["case"] in cases)
+                     and (solvers is None or r["solver"] in solvers)]
+    if not study["runs"]:
+        raise ValueError(f"{study['source']}: no run of the report is for the cases "
+                         f"{', '.join(cases or ['(all)'])} and solvers "
+                         f"{', '.join(solvers or ['(all)'])}")
+    return study
+
+
+def plan(quick=False, solvers=None, cases=None):
+    """The report's runs as (case, solver, resolution, overrides)."""
+    return [(r["case"], r["solver"], r["resolution"], r["overrides"])
+            for r in report_study(quick, solvers, cases)["runs"]]
+
+
+def sweep_rows_to_results(rows, study_runs):
+    """The sweep's rows as `run_case` results in the study's order (write_report's input), and its
+    failed runs as (case, solver, resolution, overrides, message)."""
+    from .sweep import run_id
+
+    order = {run_id(settings): i for i, settings in enumerate(study_runs)}
+    results, unstable = [], []
+    for row in sorted(rows, key=lambda r: order.get(r["run_id"], len(order))):
+        settings = json.loads(row["settings"])
+        if row["status"] != "ok":
+            unstable.append((settings["case"], settings["solver"], settings["resolution"],
+                             settings["overrides"], row["message"]))
             continue
-        for solver in solvers:
-            if case in ROBOT_RESOLUTIONS and solver not in ROBOT_SOLVERS and not cases:
-                continue
-            for resolution in levels:
-                runs.append((case, solver, resolution, {}))
-            # variants are the adaptive solvers' (the seed's fixed-step model has none)
-            if not quick and SCHEMA["adaptive_time_step"].per_solver[solver]:
-                runs += [(case, solver, level, dict(extra)) for name, level, extra, *only in VARIANTS
-                         if name == case and solver in (only[0] if only else (solver,))
-                         and takes(solver, extra)]
-    return runs
-
-
-def run_plan(runs, log=print, unstable=None):
-    """Run each (case, solver, resolution, overrides); a run that blows up (`SimulationUnstable`)
-    is logged and appended to `unstable` as (case, solver, resolution, overrides, reason) instead
-    of ending the report."""
-    results = []
-    for case, solver, resolution, overrides in runs:
-        started = time.perf_counter()
-        try:
-            result = run_case(case, solver, resolution, dict(overrides))
-        except SimulationUnstable as error:
-            log(f"{case:<12} {solver:<11} res {resolution:>3} {overrides or ''} blew up: {error}",
-                flush=True)
-            if unstable is not None:
-                unstable.append((case, solver, resolution, dict(overrides), str(error)))
-            continue
-        result["resolution"] = resolution
-        result["wall_per_sim_s"] = result["wall_s"] / result["sim_s"]
+        result = {key: row.get(key) for key in COLUMNS if key not in ("metrics", "overrides")}
+        result["resolution"] = settings["resolution"]
+        result["metrics"] = {k[len("metric."):]: v for k, v in row.items()
+                             if k.startswith("metric.") and v not in ("", None)}
+        result["overrides"] = settings["overrides"]
+        result["numba_threads"] = row.get("numba_threads")
         results.append(result)
-        log(f"{case:<12} {solver:<11} res {resolution:>3} {result['particles']:>6} particles "
-            f"{result['dt_mode']:<17} error {result['error']:.4f} ({result['error_metric']})  "
-            f"rtf {result['rtf']:.3f}  ({time.perf_counter() - started:.0f} s with build and compile)",
-            flush=True)
-    return results
+    return results, unstable
 
 
 def pareto_front(points):
@@ -222,7 +203,10 @@ def plot_case(results, case, path):
 
     axes.xaxis.set_minor_formatter(NullFormatter())
     axes.yaxis.set_minor_formatter(NullFormatter())
-    axes.set_xlabel("wall seconds per simulated second (2 cores)")
+    threads = {r.get("numba_threads") for r in runs} - {None, ""}
+    axes.set_xlabel("wall seconds per simulated second (" + (
+        f"{', '.join(str(t) for t in sorted(threads))} Numba threads per run)" if threads
+        else f"{machine_describe()['numba_threads']} Numba threads)"))
     axes.set_ylabel(runs[0]["error_metric"].replace("_", " "))
     axes.set_title(f"{case}: error against cost (hollow: variants at one resolution)")
     axes.grid(True, which="both", alpha=0.3)
@@ -233,7 +217,7 @@ def plot_case(results, case, path):
     return True
 
 
-def write_report(results, folder, elapsed_s=None, quick=False, unstable=()):
+def write_report(results, folder, elapsed_s=None, quick=False, unstable=(), scheduler=None):
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     write_csv(results, folder / "runs.csv")
@@ -250,11 +234,13 @@ def write_report(results, folder, elapsed_s=None, quick=False, unstable=()):
     if elapsed_s is not None:
         header += f"The report took {elapsed_s / 60:.1f} minutes.\n\n"
     header += f"Machine: {machine_summary()}.\n\n"
+    if scheduler:
+        header += f"Runs: {scheduler}.\n\n"
     failures = "".join(f"- {case} {solver} res {resolution} {overrides or ''}: {reason}\n"
                        for case, solver, resolution, overrides, reason in unstable)
     if failures:
-        failures = "\n## Runs that blew up (not in the table)\n\n" + failures
+        failures = "\n## Runs that failed or blew up (not in the table)\n\n" + failures
     (folder / "table.md").write_text(header + markdown_table(results) + failures)
-    plots = [case for case in ("hydrostatic", "dam_break", "sloshing", *ROBOT_RESOLUTIONS)
+    plots = [case for case in dict.fromkeys(r["case"] for r in results)
              if plot_case(results, case, folder / f"{case}.png")]
     return plots

@@ -314,9 +314,15 @@ def _check_settings(label, where, settings):
         gravity_schedule(settings["gravity"], label)  # raises on a bad schedule
     from ..scene.schema import SCHEMA
 
-    for key in settings["overrides"]:
+    for key, value in settings["overrides"].items():
         if key not in SCHEMA:
             raise StudyError(label, prefix + f"overrides.{key}", "not a scene key (docs/scene_keys.md)")
+        fixed = SCHEMA[key]
+        if settings["solver"] in fixed.fixed_for and value != fixed.per_solver[settings["solver"]]:
+            # the scene loader would refuse the run; say so before anything runs
+            raise StudyError(label, prefix + f"overrides.{key}",
+                             f"{settings['solver']} fixes {key} at "
+                             f"{fixed.per_solver[settings['solver']]!r}, got {value!r}")
     return settings
 
 
@@ -426,7 +432,8 @@ def _run_case(settings, measure):
     measure = measure or MEASURES["case"]
     r = run_case(settings["case"], settings["solver"], settings["resolution"],
                  dict(settings["overrides"]), **settings["options"])
-    out = {"particles": r["particles"]}
+    out = {"particles": r["particles"], "spacing": r["spacing"], "kernel": r["kernel"],
+           "boundary": r["boundary"]}
     if "error" in measure:
         out.update(error=r["error"], error_metric=r["error_metric"])
     if "metrics" in measure:
@@ -526,6 +533,11 @@ class Scheduler:
             threads = sum(w.get("nthreads", 1) for w in info.values())
             self.description = (f"scheduler {self.spec}, {len(info)} workers, {threads} threads "
                                 f"(their own NUMBA_NUM_THREADS)")
+            if any(w.get("nthreads", 1) > 1 for w in info.values()):
+                # two runs in one process share Numba's thread pool, whose default layer is not
+                # safe to enter from two threads at once
+                self.log("warning: some workers have several threads; start them with "
+                         "`dask worker ADDRESS --nthreads 1` (one run per process)", flush=True)
         return self
 
     def __exit__(self, *exc):
