@@ -249,3 +249,16 @@ def test_every_shipped_study_file_loads():
     for path in paths:
         assert load_study(path)["runs"], path
     assert len(load_study(config_dir() / "studies" / "tilted_tank.yaml")["runs"]) == 8
+
+
+def test_the_readme_example_is_the_shipped_study_file():
+    """The README's example study is config/studies/tilted_tank.yaml, key for key."""
+    import re
+
+    from sph_ros.scene.loader import config_dir
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Studies"):]
+    (block,) = re.findall(r"```yaml\n(.*?)```", section[:section.index("\n## ", 5)], re.S)
+    shipped = config_dir() / "studies" / "tilted_tank.yaml"
+    assert yaml.safe_load(block) == yaml.safe_load(shipped.read_text())
