@@ -40,6 +40,7 @@ since a difference across it says nothing about the motion at its end. Every rej
 message that names the topic, the value and what is allowed.
 """
 import collections
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -251,3 +252,74 @@ class PoseTracker:
         design = np.column_stack([np.ones_like(t), t, t * t])
         coefficients = np.linalg.lstsq(design, np.hstack([position, phi]), rcond=None)[0]
         return 2.0 * coefficients[2, :3], coefficients[1, 3:], 2.0 * coefficients[2, 3:]
+
+
+# ---- prescribed trajectories (tilt --pose, bench sweep's container schedule) ---------------------
+
+# Rest (s) at each end of a pick-and-place move.
+PICK_PLACE_REST_S = 0.5
+
+
+def cycloidal(distance, peak_acceleration, t):
+    """Position (m) at `t` s into a rest-to-rest move of `distance` m whose acceleration is
+    A sin(2 pi t / T), A = `peak_acceleration` (m/s^2), T = sqrt(2 pi distance / A); 0 before,
+    distance after."""
+    duration = math.sqrt(2.0 * math.pi * distance / peak_acceleration)
+    tau = min(max(t / duration, 0.0), 1.0)
+    return distance * (tau - math.sin(2.0 * math.pi * tau) / (2.0 * math.pi))
+
+
+def rotation_from_rpy(roll, pitch, yaw=0.0):
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (3x3, container -> world), angles in radians (REP 103)."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+@dataclass(frozen=True)
+class PoseTrajectory:
+    """A container's prescribed world pose: orientation R = Rz(yaw) Ry(pitch) Rx(roll(t)) with
+    roll(t) = roll + roll_amplitude sin(2 pi t / period) (degrees), yaw = angular_rate t with
+    `spin`; origin on a circle of `circle_radius` (m) in the world xy plane at `angular_rate`
+    (rad/s), plus shake_x sin(2 pi frequency t) (m, Hz) along world x and, with `pick_place` (m), a
+    move along world x to it and back, each way a `cycloidal` move of `peak_acceleration` (m/s^2)
+    followed by PICK_PLACE_REST_S of rest."""
+
+    roll: float = 0.0
+    pitch: float = 0.0
+    roll_amplitude: float = 0.0
+    period: float = 2.0
+    shake_x: float = 0.0
+    frequency: float = 1.0
+    circle_radius: float = 0.0
+    angular_rate: float = 0.0
+    spin: bool = False
+    pick_place: float = None
+    peak_acceleration: float = 2.0
+
+    def roll_pitch(self, t):
+        """(roll, pitch) in radians at `t` s."""
+        roll = self.roll + self.roll_amplitude * math.sin(2.0 * math.pi * t / self.period)
+        return math.radians(roll), math.radians(self.pitch)
+
+    def yaw(self, t):
+        return self.angular_rate * t if self.spin else 0.0
+
+    def position(self, t):
+        """The origin's world position (3,) m at `t` s."""
+        angle = self.angular_rate * t
+        x = self.circle_radius * math.cos(angle)
+        y = self.circle_radius * math.sin(angle)
+        x += self.shake_x * math.sin(2.0 * math.pi * self.frequency * t)
+        if self.pick_place is not None:
+            half = math.sqrt(2.0 * math.pi * self.pick_place / self.peak_acceleration) + PICK_PLACE_REST_S
+            phase = t % (2.0 * half)
+            x += (cycloidal(self.pick_place, self.peak_acceleration, phase) if phase < half else
+                  self.pick_place - cycloidal(self.pick_place, self.peak_acceleration, phase - half))
+        return np.array([x, y, 0.0])
+
+    def rotation(self, t):
+        """R (3x3, container -> world) at `t` s."""
+        return rotation_from_rpy(*self.roll_pitch(t), self.yaw(t))

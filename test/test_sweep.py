@@ -56,7 +56,13 @@ def test_bad_study_files_name_the_file_and_the_key(tmp_path):
              ({"scene": "tank", "duration": 1, "vary": {"gravity.tilt": [1]}}, "vary.gravity.tilt",
               "unknown key"),
              ({"scene": "tank", "duration": 1, "gravity": {"tilt_deg": 5, "axis": "q"}},
-              "gravity.axis", "x (roll)")]
+              "gravity.axis", "x (roll)"),
+             ({"scene": "tank", "duration": 1, "container": {"pick_plase": 0.1}},
+              "container.pick_plase", "unknown key"),
+             ({"scene": "tank", "duration": 1, "container": {"pick_place": -0.1}},
+              "container.pick_place", "> 0"),
+             ({"scene": "tank", "duration": 1, "container": {"roll": 5}, "gravity": {}},
+              "container", "not both")]
     for i, (study, key, words) in enumerate(cases):
         path = _write(tmp_path, study, f"bad{i}.yaml")
         with pytest.raises(StudyError) as caught:
@@ -103,6 +109,20 @@ def test_local_cluster_of_two_workers_gives_the_serial_figures(serial, tmp_path)
     summary = (tmp_path / "out" / "summary.md").read_text()
     assert "4 runs: 4 ok, 0 failed" in summary and "| artificial_viscosity | cfl_factor |" in summary
     assert (tmp_path / "out" / "plot_error.png").stat().st_size > 1000
+
+
+def test_the_command_s_local_cluster_runs_each_run_on_one_numba_thread(tmp_path):
+    """`bench sweep` as a command: its module imports numba in each worker before the cluster's
+    environment applies, yet every run gets one Numba thread (two runs never share two cores)."""
+    study = {**TINY, "vary": {"cfl_factor": [0.2, 0.3]}}
+    env = dict(os.environ)
+    env.pop("NUMBA_NUM_THREADS", None)
+    subprocess.run([sys.executable, "-m", "sph_ros.bench.cli", "sweep", str(_write(tmp_path, study)),
+                    "--out", str(tmp_path / "out"), "--workers", "2"], check=True, env=env,
+                   capture_output=True, timeout=300)
+    rows = read_results(tmp_path / "out" / "results.csv")
+    assert len(rows) == 2 and {r["status"] for r in rows} == {"ok"}
+    assert {int(r["numba_threads"]) for r in rows} == {1}
 
 
 def test_a_run_that_blows_up_is_recorded_and_the_sweep_goes_on(tmp_path):
@@ -262,3 +282,36 @@ def test_the_readme_example_is_the_shipped_study_file():
     (block,) = re.findall(r"```yaml\n(.*?)```", section[:section.index("\n## ", 5)], re.S)
     shipped = config_dir() / "studies" / "tilted_tank.yaml"
     assert yaml.safe_load(block) == yaml.safe_load(shipped.read_text())
+
+
+def test_a_container_schedule_drives_the_scene_through_the_pose_tracker(tmp_path):
+    """A study's `container` poses reach the liquid as sim_node's container_pose does: a tank held
+    rolled by 10 deg pushes its container as the same roll given as a gravity schedule does (both
+    the weight turned into the container frame, R^T g, along -y); a pick-and-place move varied over
+    its peak acceleration runs one run per value, and the harder move sloshes more."""
+    import math
+
+    base = {"scene": "tank", "solver": "dfsph", "duration": 1.0, "measure": ["force", "liquid"],
+            "overrides": {"particle_spacing": 0.025}}
+    results = {}
+    for name, schedule in (("gravity", {"gravity": {"tilt_deg": 10, "axis": "x", "ramp": 0.3}}),
+                           ("pose", {"container": {"roll": 10}}),
+                           ("move", {"container": {"pick_place": 0.1, "start": 0.2},
+                                     "vary": {"container.peak_acceleration": [1, 8]}})):
+        path = _write(tmp_path, {**base, **schedule, "name": name}, f"{name}.yaml")
+        results[name] = sweep(path, out=tmp_path / name, scheduler="none",
+                              log=lambda *a, **k: None)["rows"]
+    (gravity,), (pose,) = results["gravity"], results["pose"]
+    for row in (gravity, pose):
+        assert row["status"] == "ok", row["message"]
+        weight = math.hypot(row["force_y"], row["force_z"])
+        assert row["force_y"] / weight == pytest.approx(-math.sin(math.radians(10)), abs=0.02)
+        assert row["force_error"] < 0.03
+    assert pose["force_y"] == pytest.approx(gravity["force_y"], rel=0.03)
+    assert pose["center_y"] < 0.0 and gravity["center_y"] < 0.0  # the liquid ran down towards -y
+    moves = sorted(results["move"], key=lambda r: r["vary.container.peak_acceleration"])
+    assert [r["vary.container.peak_acceleration"] for r in moves] == [1, 8]
+    assert all(r["status"] == "ok" for r in moves)
+    # after the move the liquid sloshes along x, pushing its container off M g_b, harder after
+    # the harder move
+    assert moves[1]["force_error"] > moves[0]["force_error"]

@@ -394,24 +394,24 @@ def surge_position(t):
 class PoseDrive:
     """The body force and turning from the container's world poses sampled every `period` s, as
     sim_node's container_pose input takes them (`motion.PoseTracker`, fit `window` s): the latest
-    estimate holds until the next sample, as it does between the node's messages."""
+    estimate holds until the next sample, as it does between the node's messages. `pose(t)` gives
+    the origin's world position (3,) m and the orientation R (3x3) at `t` s into the motion."""
 
-    def __init__(self, position, start, period=0.01, window=0.03):
+    def __init__(self, pose, start, period=0.01, window=0.03, g=G):
         from ..motion import PoseTracker
 
-        self.tracker = PoseTracker(window=window, gravity=np.array([0.0, 0.0, -G]))
-        self.position = position
+        self.tracker = PoseTracker(window=window, gravity=np.array([0.0, 0.0, -g]))
+        self.pose = pose
         self.start = start
         self.period = period
         self.samples = 0
         self.motion = None
 
     def __call__(self, t):
-        """ContainerMotion at simulated time t (s; the motion starts at `start`)."""
+        """ContainerMotion at simulated time t (s; the motion starts at `start`), None before."""
         while self.start + self.samples * self.period <= t + 1e-12:
             stamp = self.samples * self.period
-            self.motion = self.tracker.update(int(round(stamp * 1e9)),
-                                              (self.position(stamp), 0.0, 0.0), np.eye(3))
+            self.motion = self.tracker.update(int(round(stamp * 1e9)), *self.pose(stamp))
             self.samples += 1
         return self.motion
 
@@ -458,7 +458,8 @@ def run_faltinsen_surge(solver, resolution=15, overrides=None, t_end=None, settl
     x0 = -0.5 * length + SURGE_PROBE
     series = []
     still = []
-    poses = PoseDrive(surge_position, settle, 1.0 / pose_rate, pose_window) if drive == "pose" else None
+    poses = (PoseDrive(lambda t: ((surge_position(t), 0.0, 0.0), np.eye(3)), settle,
+                       1.0 / pose_rate, pose_window) if drive == "pose" else None)
 
     def gravity(t):
         if t < settle:

@@ -13,6 +13,9 @@ A study file (YAML; every key is checked, an error names the file and the key):
     # scene: tank                          # ... or a scene (preset or path), with
     # duration: 1.0                        #   simulated seconds (required for a scene)
     # gravity: {tilt_deg: 10, ramp: 0.3}   #   the body force schedule (or [[t, gx, gy, gz], ...])
+    # container: {pick_place: 0.3, peak_acceleration: 3, start: 0.5}   # or the container's world
+    #                                      #   poses (motion.PoseTrajectory's keys), through the
+    #                                      #   node's pose tracker (pose_rate Hz, pose_window s)
     overrides: {artificial_viscosity: 0.01}   # scene keys for every run
     vary:                                  # the keys that change from run to run
       resolution: [6, 8]                   #   a list
@@ -39,10 +42,13 @@ from pathlib import Path
 import yaml
 
 STUDY_KEYS = ("name", "case", "scene", "solver", "resolution", "options", "duration", "gravity",
-              "overrides", "vary", "samples", "seed", "measure", "out", "runs")
+              "container", "overrides", "vary", "samples", "seed", "measure", "out", "runs")
 MEASURES = {"case": ("error", "metrics", "density_error", "cost"),
             "scene": ("force", "liquid", "density_error", "cost")}
 GRAVITY_KEYS = ("tilt_deg", "axis", "ramp", "g", "shake_amplitude", "shake_frequency", "shake_axis")
+# a container schedule: motion.PoseTrajectory's fields, the pose samples' rate (Hz) and the tracker's
+# window (s) as sim_node's container_pose input takes them, and the motion's start (s)
+POSE_SAMPLING = {"pose_rate": 100.0, "pose_window": 0.1, "start": 0.0}
 # the keys a run's settings carry besides scene overrides (a varied key is one of these, `options.X`,
 # `gravity.X`, or a scene key)
 RUN_KEYS = {"case": ("solver", "resolution"), "scene": ("solver", "duration")}
@@ -111,7 +117,14 @@ def load_study(source):
             raise StudyError(label, "duration", "a scene study needs its simulated seconds")
         base["scene"] = data["scene"]
         base["duration"] = data["duration"]
-        base["gravity"] = data.get("gravity", {})
+        if "gravity" in data and "container" in data:
+            raise StudyError(label, "container", "give gravity (a body force schedule) or "
+                                                 "container (the container's poses), not both")
+        varied = data.get("vary") if isinstance(data.get("vary"), dict) else {}
+        if "container" in data or any(str(k).startswith("container.") for k in varied):
+            base["container"] = dict(_mapping(label, "container", data.get("container", {})))
+        else:
+            base["gravity"] = data.get("gravity", {})
         for key in ("resolution", "options"):
             if key in data:
                 raise StudyError(label, key, "belongs to a case study (a scene's resolution is its "
@@ -186,9 +199,12 @@ def _check_varied_key(label, kind, key):
         return
     if kind == "scene" and head == "gravity" and tail in GRAVITY_KEYS:
         return
+    if kind == "scene" and head == "container" and tail in container_keys():
+        return
     if key in SCHEMA:
         return
-    extra = "options.<argument>" if kind == "case" else f"gravity.<{'|'.join(GRAVITY_KEYS)}>"
+    extra = ("options.<argument>" if kind == "case" else
+             f"gravity.<{'|'.join(GRAVITY_KEYS)}>, container.<{'|'.join(container_keys())}>")
     raise StudyError(label, f"vary.{key}", f"unknown key: vary takes {', '.join(RUN_KEYS[kind])}, "
                                            f"{extra} or a scene key (docs/scene_keys.md)")
 
@@ -273,10 +289,10 @@ def _apply(settings, key, value):
         settings[key] = value
     elif head == "options" and tail:
         settings["options"][tail] = value
-    elif head == "gravity" and tail:
-        if not isinstance(settings.get("gravity"), dict):
-            settings["gravity"] = {}
-        settings["gravity"][tail] = value
+    elif head in ("gravity", "container") and tail:
+        if not isinstance(settings.get(head), dict):
+            settings[head] = {}
+        settings[head][tail] = value
     else:
         settings["overrides"][key] = value
     settings.setdefault("varied", {})[key] = value
@@ -311,7 +327,13 @@ def _check_settings(label, where, settings):
         duration = settings["duration"]
         if not isinstance(duration, (int, float)) or isinstance(duration, bool) or not duration > 0:
             raise StudyError(label, prefix + "duration", f"must be seconds > 0, got {duration!r}")
-        gravity_schedule(settings["gravity"], label)  # raises on a bad schedule
+        if "container" in settings:
+            if "gravity" in settings:
+                raise StudyError(label, prefix + "container", "a run takes gravity or container, "
+                                                              "not both")
+            container_schedule(settings["container"], label)  # raises on a bad schedule
+        else:
+            gravity_schedule(settings["gravity"], label)
     from ..scene.schema import SCHEMA
 
     for key, value in settings["overrides"].items():
@@ -329,8 +351,10 @@ def _check_settings(label, where, settings):
 def gravity_schedule(spec, label="<study>"):
     """The body force (m/s^2, container frame) as a function of time from a study's `gravity`:
     {} (plain -g z), {tilt_deg, axis: x|y, ramp, g, shake_amplitude (m), shake_frequency (Hz),
-    shake_axis: x|y|z} (a tilt eased in over `ramp` s plus a sinusoidal shake of the container), or
+    shake_axis: x|y|z} (the container's roll (axis x) or pitch (axis y) of tilt_deg, REP 103, eased
+    in over `ramp` s, plus a sinusoidal shake of the container), or
     [[t, gx, gy, gz], ...] (linear between the points, held after the last)."""
+    from ..motion import rotation_from_rpy
     from .cases import smooth_ramp
 
     if isinstance(spec, list):
@@ -369,13 +393,54 @@ def gravity_schedule(spec, label="<study>"):
 
     def schedule(t):
         angle = tilt * (smooth_ramp(t, ramp) if ramp > 0 else 1.0)
-        # the tilt turns gravity about `axis` (a roll about x sends it along +y)
-        force = [0.0, 0.0, -g * math.cos(angle)]
-        force[1 if axis == "x" else 0] = g * math.sin(angle) * (-1.0 if axis == "y" else 1.0)
+        # the container turned by `angle` about its own `axis` (REP 103, as tilt --roll/--pitch):
+        # the body force is R^T g, a roll about x sending it along -y
+        turned = rotation_from_rpy(angle, 0.0) if axis == "x" else rotation_from_rpy(0.0, angle)
+        force = [float(v) for v in turned.T @ (0.0, 0.0, -g)]
         if amplitude and omega:  # the container at x = A sin(w t): the body force is -x''
             force["xyz".index(shake_axis)] += amplitude * omega ** 2 * math.sin(omega * t)
         return tuple(force)
     return schedule
+
+
+def container_keys():
+    from dataclasses import fields
+
+    from ..motion import PoseTrajectory
+
+    return tuple(f.name for f in fields(PoseTrajectory)) + tuple(POSE_SAMPLING)
+
+
+def container_schedule(spec, label="<study>"):
+    """(motion.PoseTrajectory, pose_rate Hz, pose_window s, start s) from a study's `container`:
+    the container's world poses from `start` on (before it: at rest in its pose at t = 0)."""
+    from ..motion import PoseTrajectory
+
+    if not isinstance(spec, dict):
+        raise StudyError(label, "container", "must be a mapping of motion.PoseTrajectory's keys")
+    allowed = container_keys()
+    unknown = [k for k in spec if k not in allowed]
+    if unknown:
+        raise StudyError(label, f"container.{unknown[0]}", f"unknown key; container takes "
+                                                           f"{', '.join(allowed)}")
+    for key, value in spec.items():
+        if key == "spin":
+            if not isinstance(value, bool):
+                raise StudyError(label, "container.spin", f"must be true or false, got {value!r}")
+        elif key == "pick_place" and value is None:
+            continue
+        elif not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            raise StudyError(label, f"container.{key}", f"must be a number, got {value!r}")
+    positive = ("period", "frequency", "peak_acceleration", "pose_rate", "pose_window", "pick_place")
+    for key in positive:
+        if spec.get(key) is not None and not spec[key] > 0:
+            raise StudyError(label, f"container.{key}", f"must be > 0, got {spec[key]!r}")
+    for key in ("circle_radius", "start"):
+        if key in spec and not spec[key] >= 0:
+            raise StudyError(label, f"container.{key}", f"must be >= 0, got {spec[key]!r}")
+    sampling = {key: float(spec.get(key, default)) for key, default in POSE_SAMPLING.items()}
+    trajectory = PoseTrajectory(**{k: v for k, v in spec.items() if k not in POSE_SAMPLING})
+    return trajectory, sampling["pose_rate"], sampling["pose_window"], sampling["start"]
 
 
 def run_id(settings):
@@ -398,10 +463,18 @@ def git_revision():
     return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
 
 
-def execute_run(settings, measure=None):
-    """Run one study run and return its row: settings, figures, status 'ok' or 'failed' with the
-    message, the worker's machine line, wall time and git revision. Never raises for a run that
-    fails or blows up: the sweep records it and goes on."""
+def execute_run(settings, measure=None, threads=None):
+    """Run one study run on `threads` Numba threads (None: the process's) and return its row:
+    settings, figures, status 'ok' or 'failed' with the message, the worker's machine line, wall
+    time and git revision. Never raises for a run that fails or blows up: the sweep records it and
+    goes on."""
+    from . import machine
+
+    with machine.numba_threads(threads):
+        return _execute_run(settings, measure)
+
+
+def _execute_run(settings, measure):
     import numba
 
     from . import machine
@@ -461,7 +534,10 @@ def _run_scene(settings, measure):
     overrides = dict(settings["overrides"], solver=settings["solver"])
     sim = Simulation.from_scene(settings["scene"], overrides)
     duration = float(settings["duration"])
-    schedule = gravity_schedule(settings["gravity"])
+    if "container" in settings:
+        schedule = _pose_schedule(sim, settings["container"])
+    else:
+        schedule = gravity_schedule(settings["gravity"])
     window = {}
 
     def observe(s):
@@ -497,6 +573,30 @@ def _run_scene(settings, measure):
     return out
 
 
+def _pose_schedule(sim, spec):
+    """The body force of a `container` schedule (and the frame's turning, set on `sim` before each
+    step): the trajectory's poses sampled at pose_rate into the node's tracker (bench/robot_cases.py
+    PoseDrive)."""
+    import numpy as np
+
+    from ..core.frame import STILL
+    from .robot_cases import PoseDrive
+
+    trajectory, rate, window, start = container_schedule(spec)
+    drive = PoseDrive(lambda t: (trajectory.position(t), trajectory.rotation(t)), start,
+                      1.0 / rate, window)
+    resting = trajectory.rotation(0.0).T @ np.array([0.0, 0.0, -G])
+
+    def schedule(t):
+        motion = drive(t)
+        if motion is None:  # before the start: at rest in the first pose
+            sim.frame_motion = STILL
+            return tuple(resting)
+        sim.frame_motion = motion.frame_motion
+        return tuple(motion.body_force)
+    return schedule
+
+
 # ---- the schedulers ------------------------------------------------------------------------------
 
 class Scheduler:
@@ -507,6 +607,7 @@ class Scheduler:
     def __init__(self, spec="local", workers=None, log=print):
         self.spec, self.log = spec, log
         self.client = self.cluster = None
+        self.threads = None  # each run's Numba threads (None: the worker's own)
         self.workers = workers or os.cpu_count() or 1
         self.description = "serial, in this process"
 
@@ -519,8 +620,10 @@ class Scheduler:
         from distributed import Client, LocalCluster
 
         if self.spec == "local":
-            # One process per worker, one thread each: a run's kernels then get one core, and
-            # NUMBA_NUM_THREADS must be set before numba is imported in the worker.
+            # One process per worker, one thread each: a run's kernels then get one core. The
+            # worker may import numba (through this command's own module) before the nanny's
+            # environment applies, so each run also sets its thread count itself.
+            self.threads = 1
             self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                         host="127.0.0.1", dashboard_address=None,
                                         env={"NUMBA_NUM_THREADS": "1"})
@@ -555,7 +658,7 @@ class Scheduler:
         from distributed import as_completed
 
         # pure=False: a rerun is a new measurement, not a cached result; each run one task
-        futures = {self.client.submit(execute_run, settings, measure, pure=False,
+        futures = {self.client.submit(execute_run, settings, measure, self.threads, pure=False,
                                       key=f"run-{run_id(settings)}"): settings for settings in runs}
         for future in as_completed(futures):
             settings = futures[future]

@@ -19,7 +19,7 @@ world x is shake_x sin(2 pi f t) (acceleration a_w). World gravity g_w = (0, 0, 
   turns the container about z at that rate (yaw = rate t), like a glass on a turntable (radius 0: a
   glass spun about its axis). `--pick-place D --peak-acceleration A` moves it along world x to D and
   back, each way a cycloidal move (acceleration A sin(2 pi t / T), T = sqrt(2 pi D / A)) followed by
-  a rest of `PICK_PLACE_REST_S`.
+  a rest of `motion.PICK_PLACE_REST_S`.
 In a terminal the arrow keys add to the tilt (left/right: roll, up/down: pitch, by --step degrees),
 space or 0 clears the offsets, q quits. Ctrl-C (SIGINT) or SIGTERM exits cleanly with status 0.
 """
@@ -40,6 +40,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from ..io.messages import CONTAINER_POSE_TOPIC, GRAVITY_TOPIC, IMU_TOPIC
+from ..motion import PoseTrajectory
 from .inputs import quaternion_from_rpy, quaternion_to_matrix
 from .parameters import NODE_PARAMETERS
 from .ros_session import SHUTDOWN_ERRORS, is_shutdown_signal, ros_initialised
@@ -128,11 +129,16 @@ class Motion:
     def __init__(self, args):
         self.args = args
         self.offset = {"roll": 0.0, "pitch": 0.0}
+        self.trajectory = PoseTrajectory(
+            roll=args.roll, pitch=args.pitch, roll_amplitude=args.roll_amplitude,
+            period=args.period, shake_x=args.shake_x, frequency=args.frequency,
+            circle_radius=args.circle_radius, angular_rate=args.angular_rate, spin=args.spin,
+            pick_place=args.pick_place, peak_acceleration=args.peak_acceleration)
 
     def angles(self, t):
-        a = self.args
-        roll = a.roll + self.offset["roll"] + a.roll_amplitude * math.sin(2 * math.pi * t / a.period)
-        return math.radians(roll), math.radians(a.pitch + self.offset["pitch"])
+        """(roll, pitch) in radians at `t` s, the arrow keys' offsets added."""
+        roll, pitch = self.trajectory.roll_pitch(t)
+        return roll + math.radians(self.offset["roll"]), pitch + math.radians(self.offset["pitch"])
 
     def at(self, t):
         """(quaternion (x, y, z, w), R (3x3), world acceleration (3,)) at time t (s)."""
@@ -157,42 +163,16 @@ class Motion:
         return msg
 
 
-# Rest (s) at each end of a --pick-place move.
-PICK_PLACE_REST_S = 0.5
-
-
-def cycloidal(distance, peak_acceleration, t):
-    """Position (m) at `t` s into a rest-to-rest move of `distance` m whose acceleration is
-    A sin(2 pi t / T), A = `peak_acceleration`, T = sqrt(2 pi distance / A); 0 before, distance
-    after."""
-    duration = math.sqrt(2.0 * math.pi * distance / peak_acceleration)
-    tau = min(max(t / duration, 0.0), 1.0)
-    return distance * (tau - math.sin(2.0 * math.pi * tau) / (2.0 * math.pi))
-
-
 class PoseMotion(Motion):
-    """--pose: the container's world pose, the tilt of `Motion` turned by the spin's yaw."""
+    """--pose: the container's world pose (`motion.PoseTrajectory`), the keys' offsets added to its
+    tilt."""
 
     def position(self, t):
-        a = self.args
-        angle = a.angular_rate * t
-        x = a.circle_radius * math.cos(angle)
-        y = a.circle_radius * math.sin(angle)
-        omega = 2 * math.pi * a.frequency
-        x += a.shake_x * math.sin(omega * t)
-        if a.pick_place is not None:
-            move = math.sqrt(2.0 * math.pi * a.pick_place / a.peak_acceleration)
-            cycle = 2.0 * (move + PICK_PLACE_REST_S)
-            phase = t % cycle
-            half = move + PICK_PLACE_REST_S
-            x += (cycloidal(a.pick_place, a.peak_acceleration, phase) if phase < half else
-                  a.pick_place - cycloidal(a.pick_place, a.peak_acceleration, phase - half))
-        return np.array([x, y, 0.0])
+        return self.trajectory.position(t)
 
     def pose(self, t, header):
         roll, pitch = self.angles(t)
-        yaw = self.args.angular_rate * t if self.args.spin else 0.0
-        q = quaternion_from_rpy(roll, pitch, yaw)
+        q = quaternion_from_rpy(roll, pitch, self.trajectory.yaw(t))
         p = self.position(t)
         msg = PoseStamped(header=header)
         msg.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
