@@ -50,7 +50,7 @@ GRAVITY_KEYS = ("tilt_deg", "axis", "ramp", "g", "shake_amplitude", "shake_frequ
 # window (s) as sim_node's container_pose input takes them, and the motion's start (s)
 POSE_SAMPLING = {"pose_rate": 100.0, "pose_window": 0.1, "start": 0.0}
 # the keys a run's settings carry besides scene overrides (a varied key is one of these, `options.X`,
-# `gravity.X`, or a scene key)
+# `gravity.X`, `container.X`, or a scene key)
 RUN_KEYS = {"case": ("solver", "resolution"), "scene": ("solver", "duration")}
 RESULTS = "results.csv"
 G = 9.81
@@ -108,7 +108,7 @@ def load_study(source):
         base["case"] = data["case"]
         base["resolution"] = data.get("resolution")
         base["options"] = dict(_mapping(label, "options", data.get("options", {})))
-        for key in ("duration", "gravity"):
+        for key in ("duration", "gravity", "container"):
             if key in data:
                 raise StudyError(label, key, "belongs to a scene study (a case has its own schedule; "
                                              "use options)")
@@ -125,6 +125,10 @@ def load_study(source):
             base["container"] = dict(_mapping(label, "container", data.get("container", {})))
         else:
             base["gravity"] = data.get("gravity", {})
+            table = [k for k in varied if str(k).startswith("gravity.")]
+            if table and isinstance(base["gravity"], list):
+                raise StudyError(label, f"vary.{table[0]}", "the gravity schedule is a table of "
+                                 "[t, gx, gy, gz]; vary its keys with a mapping schedule instead")
         for key in ("resolution", "options"):
             if key in data:
                 raise StudyError(label, key, "belongs to a case study (a scene's resolution is its "
@@ -358,8 +362,10 @@ def gravity_schedule(spec, label="<study>"):
     from .cases import smooth_ramp
 
     if isinstance(spec, list):
-        if not spec or not all(isinstance(row, list) and len(row) == 4 for row in spec):
-            raise StudyError(label, "gravity", "a schedule is a list of [t, gx, gy, gz]")
+        if not spec or not all(isinstance(row, list) and len(row) == 4 and all(map(_is_number, row))
+                               for row in spec):
+            raise StudyError(label, "gravity", "a schedule is a list of [t, gx, gy, gz] (numbers: "
+                                               "s, m/s^2)")
         times = [row[0] for row in spec]
         if times != sorted(times):
             raise StudyError(label, "gravity", "the schedule's times must increase")
@@ -379,6 +385,12 @@ def gravity_schedule(spec, label="<study>"):
     if unknown:
         raise StudyError(label, f"gravity.{unknown[0]}", f"unknown key; gravity takes "
                                                          f"{', '.join(GRAVITY_KEYS)}")
+    for key in ("tilt_deg", "ramp", "g", "shake_amplitude", "shake_frequency"):
+        if key in spec and not _is_number(spec[key]):
+            raise StudyError(label, f"gravity.{key}", f"must be a number, got {spec[key]!r}")
+    for key in ("ramp", "shake_amplitude", "shake_frequency"):
+        if spec.get(key, 0.0) < 0:
+            raise StudyError(label, f"gravity.{key}", f"must be >= 0, got {spec[key]!r}")
     tilt = math.radians(float(spec.get("tilt_deg", 0.0)))
     axis = spec.get("axis", "x")
     shake_axis = spec.get("shake_axis", "x")
@@ -401,6 +413,10 @@ def gravity_schedule(spec, label="<study>"):
             force["xyz".index(shake_axis)] += amplitude * omega ** 2 * math.sin(omega * t)
         return tuple(force)
     return schedule
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def container_keys():
@@ -429,7 +445,7 @@ def container_schedule(spec, label="<study>"):
                 raise StudyError(label, "container.spin", f"must be true or false, got {value!r}")
         elif key == "pick_place" and value is None:
             continue
-        elif not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        elif not _is_number(value):
             raise StudyError(label, f"container.{key}", f"must be a number, got {value!r}")
     positive = ("period", "frequency", "peak_acceleration", "pose_rate", "pose_window", "pick_place")
     for key in positive:
