@@ -827,7 +827,9 @@ def write_summary(study, rows, folder, elapsed_s, scheduler, executed, skipped):
              f"Study file: `{study['source']}`; {len(rows)} runs: {len(ok)} ok, {len(failed)} failed "
              f"({executed} run now, {skipped} from earlier sweeps); this sweep took {elapsed_s:.0f} s "
              f"on {scheduler}.", ""]
-    lines += ["Machines: " + "; ".join(sorted({str(r.get('machine', '')) for r in rows})) + ".",
+    # each row's machine line ends in its load average; the machines are the lines without it
+    machines = sorted({str(r.get("machine", "")).split(", load ")[0] for r in rows})
+    lines += ["Machines: " + "; ".join(machines) + " (each row's load average in results.csv).",
               "Git revisions: " + ", ".join(sorted({str(r.get('git_revision', '')) for r in rows}))
               + ".", ""]
     shown = ["case" if study["kind"] == "case" else "scene", "solver"]
