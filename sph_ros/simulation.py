@@ -43,9 +43,29 @@ def solver_grid(config, distance_field):
                                   config["effective_radius"] * (1.0 + config["neighbour_skin"]))
 
 
+# The share of the container's thinnest wall a particle may cross in one step: below the half at
+# which the walls' nearest-face rule would put it outside, with room for the step's own acceleration.
+WALL_STEP_SHARE = 0.4
+
+
+def thinnest_wall(container):
+    """The thinnest wall (m) with an outside a particle could be put on, of the scene's `container`
+    mapping; 0 when there is none (a closed box's walls are solid all round; a mesh that encloses
+    the fluid, or gives no wall_thickness, is left to the guard)."""
+    shape = container["shape"]
+    if shape == "box":
+        return 0.0 if container["closed"] else container["wall_thickness"]
+    if shape == "glass":
+        return min(container["wall_thickness"], container["base_thickness"])
+    if container.get("fluid_side") == "outside" and container.get("wall_thickness"):
+        return container["wall_thickness"]
+    return 0.0
+
+
 def time_step_control(config, speed_of_sound, viscosity):
     """The scene's adaptive-step settings (core/timestep.py). The viscous condition counts the
-    artificial viscosity as its equivalent nu = alpha c0 h_s / 10 (Monaghan 2005; h_s = h / 2)."""
+    artificial viscosity as its equivalent nu = alpha c0 h_s / 10 (Monaghan 2005; h_s = h / 2); the
+    wall condition keeps a step's displacement within WALL_STEP_SHARE of the thinnest wall."""
     viscosity += config["artificial_viscosity"] * config["speed_of_sound"] * config["effective_radius"] / 20.0
     return TimeStepControl(
         adaptive=bool(config["adaptive_time_step"]),
@@ -53,7 +73,8 @@ def time_step_control(config, speed_of_sound, viscosity):
         cfl_factor=config["cfl_factor"], minimum=config["time_step_min"],
         maximum=config["time_step_max"], support=config["effective_radius"],
         speed_of_sound=speed_of_sound, kinematic_viscosity=viscosity,
-        force_factor=config["force_factor"])
+        force_factor=config["force_factor"],
+        max_displacement=WALL_STEP_SHARE * thinnest_wall(config["container"]))
 
 
 def gradient_norm(config):

@@ -26,6 +26,8 @@ def test_adaptive_time_step_conditions():
     viscous = TimeStepControl(True, 0.001, 0.2, 1e-6, 0.005, 0.02, 0.0, 0.1)
     assert viscous.step(0.0, 0.0) == pytest.approx(0.125 * 0.02**2 / 0.1)  # viscous
     assert TimeStepControl(True, 0.001, 0.2, 1e-6, 0.005, 0.02, 0.0, 0.0).step(0.0, 0.0) == 0.005
+    wall = TimeStepControl(True, 0.001, 0.2, 1e-6, 0.005, 0.02, 0.0, 0.0, max_displacement=0.002)
+    assert wall.step(2.0, 0.0) == pytest.approx(0.002 / 2.0)  # the wall: under CFL's 0.2 h / v
     assert TimeStepControl(False, 0.001, 0.2, 1e-6, 0.005, 0.02, 14.0, 0.0).step(5.0, 1e6) == 0.001
 
 
@@ -179,10 +181,24 @@ def test_particle_state_removes_particles_and_keeps_the_rest():
     assert np.array_equal(ordered["pressure"], 3.0 * np.array(survivors))
 
 
+def test_a_step_crosses_at_most_a_share_of_the_thinnest_wall():
+    """The wall condition comes from the scene's container: the open tank's 1 cm walls, the glass's
+    thinner of wall and base, none for a closed box or a mesh that encloses the fluid."""
+    from sph_ros.simulation import WALL_STEP_SHARE
+
+    def limit(scene, overrides=None):
+        return Simulation.from_scene(scene, overrides).solver.parameters.time_step.max_displacement
+
+    assert limit("tank") == pytest.approx(WALL_STEP_SHARE * 0.01)
+    assert limit("glass") == pytest.approx(WALL_STEP_SHARE * 0.004)
+    assert limit("glass", {"container.wall_thickness": 0.02}) == pytest.approx(WALL_STEP_SHARE * 0.01)
+    assert limit("sealed_tank") == 0.0 and limit("bottle") == 0.0
+
+
 def test_fluid_that_leaves_the_container_is_removed_and_counted():
-    """The tank (2 cm spacing) shaken sideways near its first mode spills over the rim: the
-    particles that leave it are removed and counted as spilled, none as leaked, none is left
-    outside, and the run goes on."""
+    """The tank (2 cm spacing, walls half a spacing thick) shaken sideways near its first mode spills
+    over the rim: the particles that leave it are removed and counted as spilled, none as leaked
+    (no step crosses half a wall), none is left outside, and the run goes on."""
     sim = Simulation.from_scene("tank", {"particle_spacing": 0.02})
     start = sim.particle_count
     checks = 0

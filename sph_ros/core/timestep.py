@@ -4,6 +4,7 @@ The step is the largest the stability conditions allow (h = kernel support radiu
     CFL        dt <= lambda h / (c0 + v_max)   (incompressible solvers: lambda h / v_max)
     force      dt <= lambda_F sqrt(h / a_max)  (lambda_F = 0.25; dfsph 0.1, see the scene key)
     viscous    dt <= 0.125 h^2 / nu
+    wall       dt <= d_max / v_max   (d_max: a share of the container's thinnest wall)
 clamped to [dt_min, dt_max] (Monaghan 1992; Becker & Teschner 2007; SPlisHSPlasH for lambda).
 """
 import math
@@ -25,6 +26,10 @@ class TimeStepControl:
     speed_of_sound: float  # c0, m/s (0 for an incompressible solver)
     kinematic_viscosity: float  # nu of an explicit viscosity term, m^2/s (0: none)
     force_factor: float = 0.25  # lambda_F of the force condition dt <= lambda_F sqrt(h / a_max)
+    # the farthest a particle may move in one step, m (0: no limit): the walls' rule puts a particle
+    # that ends a step in wall material on the nearest face, so one that crossed more than half a
+    # wall would come out on its outside
+    max_displacement: float = 0.0
 
     def step(self, max_speed, max_acceleration):
         """dt for the largest particle speed (m/s) and acceleration (m/s^2, gravity included)."""
@@ -37,6 +42,8 @@ class TimeStepControl:
             dt = min(dt, self.cfl_factor * h / signal)
         if max_acceleration > 0.0:
             dt = min(dt, self.force_factor * math.sqrt(h / max_acceleration))
+        if self.max_displacement > 0.0 and max_speed > 0.0:
+            dt = min(dt, self.max_displacement / max_speed)
         if self.kinematic_viscosity > 0.0:
             dt = min(dt, 0.125 * h * h / self.kinematic_viscosity)
         return max(dt, self.minimum)
