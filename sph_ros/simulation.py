@@ -31,6 +31,7 @@ from .core.solvers.muller2003 import Muller2003, Muller2003Parameters
 from .core.solvers.pbf import PBF, PBFParameters
 from .core.solvers.wcsph import WCSPH, WCSPHParameters
 from .core.state import ParticleState
+from .core.surface_tension import SurfaceTensionParameters
 from .core.timestep import TimeStepControl, max_norm
 
 
@@ -67,6 +68,7 @@ def time_step_control(config, speed_of_sound, viscosity):
     artificial viscosity as its equivalent nu = alpha c0 h_s / 10 (Monaghan 2005; h_s = h / 2); the
     wall condition keeps a step's displacement within WALL_STEP_SHARE of the thinnest wall."""
     viscosity += config["artificial_viscosity"] * config["speed_of_sound"] * config["effective_radius"] / 20.0
+    tension = config.get("surface_tension")
     return TimeStepControl(
         adaptive=bool(config["adaptive_time_step"]),
         fixed=config["time_step"] if config["time_step"] is not None else config["time_step_max"],
@@ -74,7 +76,17 @@ def time_step_control(config, speed_of_sound, viscosity):
         maximum=config["time_step_max"], support=config["effective_radius"],
         speed_of_sound=speed_of_sound, kinematic_viscosity=viscosity,
         force_factor=config["force_factor"],
-        max_displacement=WALL_STEP_SHARE * thinnest_wall(config["container"]))
+        max_displacement=WALL_STEP_SHARE * thinnest_wall(config["container"]),
+        capillary=tension["coefficient"] / config["rest_density"] if tension else 0.0)
+
+
+def surface_tension_parameters(config):
+    """The core's `SurfaceTensionParameters` of scene key surface_tension, None when off."""
+    tension = config.get("surface_tension")
+    if tension is None:
+        return None
+    return SurfaceTensionParameters(model=tension["model"], coefficient=tension["coefficient"],
+                                    adhesion=tension["adhesion"], threshold=tension["threshold"])
 
 
 def gradient_norm(config):
@@ -104,7 +116,8 @@ def common_parameters(config, speed_of_sound):
                 support=config["effective_radius"], kernel=KERNELS[config["kernel"]],
                 time_step=time_step_control(config, speed_of_sound, viscosity),
                 kinematic_viscosity=viscosity, pressure_enabled=terms["pressure"],
-                neighbour_skin=config["neighbour_skin"])
+                neighbour_skin=config["neighbour_skin"],
+                surface_tension=surface_tension_parameters(config))
 
 
 def accurate_parameters(config, speed_of_sound):

@@ -177,8 +177,9 @@ def test_resolved_config_has_every_key(scenes):
     assert set(config) == set(TOP_LEVEL)
     assert set(config["container"]) == set(container_keys("box"))
     assert set(config["terms"]) == {"pressure", "viscosity", "gravity"}
-    # the seed model's keys stay unset: the tank gives them for muller2003 only
-    assert [k for k, v in config.items() if v is None] == ["gas_constant", "time_step"]
+    # the seed model's keys stay unset: the tank gives them for muller2003 only; no surface tension
+    assert [k for k, v in config.items() if v is None] == ["gas_constant", "surface_tension",
+                                                           "time_step"]
     assert config["solvers"]["muller2003"]["gas_constant"] == 50.0
     assert all(v is not None for k, v in config["container"].items())
     assert config["solver"] == "dfsph" and config["max_particles"] == 2_000_000

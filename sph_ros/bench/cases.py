@@ -448,3 +448,4 @@ def run_case(case, solver, resolution=None, overrides=None, **options):
 # The robot-in-the-loop cases (issue 29) live in their own module, which uses this one's helpers and
 # adds its cases to CASES when it is imported (either module may be imported first).
 from . import robot_cases  # noqa: E402,F401
+from . import tension_cases  # noqa: E402,F401  (issue 30's surface tension cases)

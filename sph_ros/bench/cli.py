@@ -13,7 +13,9 @@ ACCURACY_RESOLUTIONS = {"hydrostatic": 10, "dam_break": 16, "sloshing": 10,
                         # the robot-in-the-loop cases (bench/robot_cases.py): particles per depth,
                         # per cup radius (spun_cylinder)
                         "settled_load": 10, "spun_cylinder": 10, "swayed_tank": 10,
-                        "faltinsen_surge": 15}
+                        "faltinsen_surge": 15,
+                        # the surface tension cases (bench/tension_cases.py): particles per cube side
+                        "cube_to_sphere": 8, "laplace_droplet": 8}
 
 
 def speed(arguments):
@@ -286,7 +288,8 @@ def main(argv=None):
     for name, case in (("hydrostatic", "hydrostatic"), ("dam-break", "dam_break"),
                        ("sloshing", "sloshing"), ("settled-load", "settled_load"),
                        ("spun-cylinder", "spun_cylinder"), ("swayed-tank", "swayed_tank"),
-                       ("faltinsen-surge", "faltinsen_surge")):
+                       ("faltinsen-surge", "faltinsen_surge"), ("cube-to-sphere", "cube_to_sphere"),
+                       ("laplace-droplet", "laplace_droplet")):
         sub = commands.add_parser(name, help=f"validation case {case}")
         sub.add_argument("--resolution", type=int, action="append",
                          help="particles per depth / column side / cup radius (repeatable)")

@@ -127,6 +127,12 @@ def markdown_table(results):
                      f"height {m['height_error']:.3f}")
         elif r["case"] == "sloshing":
             other = f"damping {m['damping_ratio']:.3f}, omega {m['omega_sim']:.3f}/{m['omega_linear']:.3f}"
+        elif r["case"] == "cube_to_sphere":
+            other = (f"start {m['corner_excess_start']:.3f}, half time {m['half_time']:.4f} s, "
+                     f"gyration {m['gyration_ratio']:.3f}")
+        elif r["case"] == "laplace_droplet":
+            other = (f"sigma {m['sigma_effective']:.4f} N/m, raw {m['raw_laplace_error']:.2f}, "
+                     f"offset {m['offset_pressure']:.0f} Pa")
         else:
             other = robot_errors(r["case"], m)
         variant = ", ".join(f"{k} {v}" for k, v in r["overrides"].items() if k in VARIANT_KEYS and
@@ -228,7 +234,9 @@ def write_report(results, folder, elapsed_s=None, quick=False, unstable=(), sche
               "torque error against the tilted liquid's analytic centre; spun_cylinder = RMS surface "
               "error over the paraboloid's rise; swayed_tank = force amplitude error against linear "
               "theory; faltinsen_surge = RMS elevation error over the wave height "
-              "(docs/robot_loop_validation.md). Compression = "
+              "(docs/robot_loop_validation.md); cube_to_sphere = the corners' excess over the "
+              "sphere at the end; laplace_droplet = error of the sigma that two drops' inner "
+              "pressures give by Laplace's law (docs/surface_tension.md). Compression = "
               "max(rho - rho_0, 0) / rho_0 over the run. Wall time excludes the first step "
               "(compilation); rtf = simulated seconds per wall second.\n\n")
     if elapsed_s is not None:

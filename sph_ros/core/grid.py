@@ -426,6 +426,14 @@ class NeighbourList:
             return int(count.max()) if n else 0
         return self._fill(n, write)
 
+    def transpose_of(self, forward, cell, cell_start, dims):
+        """Fill the list with the full rows (j != i, both directions) of the forward list `forward`
+        of the same build (`find_forward`, with the cells it was found on); returns self."""
+        n = forward.count.shape[0]
+        chunks = max(1, min(nb.get_num_threads(), n // 2048))
+        return self._fill(n, lambda index, count: transpose_forward(
+            forward.index, forward.count, cell, cell_start, dims, chunks, index, count))
+
     def find_mutual(self, position, cell, dims, cell_start, radius):
         """Fill the list of the particles' neighbours among themselves (j != i, slot order), finding
         each pair once (`find_forward`) and writing it into both rows, which halves the distance

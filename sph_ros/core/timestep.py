@@ -5,6 +5,7 @@ The step is the largest the stability conditions allow (h = kernel support radiu
     force      dt <= lambda_F sqrt(h / a_max)  (lambda_F = 0.25; dfsph 0.1, see the scene key)
     viscous    dt <= 0.125 h^2 / nu
     wall       dt <= d_max / v_max   (d_max: a share of the container's thinnest wall)
+    capillary  dt <= sqrt(rho_0 h^3 / (2 pi sigma))   (with surface tension; Brackbill et al. 1992)
 clamped to [dt_min, dt_max] (Monaghan 1992; Becker & Teschner 2007; SPlisHSPlasH for lambda).
 """
 import math
@@ -30,6 +31,7 @@ class TimeStepControl:
     # that ends a step in wall material on the nearest face, so one that crossed more than half a
     # wall would come out on its outside
     max_displacement: float = 0.0
+    capillary: float = 0.0  # sigma / rho_0 of a surface tension, m^3/s^2 (0: none)
 
     def step(self, max_speed, max_acceleration):
         """dt for the largest particle speed (m/s) and acceleration (m/s^2, gravity included)."""
@@ -46,6 +48,8 @@ class TimeStepControl:
             dt = min(dt, self.max_displacement / max_speed)
         if self.kinematic_viscosity > 0.0:
             dt = min(dt, 0.125 * h * h / self.kinematic_viscosity)
+        if self.capillary > 0.0:
+            dt = min(dt, math.sqrt(h * h * h / (2.0 * math.pi * self.capillary)))
         return max(dt, self.minimum)
 
 

@@ -438,6 +438,26 @@ def _follow_solver(ctx, raw):
     return merged, {name: kept[name] for name in SOLVERS if kept.get(name)}
 
 
+# the keys of surface_tension that belong to one model only
+_TENSION_MODEL_KEYS = {"adhesion": "akinci2013", "threshold": "muller2003"}
+
+
+def _surface_tension(ctx, raw):
+    """The checked surface_tension mapping with its defaults, or None (off) when not set."""
+    path = ("surface_tension",)
+    if raw is None:
+        return None
+    group = ctx.check(path, raw)
+    keys = children("surface_tension")
+    ctx.known_keys(path, group, keys)
+    out = {key: _value(ctx, group, path + (key,)) for key in keys}
+    for key, model in _TENSION_MODEL_KEYS.items():
+        if group.get(key) is not None and out["model"] != model:
+            ctx.fail(path + (key,), f"applies to model {model} only (this scene's model is "
+                                    f"{out['model']}); leave it out")
+    return out
+
+
 def validate(raw, ctx, stem="scene"):
     """The fully checked scene with defaults filled (except those that need the container's mesh)."""
     if not isinstance(raw, dict):
@@ -457,6 +477,8 @@ def validate(raw, ctx, stem="scene"):
                                   ctx.missing((name,)))
         elif name == "probes":
             config[name] = _probes(ctx, raw.get(name) if raw.get(name) is not None else [])
+        elif name == "surface_tension":
+            config[name] = _surface_tension(ctx, raw.get(name))
         elif name in GROUPS:
             group = ctx.check((name,), raw[name] if raw.get(name) is not None else {})
             keys = children(name)
@@ -519,6 +541,19 @@ def _solver_defaults(ctx, config):
     if config["time_step_min"] > config["time_step_max"]:
         ctx.fail(("time_step_min",), f"must not exceed time_step_max ({config['time_step_max']:g} "
                                      f"s), got {config['time_step_min']:g}")
+    tension = config["surface_tension"]
+    if tension is not None and tension["adhesion"] > 0.0 and config["boundary"] == "collision":
+        ctx.fail(("surface_tension", "adhesion"),
+                 f"needs wall particles to adhere to (boundary particles or akinci; solver "
+                 f"{solver} with boundary collision has none): use 0, or another boundary, got "
+                 f"{tension['adhesion']:g}")
+    # figures: docs/surface_tension.md, "muller2003's colour field holds a drop only in its own solver"
+    if tension is not None and tension["model"] == "muller2003" and solver != "muller2003":
+        ctx.fail(("surface_tension", "model"),
+                 f"muller2003 (the colour-field force) applies to solver muller2003 only (this "
+                 f"scene's solver is {solver}): it is no pair force, so it conserves no momentum, "
+                 f"and without the seed model's soft pressure and high viscosity its noise at the "
+                 f"surface heats a free drop until it breaks up; use akinci2013")
     if config["density_diffusion"] > 0.0 and solver != "wcsph":
         ctx.fail(("density_diffusion",), f"applies to solver wcsph only (this scene's solver is "
                                          f"{solver}); use 0")

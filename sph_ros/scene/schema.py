@@ -14,6 +14,7 @@ import dataclasses
 import math
 from typing import Any, Callable
 
+from ..core.surface_tension import MODELS as SURFACE_TENSION_MODEL_NAMES
 from . import defaults
 
 # The solvers a scene may ask for; adding one is adding its name here (and its module in core/solvers).
@@ -25,6 +26,8 @@ BOUNDARY_METHODS = ("collision", "particles", "akinci")
 
 CONTAINER_SHAPES = ("box", "glass", "mesh")
 FLUID_KINDS = ("box", "cylinder", "mesh")
+# Surface tension models (core/surface_tension.py), scene key surface_tension.model.
+SURFACE_TENSION_MODELS = SURFACE_TENSION_MODEL_NAMES
 # Mappings of plain keys (dotted under their name), every child with its own default.
 GROUPS = ("terms", "dfsph", "pbf")
 
@@ -366,6 +369,31 @@ _ALL = (
                     "calm (their artificial viscosity damps them); the seed's model has no other "
                     "damping, so a muller2003 scene gives one; pbf's viscosity is its XSPH term "
                     "(pbf.xsph)."),
+    Key("surface_tension", "mapping", None,
+        description="Surface tension, off when not set (then not computed at all): {model, "
+                    "coefficient} and the model's own keys below. akinci2013 works with every "
+                    "solver, muller2003 with solver muller2003 only; the accurate solvers add it to "
+                    "their non-pressure forces, pbf as a velocity kick after its position solve (as "
+                    "its vorticity confinement). Figures: docs/surface_tension.md."),
+    Key("surface_tension.model", "str", choices=SURFACE_TENSION_MODELS,
+        description="muller2003: the colour-field force of Müller et al. 2003 (Sec. 4.4, eqs. "
+                    "15-19), sigma kappa n where |n| exceeds the threshold, for reproducing the "
+                    "seed (solver muller2003 only: it is no pair force, and with the other solvers "
+                    "a free drop under it does not settle); akinci2013: the cohesion and curvature "
+                    "forces of Akinci, Akinci & Teschner 2013 (eqs. 1-5) with wall adhesion (eq. "
+                    "6), its coefficient gamma set from sigma by the cohesion's flat-interface "
+                    "tension in the continuum limit (the tension a drop shows differs: "
+                    "docs/surface_tension.md)."),
+    Key("surface_tension.coefficient", "float", minimum=0.0, exclusive_minimum=True, unit="N/m",
+        description="Surface tension sigma (water against air at 20 C: 0.0728 N/m)."),
+    Key("surface_tension.adhesion", "float", 0.0, minimum=0.0,
+        description="akinci2013 only: the wall adhesion coefficient beta of eq. 6 as a multiple of "
+                    "the cohesion coefficient gamma (0: none). Needs wall particles (boundary "
+                    "particles or akinci)."),
+    Key("surface_tension.threshold", "float", 0.32, minimum=0.0,
+        description="muller2003 only: the threshold l on the colour field's gradient |n| below "
+                    "which no force acts, as l h (dimensionless; the default is Kelager 2006's l "
+                    "at his h, an implementation of the paper)."),
     Key("effective_radius", "float", COMPUTED, minimum=0.0, exclusive_minimum=True, unit="m",
         formula=defaults.effective_radius,
         description="Kernel support radius h (the seed's R_eff); must exceed particle_spacing."),

@@ -1,4 +1,4 @@
-"""The solvers: `muller2003` (the seed's model), `wcsph` and `dfsph`. Each steps a
+"""The solvers: `muller2003` (the seed's model), `wcsph`, `dfsph` and `pbf`. Each steps a
 `core.state.ParticleState` with `step(state, body_acceleration)` and takes its settings as a frozen
 dataclass that extends `SolverParameters`, the fields every solver shares, one name per quantity.
 """
@@ -19,6 +19,8 @@ class SolverParameters:
     kinematic_viscosity: float = 0.0  # nu of the laminar viscosity in effect (0: off), m^2/s
     pressure_enabled: bool = True
     neighbour_skin: float = 0.0  # Verlet skin of the neighbour lists, fraction of h
+    # scene key surface_tension (core/surface_tension.SurfaceTensionParameters; None: off)
+    surface_tension: object = None
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,6 +13,7 @@ import numpy as np
 from .. import kernels, passes
 from ..frame import add_frame_accelerations, frame_vectors
 from ..grid import NeighbourSearch
+from ..surface_tension import SurfaceTension
 from ..timestep import drift, kick, max_norm, max_norm_shifted, max_predicted_speed
 from . import AccurateSolverParameters
 
@@ -108,6 +109,7 @@ class DFSPH:
         self.pair_scale = None  # w_ij = -F_ij D_ij per pair (`passes.dfsph_density_and_factor`)
         self.wall_gradient = None  # G_b = sum_b V_b grad W_ib per particle, (3, N), 1/m
         self._shift = np.zeros(3)
+        self.tension = SurfaceTension.of(parameters)  # None: the scene has no surface tension
         self.reset()
 
     def reset(self):
@@ -223,8 +225,9 @@ class DFSPH:
     def nonpressure_accelerations(self, state, body_acceleration, viscous_done=False,
                                   frame_motion=None):
         """Viscosities (if enabled; `viscous_done`: already in state.acceleration, from the
-        divergence-free solve) and the walls' hydrostatic mirror pressure (boundary particles),
-        under the body force and `frame_motion`'s Euler and centrifugal terms."""
+        divergence-free solve), the surface tension (if enabled) and the walls' hydrostatic mirror
+        pressure (boundary particles), under the body force and `frame_motion`'s Euler and
+        centrifugal terms."""
         p, b = self.parameters, self.boundary
         lists, walls = passes.neighbour_arguments(self.neighbours, self.boundary)
         if self.viscous and not viscous_done:
@@ -233,6 +236,8 @@ class DFSPH:
                 state.acceleration)
         elif not self.viscous:
             state.acceleration[:] = 0.0
+        if self.tension is not None:
+            self.tension.add(state.position, state.density, lists, walls, state.acceleration)
         if b.contributes and getattr(b, "mirror", False) and p.pressure_enabled:
             passes.dfsph_wall_hydrostatic(p.kernel, state.position, state.density,
                                           state.kappa_density, 0.0, walls,

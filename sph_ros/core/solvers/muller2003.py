@@ -13,8 +13,9 @@ import numpy as np
 
 from .. import kernels
 from ..frame import add_frame_accelerations
-from ..grid import NeighbourSearch
-from ..passes import FluidConstants
+from ..grid import NeighbourList, NeighbourSearch
+from ..passes import FluidConstants, FluidLists, Walls
+from ..surface_tension import SurfaceTension
 from ..timestep import max_norm, max_norm_shifted
 from . import SolverParameters
 
@@ -225,6 +226,10 @@ class Muller2003:
         self.neighbours = NeighbourSearch(parameters.support,
                                           parameters.neighbour_skin * parameters.support,
                                           mutual=False)
+        self.tension = SurfaceTension.of(parameters)  # None: the scene has no surface tension
+        # the fluid rows in both directions, which the tension terms sum over (only with tension)
+        self.full_rows = NeighbourList() if self.tension is not None else None
+        self._rows_build = -1
 
     last_dt = None
     _scratch = None
@@ -267,6 +272,8 @@ class Muller2003:
                                ForceTerms(p.kinematic_viscosity, p.pressure_enabled,
                                           p.pressure_gradient == "monaghan"),
                                state.acceleration, self._scratch)
+        if self.tension is not None:
+            self.add_surface_tension(state, found)
         control = p.time_step
         if not control.adaptive:
             dt = control.fixed
@@ -278,3 +285,16 @@ class Muller2003:
         symplectic_euler(state.position, state.velocity, state.acceleration, body_acceleration, dt)
         self.boundary.guard(state)
         return dt
+
+    def add_surface_tension(self, state, found):
+        """The scene's surface tension into state.acceleration, over full rows transposed from
+        this build's forward list (the tension terms are per particle, not per pair); no walls."""
+        if self._rows_build != self.neighbours.builds:
+            sorter = state.sorter
+            self.full_rows.transpose_of(found, sorter.sorted_cell, sorter.cell_start, sorter.grid.dims)
+            self._rows_build = self.neighbours.builds
+        no_walls = Walls(self.boundary.position, self.boundary.volume, self.full_rows.index[:0],
+                         self.full_rows.count[:0], False)
+        self.tension.add(state.position, state.density,
+                         FluidLists(self.full_rows.index, self.full_rows.count), no_walls,
+                         state.acceleration)

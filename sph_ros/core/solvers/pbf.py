@@ -27,6 +27,7 @@ from .. import kernels, position_passes
 from ..frame import add_frame_accelerations
 from ..grid import NeighbourSearch
 from ..passes import fluid_constants, neighbour_arguments
+from ..surface_tension import SurfaceTension
 from ..diagnostics import compression
 from ..timestep import drift, kick, max_norm
 from . import SolverParameters
@@ -67,7 +68,7 @@ class PBF:
 
     name = "pbf"
     # what a step leaves for the next besides the particle arrays: the guard keeps and restores it
-    STEP_STATE = ("last_dt",)
+    STEP_STATE = ("last_dt", "tension_peak")
 
     def __init__(self, parameters, boundary):
         self.parameters = parameters
@@ -76,12 +77,16 @@ class PBF:
                                           parameters.neighbour_skin * parameters.support, boundary)
         spacing = (parameters.particle_mass / parameters.rest_density) ** (1.0 / 3.0)
         self.bulk_gradient = bulk_constraint_gradient(parameters.kernel, parameters.support, spacing)
+        self.tension = SurfaceTension.of(parameters)  # None: the scene has no surface tension
         self.reset()
 
     def reset(self):
         """Forget the run so far (a new state follows): the next step starts as the first did."""
         self._arrays = None
         self.last_dt = None
+        # m/s^2, the last step's largest surface tension acceleration; before the first step,
+        # unknown, so that step is the smallest
+        self.tension_peak = np.inf if self.tension is not None else 0.0
         self.density_iterations = 0
         self.solver_error = 0.0
 
@@ -136,6 +141,8 @@ class PBF:
         position_passes.velocities_from_corrections(state.velocity, self.total_correction, 1.0 / dt)
         self.boundary.guard(state)
         self.smooth_velocities(state, dt)
+        if self.tension is not None:
+            self.surface_tension_kick(state, dt)
         # the multipliers' sum is a displacement per step; as pressure it is per dt^2
         np.multiply(state.pbf_multiplier, -p.gradient_norm * p.rest_density / (dt * dt),
                     out=state.pressure)
@@ -144,9 +151,10 @@ class PBF:
 
     # ---- the passes -------------------------------------------------------------------------------
     def choose_time_step(self, state, body_acceleration):
-        """Velocity CFL and the force condition on the body force (the adaptive step's rules)."""
-        return self.parameters.time_step.step(max_norm(state.velocity),
-                                              float(np.linalg.norm(body_acceleration)))
+        """Velocity CFL and the force condition on the body force plus the last step's largest
+        surface tension acceleration (the adaptive step's rules)."""
+        return self.parameters.time_step.step(
+            max_norm(state.velocity), float(np.linalg.norm(body_acceleration)) + self.tension_peak)
 
     def predict(self, state, body_acceleration, dt, frame_motion=None, frame_impulse=None):
         """v* = v + dt (g + a_frame), x* = x + dt v* (alg. 1, lines 2-3)."""
@@ -194,6 +202,16 @@ class PBF:
         position_passes.position_corrections(self.parameters.kernel, state.position, lists, walls,
                                              constants, settings, self.multiplier, self.correction)
         position_passes.apply_corrections(state.position, self.correction, self.total_correction)
+
+    def surface_tension_kick(self, state, dt):
+        """v += dt a_tension at the step's corrected positions and last density, as the vorticity
+        confinement is applied: after the position solve, on the lists found at x*."""
+        lists, walls = neighbour_arguments(self.neighbours, self.boundary)
+        acceleration = self._frame_acceleration
+        acceleration[:] = 0.0
+        self.tension.add(state.position, state.density, lists, walls, acceleration)
+        state.velocity += dt * acceleration
+        self.tension_peak = max_norm(acceleration)
 
     def smooth_velocities(self, state, dt):
         """XSPH viscosity and, with `vorticity` > 0, vorticity confinement (eqs. 15-17)."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels, passes, terms
+from ..surface_tension import SurfaceTension
 from ..frame import add_frame_accelerations
 from ..grid import NeighbourSearch
 from ..timestep import drift, kick, max_norm, max_norm_shifted
@@ -39,6 +40,7 @@ class WCSPH:
         self.stiffness = terms.tait_stiffness(parameters.rest_density, parameters.speed_of_sound)
         self._shift = np.zeros(3)
         self._reduced = None  # p / rho^2 of the step (`passes.tait_pressure`)
+        self.tension = SurfaceTension.of(parameters)  # None: the scene has no surface tension
         self.reset()
 
     def reset(self):
@@ -71,6 +73,10 @@ class WCSPH:
         passes.tait_pressure(state.density, p.rest_density, self.stiffness, state.pressure,
                              self._reduced)
         self.accelerations(state)
+        if self.tension is not None:
+            self.tension.add(state.position, state.density,
+                             *passes.neighbour_arguments(self.neighbours, self.boundary),
+                             state.acceleration)
         dt = self.choose_time_step(state, body_acceleration)
         if p.density_diffusion > 0.0:
             state.continuity_density += dt * self._rate
