@@ -78,8 +78,9 @@ def test_quick_plan_is_small_and_covers_every_case_and_solver():
     runs = plan(quick=True)
     assert "pbf" in SOLVERS
     assert {(case, solver) for case, solver, _, _ in runs} == {
-        (c, s) for c in ("hydrostatic", "dam_break", "sloshing") for s in SOLVERS}
-    assert len(runs) <= 5 * len(SOLVERS)
+        (c, s) for c in ("hydrostatic", "dam_break", "sloshing", "cube_to_sphere", "laplace_droplet")
+        for s in SOLVERS}
+    assert len(runs) <= 7 * len(SOLVERS)
     full = plan()
     assert any(o.get("cfl_factor") for _, _, _, o in full)
     assert any(o.get("kernel") == "wendland_c2" for _, _, _, o in full)

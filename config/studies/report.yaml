@@ -85,3 +85,16 @@ runs:
 - {case: faltinsen_surge, solver: dfsph, resolution: 20, overrides: {}}
 - {case: faltinsen_surge, solver: pbf, resolution: 15, overrides: {}}
 - {case: faltinsen_surge, solver: pbf, resolution: 20, overrides: {}}
+# The surface tension cases (bench/tension_cases.py; particles per cube side), akinci2013's model:
+# a cube of water in zero gravity rounding to a sphere, and the Laplace pressure of two settled
+# drops (docs/surface_tension.md).
+- {case: cube_to_sphere, solver: muller2003, resolution: 8, overrides: {}}
+- {case: cube_to_sphere, solver: wcsph, resolution: 8, overrides: {}}
+- {case: cube_to_sphere, solver: dfsph, resolution: 8, overrides: {}}
+- {case: cube_to_sphere, solver: dfsph, resolution: 12, overrides: {}}
+- {case: cube_to_sphere, solver: pbf, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: muller2003, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: wcsph, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: dfsph, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: dfsph, resolution: 12, overrides: {}}
+- {case: laplace_droplet, solver: pbf, resolution: 8, overrides: {}}

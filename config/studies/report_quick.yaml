@@ -25,3 +25,11 @@ runs:
 - {case: sloshing, solver: wcsph, resolution: 10, overrides: {}}
 - {case: sloshing, solver: dfsph, resolution: 10, overrides: {}}
 - {case: sloshing, solver: pbf, resolution: 10, overrides: {}}
+- {case: cube_to_sphere, solver: muller2003, resolution: 8, overrides: {}}
+- {case: cube_to_sphere, solver: wcsph, resolution: 8, overrides: {}}
+- {case: cube_to_sphere, solver: dfsph, resolution: 8, overrides: {}}
+- {case: cube_to_sphere, solver: pbf, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: muller2003, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: wcsph, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: dfsph, resolution: 8, overrides: {}}
+- {case: laplace_droplet, solver: pbf, resolution: 8, overrides: {}}

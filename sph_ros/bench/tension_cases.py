@@ -28,8 +28,8 @@ OUTER_SHARE = 0.05
 # c0 (m/s) far above the capillary speeds sqrt(sigma / (rho_0 R)); dfsph's and pbf's artificial
 # viscosity takes it too (alpha c0), so it sets their damping
 SOUND_SPEED = 2.0
-# wcsph's c0 (m/s): its density must stay near rho_0 under the cohesion's bulk pressure, of the order
-# of 6 sigma / h (the virial of the pair force), so that rho_0 c0^2 / 7 must be well above it
+# wcsph's c0 (m/s): its density must stay near rho_0 under the cohesion's bulk pressure, the pair
+# force's virial (16/3)(J_3 / J) sigma / h (docs/surface_tension.md), so rho_0 c0^2 / 7 well above it
 WCSPH_SOUND_SPEED = 5.0
 MULLER2003_STEP = 1e-4  # s, the seed model's fixed step in these cases
 

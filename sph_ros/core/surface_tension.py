@@ -35,7 +35,7 @@ MODELS = ("muller2003", "akinci2013")
 # akinci2013's curvature weight gamma_n as a share of the cohesion pair term's peak gamma m C(h/2) =
 # gamma m / (2 pi h^3) per unit normal difference. The paper leaves the ratio of its two terms to the
 # units of its scenes; its normals point into the fluid, so -gamma_n (n_i - n_j) pushes the outer
-# layer outwards, and at a share near 1 that bursts a drop (docs/surface_tension.md, "curvature").
+# layer outwards, and at a share near 1 that bursts a drop (docs/surface_tension.md, "Choices").
 CURVATURE_SHARE = 1.0 / 16.0
 
 
