@@ -226,3 +226,28 @@ def test_laplace_pressure_of_a_settled_drop():
     metrics = result["metrics"]
     assert metrics["pressure_small"] > metrics["pressure_large"] > 0.0
     assert 1.2 < metrics["sigma_effective"] / tension_cases.WATER_SIGMA < 3.5
+
+
+def test_a_pair_and_a_wall_particle_feel_eqs_1_and_6():
+    """akinci2013_forces on two fluid particles 0.6 h apart at rest density (K_ij = 1), curvature
+    off, and a wall particle 0.7 h from the first: a_0 = -gamma m C(r) x_01 / r (eq. 1, per unit
+    mass) - beta rho_0 V_b A(r_b) x_0b / r_b (eq. 6); the second feels the opposite cohesion."""
+    from sph_ros.core.passes import FluidConstants, FluidLists, Walls
+    from sph_ros.core.surface_tension import AkinciSettings, akinci2013_forces
+
+    h, rho0 = 0.002, 1000.0
+    mass = rho0 * (0.5 * h) ** 3
+    gamma, beta, volume = akinci_gamma(0.0728, rho0, h), 0.8 * akinci_gamma(0.0728, rho0, h), 1e-9
+    position = np.array([[0.0, 0.6 * h], [0.0, 0.0], [0.0, 0.0]])
+    wall = np.array([[0.0], [0.0], [-0.7 * h]])
+    lists = FluidLists(np.array([[1], [0]], dtype=np.int32), np.array([1, 1], dtype=np.int32))
+    walls = Walls(wall, np.array([volume]), np.array([[0], [0]], dtype=np.int32),
+                  np.array([1, 0], dtype=np.int32), True)
+    acceleration = np.zeros((3, 2))
+    akinci2013_forces(position, np.full(2, rho0), np.zeros((3, 2)), lists, walls,
+                      FluidConstants(mass, rho0, h), AkinciSettings(gamma * mass, 0.0, beta * rho0),
+                      acceleration)
+    cohesion = gamma * mass * akinci_cohesion(0.6 * h, h)  # towards the other particle: +x for 0
+    adhesion = beta * rho0 * volume * akinci_adhesion(0.7 * h, h)  # towards the wall: -z for 0
+    assert acceleration[:, 0] == pytest.approx([cohesion, 0.0, -adhesion], rel=1e-12)
+    assert acceleration[:, 1] == pytest.approx([-cohesion, 0.0, 0.0], rel=1e-12)
