@@ -112,14 +112,17 @@ class Workspace:
 
 @pytest.fixture(scope="session")
 def colcon_workspace(tmp_path_factory):
-    """`colcon build` of this package into a temporary workspace, sourced like install/setup.sh."""
+    """`colcon build --symlink-install` of this package into a temporary workspace, sourced like
+    install/setup.sh. Symlinked, the installed modules are the checkout's files and share its Numba
+    cache; a copied install would compile every kernel again in each test run."""
     root = tmp_path_factory.mktemp("colcon_ws")
     colcon = VENV_PREFIX / "bin" / "colcon"
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV_PREFIX))
     env.pop("PYTHONPATH", None)
     build = subprocess.run(
-        [str(colcon), "build", "--base-paths", str(REPO), "--build-base", str(root / "build"),
-         "--install-base", str(root / "install"), "--event-handlers", "console_direct-"],
+        [str(colcon), "build", "--symlink-install", "--base-paths", str(REPO),
+         "--build-base", str(root / "build"), "--install-base", str(root / "install"),
+         "--event-handlers", "console_direct-"],
         cwd=root, env=env, capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stdout + build.stderr
     listing = subprocess.run([str(colcon), "list", "--base-paths", str(REPO)], cwd=root, env=env,
