@@ -108,9 +108,9 @@ def test_settled_tilted_tank_wrench_is_its_weight_and_the_tilted_centres_moment(
 
 def test_spun_cup_surface_is_the_paraboloid_and_flat_without_the_frame_terms():
     """The cup spun to w0 (a 25 mm rise, about 5000 particles) holds solid-body rotation and its
-    surface follows z0 + w0^2 r^2 / (2 g): within 5% of the rise away from the wall's kernel
-    support, 8% over the whole radius (the ring by the wall climbs about 2 mm; see the doc); with
-    rotating_frame false the same schedule leaves it flat within 3% of that rise."""
+    surface follows z0 + w0^2 r^2 / (2 g): within 5% of the rise (RMS) away from the wall's kernel
+    support and over the whole radius, the fitted rise within 15%; with rotating_frame false the
+    same schedule leaves it flat within 3% of that rise."""
     r = run_case("spun_cylinder", "dfsph", 10)
     report(r)
     m = r["metrics"]
